@@ -1,0 +1,115 @@
+"""`efe-glean`: the project's command line.
+
+    efe-glean node-params NODE        parameter names a node declares (used by the scripts)
+    efe-glean replay BAG [--rate R]   republish a bag with its recorded timing
+    efe-glean bag info BAG [--json]   topics, counts, trial events of a bag
+    efe-glean bag repair BAG          rebuild the index and metadata.yaml of a crashed bag
+
+Each verb imports only what it needs, so `efe-glean --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+from pathlib import Path
+
+NODE_MODULES = {
+    "maze_sim": "maze_sim.sim_node",
+    "controller": "efe_glean_ros.nodes.controller_node",
+    "agent": "efe_glean_ros.nodes.agent_node",
+    "recorder": "efe_glean_ros.nodes.recorder_node",
+    "replay": "efe_glean_ros.nodes.replay_node",
+}
+
+
+def cmd_node_params(args: argparse.Namespace) -> int:
+    params = importlib.import_module(NODE_MODULES[args.node]).PARAMS
+    if args.verbose:
+        for p in params:
+            print(f"{p.name:22s} {p.default!r:12} {p.description}")
+    else:
+        print(" ".join(p.name for p in params))
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from efe_glean_ros.nodes.replay_node import main as replay_main
+
+    ros_args = ["--ros-args", "-p", f"bag:={args.bag}", "-p", f"rate:={args.rate}"]
+    replay_main(["replay", *ros_args])
+    return 0
+
+
+def cmd_bag_info(args: argparse.Namespace) -> int:
+    from efe_glean_ros.bag_summary import summarise_bag
+    from efe_glean_ros.recording.bag_reader import BagError
+
+    try:
+        summary = summarise_bag(Path(args.bag))
+    except BagError as exc:
+        print(f"efe-glean bag info: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"bag: {summary['path']}")
+        print(f"messages: {summary['messages']}  duration: {summary['duration_s']:.3f} s"
+              + ("  (TRUNCATED: " + summary["error"] + ")" if summary["truncated"] else ""))
+        for topic, info in summary["topics"].items():
+            print(f"  {topic:22s} {info['type']:38s} {info['count']:6d}")
+        for event in summary["trial_events"]:
+            print(f"  trial {event.get('trial')}: {event.get('event')} "
+                  f"(step {event.get('step')}, cs_seen {event.get('cs_seen')}, "
+                  f"success {event.get('success')})")
+    return 0
+
+
+def cmd_bag_repair(args: argparse.Namespace) -> int:
+    from efe_glean_ros.recording.bag_reader import BagError, repair_bag
+
+    try:
+        report = repair_bag(Path(args.bag))
+    except BagError as exc:
+        print(f"efe-glean bag repair: {exc}", file=sys.stderr)
+        return 2
+    print(report)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="efe-glean", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    verbs = parser.add_subparsers(dest="verb", required=True)
+
+    p = verbs.add_parser("node-params", help="parameters a node declares")
+    p.add_argument("node", choices=sorted(NODE_MODULES))
+    p.add_argument("-v", "--verbose", action="store_true", help="with defaults and meanings")
+    p.set_defaults(func=cmd_node_params)
+
+    p = verbs.add_parser("replay", help="republish a recorded bag")
+    p.add_argument("bag", help="bag directory (or its .mcap file)")
+    p.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1.0)")
+    p.set_defaults(func=cmd_replay)
+
+    bag = verbs.add_parser("bag", help="inspect or repair a bag").add_subparsers(
+        dest="bag_verb", required=True)
+    p = bag.add_parser("info", help="topics, counts and trial events")
+    p.add_argument("bag")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bag_info)
+    p = bag.add_parser("repair", help="rebuild index and metadata.yaml after a crash")
+    p.add_argument("bag")
+    p.set_defaults(func=cmd_bag_repair)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = build_parser().parse_args(argv)
+    sys.exit(args.func(args))
+
+
+if __name__ == "__main__":
+    main()

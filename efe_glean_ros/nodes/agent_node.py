@@ -1,0 +1,174 @@
+"""The agent node: observations in, one decision per step out.
+
+Subscribes `/maze/position`, `/maze/range`, `/maze/colour` (assembled into one percept per
+simulator step by `PerceptAssembler`) and `/maze/trial`; for each new step it asks its policy
+for a decision and publishes `/agent/waypoint` (stamped with the observation it answers),
+`/agent/plan`, `/agent/candidates` and `/agent/status`. It never answers the observation
+that ends a trial (no command is due then), and a re-sent step is answered from the cache,
+never planned twice.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PointStamped
+from nav_msgs.msg import Path
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import MarkerArray
+
+from efe_glean_ros.decision import Decision, Percept, TrialInfo, ends_trial
+from efe_glean_ros.nodes.node_params import Param, declare_params
+from efe_glean_ros.nodes.percept_assembler import PerceptAssembler
+from efe_glean_ros.nodes.spin import run_node
+from efe_glean_ros.teacher_policy import TEACHER_PATTERNS, TeacherPolicy
+from msg_defs import contract as c
+from msg_defs import conversions as conv
+from msg_defs.observation import is_red
+
+PARAMS = (
+    Param("exp", 2, "experiment the policy plays", low=2, high=3, read_only=True),
+    Param("policy", "teacher", "agent type", choices=("teacher",), read_only=True),
+    Param("pattern", "cs-goal", "teacher: trajectory pattern (goal/cs-goal use the trial's "
+          "goal side)", choices=TEACHER_PATTERNS),
+    Param("wait_for_subscribers", 1, "matched subscriptions of /agent/waypoint before the "
+          "first answer of a trial", low=0, high=100),
+)
+RETRY_S = 0.02  # wall seconds between retries while the waypoint has too few subscribers
+
+
+class AgentNode(Node):
+    def __init__(self) -> None:
+        super().__init__("agent")
+        self.p = declare_params(self, PARAMS, self._on_params)
+        self.policy = TeacherPolicy(self.p["exp"], self.p["pattern"])
+        self.assembler = PerceptAssembler()
+        self.trial: TrialInfo | None = None
+        self.answered_stamp = -1  # newest stamp answered (or skipped as terminal)
+        self.cached: tuple[int, Decision] | None = None
+        self.red_streak = 0
+        self.pub_waypoint = self.create_publisher(PointStamped, c.WAYPOINT.name,
+                                                  c.WAYPOINT.qos.profile())
+        self.pub_plan = self.create_publisher(Path, c.PLAN.name, c.PLAN.qos.profile())
+        self.pub_candidates = self.create_publisher(MarkerArray, c.CANDIDATES.name,
+                                                    c.CANDIDATES.qos.profile())
+        self.pub_status = self.create_publisher(DiagnosticStatus, c.STATUS.name,
+                                                c.STATUS.qos.profile())
+        self.create_subscription(PointStamped, c.POSITION.name, self._on_position,
+                                 c.POSITION.qos.profile())
+        self.create_subscription(LaserScan, c.RANGE.name, self._on_range, c.RANGE.qos.profile())
+        self.create_subscription(ColorRGBA, c.COLOUR.name, self._on_colour, c.COLOUR.qos.profile())
+        self.create_subscription(DiagnosticStatus, c.TRIAL.name, self._on_trial,
+                                 c.TRIAL.qos.profile())
+        self.create_timer(RETRY_S, self._try_answer, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _on_params(self, changes: dict) -> None:
+        self.p.update(changes)
+        if "pattern" in changes:
+            self.policy = TeacherPolicy(self.p["exp"], self.p["pattern"])
+            if self.trial is not None:
+                self.policy.reset(self.trial.goal_side)
+
+    # ----------------------------------------------------------------- inputs
+    def _on_trial(self, msg: DiagnosticStatus) -> None:
+        values = conv.status_values(msg)
+        if values.get("event") != "start":
+            return
+        info = TrialInfo(
+            trial=int(values["trial"]), exp=int(values["exp"]), goal_side=values["goal_side"],
+            start_time_ns=int(values["start_time_ns"]), interval_s=float(values["interval"]),
+            trial_steps=int(values["trial_steps"]),
+            stop_after_red=int(values.get("stop_after_red", 3)),
+        )
+        if self.trial is not None and info.trial == self.trial.trial:
+            return  # the latched start event of the trial already running
+        if info.exp != self.p["exp"]:
+            self.get_logger().error(f"simulator runs Exp. {info.exp}, this agent plays Exp. "
+                                    f"{self.p['exp']}: ignoring the trial")
+            return
+        self.trial = info
+        self.policy.reset(info.goal_side)
+        self.red_streak = 0
+        self.cached = None
+        self.get_logger().info(f"trial {info.trial} started; policy {self.p['policy']}")
+        self._try_answer()
+
+    def _on_position(self, msg: PointStamped, info: dict) -> None:
+        stamp = conv.stamp_ns(msg.header.stamp)
+        xy = conv.point_xy(msg)
+        if not np.all(np.isfinite(xy)):
+            self.get_logger().error(f"ignored non-finite position {xy.tolist()}",
+                                    throttle_duration_sec=1.0)
+            return
+        if self.cached is not None and self.cached[0] == stamp:
+            self._publish_waypoint(stamp, self.cached[1])  # a re-sent step: same answer
+            return
+        self.assembler.add_position(stamp, int(info["source_timestamp"]), xy)
+        self._try_answer()
+
+    def _on_range(self, msg: LaserScan) -> None:
+        try:
+            self.assembler.add_range(conv.stamp_ns(msg.header.stamp), conv.scan_ranges(msg))
+        except ValueError as exc:
+            self.get_logger().error(f"ignored range scan: {exc}", throttle_duration_sec=1.0)
+            return
+        self._try_answer()
+
+    def _on_colour(self, msg: ColorRGBA, info: dict) -> None:
+        self.assembler.add_colour(int(info["source_timestamp"]), conv.colour_rgb(msg))
+        self._try_answer()
+
+    # ----------------------------------------------------------------- deciding
+    def _try_answer(self) -> None:
+        latest = self.assembler.latest()
+        if latest is None or self.trial is None:
+            return
+        stamp, xy, rgb, ranges = latest
+        if stamp <= self.answered_stamp or stamp < self.trial.start_time_ns:
+            return
+        if self.pub_waypoint.get_subscription_count() < self.p["wait_for_subscribers"]:
+            return  # retried by the timer until the controller (and recorder) listen
+        self.answered_stamp = stamp
+        step = self.trial.step_of(stamp)
+        self.red_streak = self.red_streak + 1 if is_red(rgb) else 0
+        if ends_trial(step, self.red_streak, self.trial):
+            self.get_logger().info(f"step {step} ends the trial; no command due")
+            return
+        decision = self.policy.step(Percept(step=step, position=xy, rgb=rgb, ranges=ranges))
+        self.cached = (stamp, decision)
+        self._publish_waypoint(stamp, decision)
+        self._publish_views(stamp, step, xy, decision)
+
+    def _publish_waypoint(self, stamp: int, decision: Decision) -> None:
+        self.pub_waypoint.publish(conv.point_msg(stamp, decision.waypoint))
+
+    def _publish_views(self, stamp: int, step: int, xy: np.ndarray, decision: Decision) -> None:
+        self.pub_plan.publish(conv.path_msg(stamp, decision.plan))
+        markers = [conv.delete_all_marker(stamp)]
+        if decision.candidates is not None:
+            for i, plan in enumerate(decision.candidates):
+                markers.append(conv.line_marker("candidates", i, np.vstack([xy, plan]),
+                                                (0.6, 0.6, 0.6, 0.5), 0.01, stamp))
+        markers.append(conv.line_marker("selected", 0, np.vstack([xy, decision.plan]),
+                                        (0.0, 0.0, 0.0, 1.0), 0.03, stamp))
+        self.pub_candidates.publish(conv.marker_array(markers))
+        values = {
+            "step": step, "selected": decision.selected, "efe": decision.efe,
+            "extrinsic": decision.extrinsic, "epistemic": decision.epistemic,
+            "preference_variance": decision.preference_variance,
+            "planning_ms": decision.planning_ms, "policy": self.p["policy"],
+            "trial": self.trial.trial if self.trial else -1,
+        }
+        self.pub_status.publish(conv.status_msg("agent/status", self.p["policy"], values,
+                                                hardware_id="agent"))
+
+
+def main(args: list[str] | None = None) -> None:
+    run_node("agent", AgentNode, args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,154 @@
+"""The controller node: `/agent/waypoint` + `/maze/position` → `/cmd_vel` by the P law of
+`efe_glean_ros.controller_law`.
+
+- lockstep: one command per observation: it answers the position of stamp S once it holds
+  the waypoint of stamp S (the agent stamps a waypoint with the observation it answers). A
+  duplicate of an answered S (the simulator's re-send) is answered again only after
+  `resend_guard` seconds, which heals a lost command without ever sending two answers to one
+  step in quick succession.
+- realtime: every position is answered with the newest waypoint; when waypoints stop coming
+  for `waypoint_timeout` seconds the disc is stopped (zero command), as turtlesim does.
+
+A waypoint that is not finite or lies outside the maze (farther than `maze_tolerance` from
+the free space) is rejected with the reason in the log, and the disc holds still.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from geometry_msgs.msg import PointStamped, Twist
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+
+from efe_glean_ros.controller_law import KP_REFERENCE, MAX_STEP_REFERENCE, ControlLaw
+from efe_glean_ros.nodes.node_params import Param, declare_params
+from efe_glean_ros.nodes.spin import run_node
+from maze_sim.geometry import distance_to_free_space
+from maze_sim.world import WorldParams
+from msg_defs import contract as c
+from msg_defs import conversions as conv
+
+PARAMS = (
+    Param("exp", 2, "experiment (sets the interval and the stride cap)", low=2, high=3,
+          read_only=True),
+    Param("step_mode", "lockstep", "lockstep or realtime (must match the simulator)",
+          choices=("lockstep", "realtime"), read_only=True),
+    Param("kp", KP_REFERENCE, "proportional gain", low=1e-3, high=10.0),
+    Param("max_step", 0.0, "stride cap, m per interval (0: the experiment's, 0.5 or 0.2)",
+          low=0.0, high=10.0),
+    Param("interval", 0.0, "seconds per step (0: the experiment's)", low=0.0, high=10.0),
+    Param("maze_tolerance", 0.3, "reject waypoints farther than this from the maze's free "
+          "space, m", low=0.0, high=10.0),
+    Param("waypoint_timeout", 1.0, "realtime: stop the disc after this many seconds without "
+          "a waypoint", low=0.01, high=3600.0),
+    Param("wait_for_subscribers", 1, "matched subscriptions of /cmd_vel before the first "
+          "command", low=0, high=100),
+    Param("resend_guard", 0.5, "lockstep: minimum wall seconds before answering a re-sent "
+          "step again", low=0.01, high=3600.0),
+)
+TICK_S = 0.02  # wall seconds between retries / watchdog checks
+
+
+class ControllerNode(Node):
+    def __init__(self) -> None:
+        super().__init__("controller")
+        self.p = declare_params(self, PARAMS, self._on_params)
+        self.law = self._law()
+        self.pub = self.create_publisher(Twist, c.CMD_VEL.name, c.CMD_VEL.qos.profile())
+        self.create_subscription(PointStamped, c.WAYPOINT.name, self._on_waypoint,
+                                 c.WAYPOINT.qos.profile())
+        self.create_subscription(PointStamped, c.POSITION.name, self._on_position,
+                                 c.POSITION.qos.profile())
+        self.position: tuple[int, np.ndarray] | None = None  # (stamp ns, xy)
+        self.waypoint: tuple[int, np.ndarray] | None = None
+        self.waypoint_wall = -float("inf")
+        self.answered: tuple[int, float] | None = None  # (stamp, wall time) of the last answer
+        self.stopped = True
+        # Wall-clock timer: in lockstep it retries an answer held back by the subscriber gate,
+        # in realtime it is the waypoint watchdog. (Sim time stops when the sim does.)
+        tick = self._watchdog if self.p["step_mode"] == "realtime" else self._maybe_answer
+        self.create_timer(TICK_S, tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _law(self) -> ControlLaw:
+        world = WorldParams(exp=self.p["exp"], interval=self.p["interval"] or None)
+        return ControlLaw(
+            kp=self.p["kp"],
+            max_step=self.p["max_step"] or MAX_STEP_REFERENCE[self.p["exp"]],
+            interval=world.interval_s,
+        )
+
+    def _on_params(self, changes: dict) -> None:
+        self.p.update(changes)
+        self.law = self._law()
+
+    def _on_waypoint(self, msg: PointStamped) -> None:
+        xy = conv.point_xy(msg)
+        reason = self._reject_reason(xy)
+        if reason:
+            self.get_logger().error(f"rejected waypoint {xy.tolist()}: {reason}; disc holds still",
+                                    throttle_duration_sec=1.0)
+            self.waypoint = None
+            self._send(np.zeros(2))
+            return
+        self.waypoint = (conv.stamp_ns(msg.header.stamp), xy)
+        self.waypoint_wall = time.monotonic()
+        self._maybe_answer()
+
+    def _on_position(self, msg: PointStamped) -> None:
+        xy = conv.point_xy(msg)
+        if not np.all(np.isfinite(xy)):
+            self.get_logger().error(f"ignored non-finite position {xy.tolist()}",
+                                    throttle_duration_sec=1.0)
+            return
+        self.position = (conv.stamp_ns(msg.header.stamp), xy)
+        self._maybe_answer()
+
+    def _reject_reason(self, xy: np.ndarray) -> str | None:
+        if not np.all(np.isfinite(xy)):
+            return "not finite"
+        distance = distance_to_free_space(float(xy[0]), float(xy[1]))
+        if distance > self.p["maze_tolerance"]:
+            return (f"outside the maze ({distance:.3g} m from its free space, "
+                    f"tolerance {self.p['maze_tolerance']} m)")
+        return None
+
+    def _maybe_answer(self) -> None:
+        if self.position is None or self.waypoint is None:
+            return
+        stamp, position = self.position
+        if self.p["step_mode"] == "realtime":
+            self._send(self.law.velocity(position, self.waypoint[1]))
+            return
+        if self.waypoint[0] != stamp:
+            return  # the waypoint answers another step; wait for the matching pair
+        now = time.monotonic()
+        if self.answered is not None and self.answered[0] == stamp:
+            if now - self.answered[1] < self.p["resend_guard"]:
+                return
+        if self._send(self.law.velocity(position, self.waypoint[1])):
+            self.answered = (stamp, now)
+
+    def _send(self, velocity: np.ndarray) -> bool:
+        """Publish a command, unless too few subscribers have matched yet (then False)."""
+        if self.pub.get_subscription_count() < self.p["wait_for_subscribers"]:
+            return False
+        self.stopped = not np.any(velocity)
+        self.pub.publish(conv.twist_msg(velocity))
+        return True
+
+    def _watchdog(self) -> None:
+        if time.monotonic() - self.waypoint_wall > self.p["waypoint_timeout"] and not self.stopped:
+            self.get_logger().warning(
+                f"no waypoint for {self.p['waypoint_timeout']} s: stopping the disc")
+            self.waypoint = None
+            self._send(np.zeros(2))
+
+
+def main(args: list[str] | None = None) -> None:
+    run_node("controller", ControllerNode, args)
+
+
+if __name__ == "__main__":
+    main()

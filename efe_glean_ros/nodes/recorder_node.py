@@ -1,0 +1,85 @@
+"""The recorder node: every topic of the contract into one rosbag2-compatible MCAP bag.
+
+Subscribes to each contract topic in serialized form (the CDR bytes exactly as rmw delivers
+them: nothing is decoded and re-encoded) with the contract's QoS, and writes them through
+`recording.bag_writer.BagWriter` into `<bag_dir>/<bag_name>/`. SIGINT or SIGTERM stops it
+after draining what has already arrived; the bag is then finalised (summary, index,
+metadata.yaml). After a SIGKILL the bag still reads up to its last complete chunk (at most
+`flush_period` seconds old), and `efe-glean bag repair` finalises it.
+"""
+
+from __future__ import annotations
+
+import time
+from datetime import datetime
+from pathlib import Path
+
+from rclpy.node import Node
+
+from efe_glean_ros.nodes.node_params import Param, declare_params
+from efe_glean_ros.nodes.spin import run_node
+from efe_glean_ros.recording.bag_writer import BagWriter
+from msg_defs import contract as c
+
+QUEUE_DEPTH = 1000  # messages per topic the recorder may lag behind without losing any
+
+PARAMS = (
+    Param("bag_dir", "runs", "directory that receives one bag directory per run",
+          read_only=True),
+    Param("bag_name", "", "name of this run's bag directory (empty: date-time)",
+          read_only=True),
+    Param("run_args", "", "the command line that started the run (stored in metadata.yaml)",
+          read_only=True),
+    Param("chunk_bytes", 65536, "MCAP chunk size in bytes: a SIGKILL loses at most one chunk",
+          low=1024, high=64 * 2**20, read_only=True),
+    Param("flush_period", 1.0, "close a chunk at least this often, seconds", low=0.01,
+          high=3600.0, read_only=True),
+)
+
+
+class RecorderNode(Node):
+    def __init__(self) -> None:
+        super().__init__("recorder")
+        self.p = declare_params(self, PARAMS)
+        name = self.p["bag_name"] or datetime.now().strftime("run-%Y%m%d-%H%M%S")
+        self.bag_path = Path(self.p["bag_dir"]).expanduser() / name
+        try:
+            self.bag = BagWriter(
+                self.bag_path, chunk_size=self.p["chunk_bytes"],
+                flush_period_s=self.p["flush_period"],
+                metadata_extra={"run_args": self.p["run_args"], "recorder": "efe_glean_ros",
+                                "ros_domain_id": _domain_id()},
+            )
+        except (OSError, ValueError) as exc:
+            raise OSError(f"cannot record to {self.bag_path}: {exc}") from exc
+        for topic in c.TOPICS:
+            self.bag.add_topic(topic.name, topic.type_name, topic.qos.as_yaml())
+            self.create_subscription(topic.msg_class, topic.name, self._writer_for(topic.name),
+                                     topic.qos.deeper(QUEUE_DEPTH).profile(), raw=True)
+        self.get_logger().info(f"recording {len(c.TOPICS)} topics to {self.bag_path}")
+
+    def _writer_for(self, topic: str):
+        def write(data: bytes, info: dict) -> None:
+            self.bag.write(topic, data, time.time_ns(), int(info["source_timestamp"]))
+        return write
+
+    def close(self) -> None:
+        """Finalise the bag (called once spinning has stopped and the queue is drained)."""
+        if not self.bag.closed:
+            self.bag.close()
+            self.get_logger().info(
+                f"bag closed: {self.bag.message_count} messages in {self.bag_path}")
+
+
+def _domain_id() -> str:
+    import os
+
+    return os.environ.get("ROS_DOMAIN_ID", "0")
+
+
+def main(args: list[str] | None = None) -> None:
+    run_node("recorder", RecorderNode, args, drain_s=2.0)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,51 @@
+"""The scripted teacher as a policy (the `teacher` agent type).
+
+It wraps `maze_sim.teacher.Teacher`, which knows the maze's centre lines; this module is
+therefore not part of the ROS-free agent core (which never imports maze_sim) but of the
+layer that drives trials. Patterns `goal` and `cs-goal` resolve to the trial's goal side,
+which only a teacher is allowed to know.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from maze_sim.teacher import PATTERNS, Teacher
+
+from efe_glean_ros.decision import Decision, Percept
+
+TEACHER_PATTERNS = (*PATTERNS, "goal", "cs-goal")
+
+
+def resolve_pattern(pattern: str, goal_side: str) -> str:
+    """A concrete teacher pattern: `goal` → `left`/`right`, `cs-goal` → `cs-left`/`cs-right`."""
+    if pattern not in TEACHER_PATTERNS:
+        raise ValueError(f"unknown teacher pattern {pattern!r}; one of {TEACHER_PATTERNS}")
+    if pattern == "goal":
+        return goal_side
+    if pattern == "cs-goal":
+        return f"cs-{goal_side}"
+    return pattern
+
+
+class TeacherPolicy:
+    """Follows one trajectory pattern; plan = the next waypoint only."""
+
+    def __init__(self, exp: int, pattern: str = "cs-goal") -> None:
+        resolve_pattern(pattern, "left")  # validate early
+        self.exp = exp
+        self.pattern = pattern
+        self.teacher: Teacher | None = None
+
+    def reset(self, goal_side: str) -> None:
+        self.teacher = Teacher(resolve_pattern(self.pattern, goal_side), self.exp)
+
+    def step(self, percept: Percept) -> Decision:
+        if self.teacher is None:
+            raise RuntimeError("TeacherPolicy.step before reset")
+        t0 = time.perf_counter()
+        ranges = percept.ranges if self.exp == 3 else None
+        waypoint = np.asarray(self.teacher.waypoint(percept.position, ranges), dtype=float)
+        return Decision(waypoint=waypoint, plan=waypoint[None, :],
+                        timings_ms={"teacher": (time.perf_counter() - t0) * 1e3})

@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# Replays a recorded bag with its recorded timing (and /clock from the bag):
+#   launch_scripts/replay.sh BAG [rate:=2.0] [loop:=false] [--ros-args ...]
+set -euo pipefail
+usage() { sed -n '2,3p' "$0" | sed 's/^# \{0,1\}//'; }
+source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
+if [ $# -lt 1 ] || [[ "$1" == *:=* ]] || [ "$1" = --ros-args ]; then usage >&2; exit 2; fi
+bag="$1"
+shift
+start_node replay "bag:=$bag" "$@"

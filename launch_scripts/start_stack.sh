@@ -1,0 +1,82 @@
+#!/usr/bin/env bash
+# Starts the whole stack — recorder, simulator, controller, agent — as separate processes:
+#   launch_scripts/start_stack.sh exp:=3 policy:=teacher seed:=7 step_mode:=realtime bag_dir:=/tmp/bags
+# Every key:=value goes to each node that declares that parameter; stack keys: trials:=N (stop
+# after N trials; 0 = run until Ctrl-C), record:=false (no recorder). Anything after
+# --ros-args goes to every node. Ctrl-C or SIGTERM stops every process cleanly, the recorder
+# last so that it loses nothing; the bag directory is printed at the end.
+set -euo pipefail
+usage() { sed -n '2,7p' "$0" | sed 's/^# \{0,1\}//'; }
+source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
+
+declare -A KEYS
+all=" trials record "
+for node in recorder maze_sim controller agent; do
+  KEYS[$node]="$(node_keys "$node")"
+  all+="${KEYS[$node]} "
+done
+parse_launch_args "$all" "$@"
+trials="${LAUNCH_VALUES[trials]:-0}"
+record="${LAUNCH_VALUES[record]:-true}"
+exp="${LAUNCH_VALUES[exp]:-2}"
+policy="${LAUNCH_VALUES[policy]:-teacher}"
+seed="${LAUNCH_VALUES[seed]:-0}"
+if [ "$record" = true ]; then listeners=1; else listeners=0; fi
+: "${LAUNCH_VALUES[bag_dir]:=$EFE_ROOT/runs}"
+: "${LAUNCH_VALUES[bag_name]:=$(date +%Y%m%d-%H%M%S)-exp${exp}-${policy}-seed${seed}}"
+LAUNCH_VALUES[run_args]="start_stack.sh $*"
+# Start gates: each step's messages wait until every listener of the contract matched.
+LAUNCH_VALUES[max_trials]="$trials"
+sim_gate=$((1 + listeners)); hop_gate=$((1 + listeners))
+
+pids=()
+names=()
+launch() {  # launch NODE GATE: start NODE in the background with its share of the keys
+  local node="$1" gate="$2" key
+  ROS_PARAMS=()
+  for key in ${KEYS[$node]}; do
+    if [ "$key" = wait_for_subscribers ]; then ROS_PARAMS+=(-p "$key:=$gate")
+    elif [ -n "${LAUNCH_VALUES[$key]+x}" ]; then ROS_PARAMS+=(-p "$key:=${LAUNCH_VALUES[$key]}"); fi
+  done
+  "$VIRTUAL_ENV/bin/$node" --ros-args "${ROS_PARAMS[@]}" "${EXTRA_ROS_ARGS[@]}" &
+  pids+=($!)
+  names+=("$node")
+}
+
+stopping=0
+stop_all() {  # SIGINT to the nodes, then to the recorder; SIGKILL whatever hangs past 10 s
+  [ "$stopping" = 1 ] && return
+  stopping=1
+  local i pid
+  for i in "${!pids[@]}"; do
+    [ "${names[$i]}" = recorder ] || kill -INT "${pids[$i]}" 2>/dev/null || true
+  done
+  for i in "${!pids[@]}"; do
+    [ "${names[$i]}" = recorder ] || wait_or_kill "${pids[$i]}"
+  done
+  for i in "${!pids[@]}"; do
+    if [ "${names[$i]}" = recorder ]; then kill -INT "${pids[$i]}" 2>/dev/null || true
+      wait_or_kill "${pids[$i]}"; fi
+  done
+}
+wait_or_kill() {
+  local pid="$1" t
+  for t in $(seq 100); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
+  kill -KILL "$pid" 2>/dev/null || true
+  wait "$pid" 2>/dev/null || true
+}
+trap 'stop_all; exit 130' INT TERM
+
+if [ "$record" = true ]; then launch recorder 0; fi
+launch maze_sim "$sim_gate"
+launch controller "$hop_gate"
+launch agent "$hop_gate"
+
+# The stack ends when the simulator has run its trials (it exits 0) or any node fails.
+status=0
+wait -n "${pids[@]}" || status=$?
+stop_all
+if [ "$record" = true ]; then
+  echo "[start_stack] bag: ${LAUNCH_VALUES[bag_dir]}/${LAUNCH_VALUES[bag_name]}"
+fi
+exit "$status"

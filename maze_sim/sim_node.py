@@ -1,0 +1,273 @@
+"""The simulator node: the pymunk T-maze world (`maze_sim.world`) behind the topic contract.
+
+Publishes, per step, `/clock`, then `/maze/range`, `/maze/position` and `/maze/colour`, in
+that order (ColorRGBA has no stamp, so a receiver pairs a colour with the step whose position
+was published just before it: see `efe_glean_ros.nodes.percept_assembler`), the latched
+`/maze/world` and `/maze/trial` events; subscribes `/cmd_vel`; serves `/maze/reset`.
+
+Stepping (parameter `step_mode`):
+- `lockstep`: publish step k, wait for the `/cmd_vel` that answers it, integrate one interval,
+  publish step k + 1. While waiting, step k is re-sent every `resend_period` seconds of wall
+  time (same stamp, so receivers can tell a re-send from a new step), which heals a message
+  lost to a subscriber that had not yet matched.
+- `realtime`: step on a wall timer; a command older than `cmd_timeout` counts as zero.
+
+A trial starts only once every observation publisher has matched `wait_for_subscribers`
+subscriptions, so a recorder started with the stack loses nothing. Sim time never runs
+backwards: a new trial starts one interval after the previous one ended.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PointStamped, Twist
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import ColorRGBA
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
+
+from efe_glean_ros.nodes.node_params import Param, declare_params
+from efe_glean_ros.nodes.spin import run_node
+from maze_sim.geometry import COLOUR_RGB
+from maze_sim.world import Observation, TMazeWorld, WorldParams, trial_seed
+from msg_defs import contract as c
+from msg_defs import conversions as conv
+
+# Parameter words for the obstacle. (Not on/off: ROS parameter values are parsed as YAML, in
+# which on/off/yes/no are booleans, so `obstacle:=off` would arrive as false.)
+OBSTACLE_WORDS = {"default": None, "present": "on", "absent": "off", "random": "random"}
+PARAMS = (
+    Param("exp", 2, "experiment: 2 (one-hot colour) or 3 (RGB, range sensors, obstacle)",
+          low=2, high=3, read_only=True),
+    Param("step_mode", "lockstep", "lockstep: wait for each command; realtime: wall-clock timer",
+          choices=("lockstep", "realtime"), read_only=True),
+    Param("goal_side", "random", "side of the red goal", choices=("random", "left", "right")),
+    Param("obstacle", "default", "obstacle in the top corridor (default: present in Exp. 3, "
+          "absent in Exp. 2)", choices=tuple(OBSTACLE_WORDS)),
+    Param("seed", 0, "run seed; trial i is seeded from (seed, i)", low=0, high=2**31 - 1),
+    Param("interval", 0.0, "seconds of sim time per step (0: the experiment's, 0.5 or 0.2)",
+          low=0.0, high=10.0, read_only=True),
+    Param("trial_steps", 0, "steps per trial (0: the experiment's, 25 or 60)", low=0, high=100000),
+    Param("noise_moving", 0.01, "position noise sigma while moving, m", low=0.0, high=1.0),
+    Param("noise_still", 0.005, "position noise sigma while stationary, m", low=0.0, high=1.0),
+    Param("range_noise", 0.0, "range sensor noise sigma, m", low=0.0, high=1.0),
+    Param("wait_for_subscribers", 1, "matched subscriptions of each observation topic "
+          "(position, colour, range) before a trial starts", low=0, high=100),
+    Param("resend_period", 1.0, "lockstep: re-send the current step after this many wall "
+          "seconds without a command", low=0.05, high=3600.0),
+    Param("cmd_timeout", 1.0, "realtime: a command older than this (wall s) counts as zero",
+          low=0.01, high=3600.0),
+    Param("realtime_factor", 1.0, "realtime: sim seconds per wall second", low=0.01, high=100.0),
+    Param("max_trials", 0, "0: run one trial, then wait for /maze/reset; N: run N trials back "
+          "to back, then exit", low=0, high=10**9),
+)
+TICK_S = 0.02  # wall seconds between checks of the start gate, re-sends and realtime steps
+
+
+class MazeSimNode(Node):
+    """Owns one `TMazeWorld`; publishes its observations and trial events."""
+
+    def __init__(self) -> None:
+        super().__init__("maze_sim")
+        self.p = declare_params(self, PARAMS, self._on_params)
+        self.world = TMazeWorld(self._world_params())
+        self.counts: dict[str, int] = {t.name: 0 for t in c.TOPICS}
+        self.pub_clock = self._publisher(Clock, c.CLOCK)
+        self.pub_colour = self._publisher(ColorRGBA, c.COLOUR)
+        self.pub_range = self._publisher(LaserScan, c.RANGE)
+        self.pub_position = self._publisher(PointStamped, c.POSITION)
+        self.pub_world = self._publisher(MarkerArray, c.WORLD)
+        self.pub_trial = self._publisher(DiagnosticStatus, c.TRIAL)
+        self.create_subscription(Twist, c.CMD_VEL.name, self._on_cmd_vel, c.CMD_VEL.qos.profile())
+        self.create_service(Trigger, c.RESET.name, self._on_reset)
+        self.sim_ns = 0  # sim time of the current step, ns
+        self.trial_index = -1
+        self.trial_start_ns = 0
+        self.obs: Observation | None = None
+        self.state = "idle"  # idle | gated | waiting (lockstep) | running (realtime) | ended
+        self.last_sent = 0.0  # wall time of the last publication of the current step
+        self.cmd = np.zeros(2)
+        self.cmd_wall = -math.inf
+        self.next_step_wall = 0.0
+        self.create_timer(TICK_S, self._on_tick)
+        self._start_trial()
+
+    # ----------------------------------------------------------------- set-up helpers
+    def _publisher(self, msg_type: type, topic: c.Topic):
+        return self.create_publisher(msg_type, topic.name, topic.qos.profile())
+
+    def _world_params(self) -> WorldParams:
+        p = self.p
+        return WorldParams(
+            exp=p["exp"],
+            interval=p["interval"] or None,
+            trial_steps=p["trial_steps"] or None,
+            noise_moving=p["noise_moving"],
+            noise_still=p["noise_still"],
+            range_noise=p["range_noise"],
+            goal_side=p["goal_side"],
+            obstacle=OBSTACLE_WORDS[p["obstacle"]],
+        )
+
+    def _on_params(self, changes: dict) -> None:
+        """Run-time changes apply from the next trial on (the running trial keeps its world)."""
+        self.p.update(changes)
+        self.get_logger().info(f"parameters changed, effective next trial: {changes}")
+
+    # ----------------------------------------------------------------- trials
+    def _start_trial(self) -> None:
+        if self.trial_index >= 0:
+            self.sim_ns += self._interval_ns()
+            self.world = TMazeWorld(self._world_params())
+        self.trial_index += 1
+        seed = trial_seed(self.p["seed"], self.trial_index)
+        self.obs = self.world.reset(seed=seed)
+        self.trial_start_ns = self.sim_ns
+        self._publish(self.pub_world, c.WORLD, self._world_markers())
+        rect = self.world.obstacle_rect
+        self._event("start", seed=seed, obstacle=None if rect is None else list(rect.as_tuple()))
+        self.state = "gated"
+        self.get_logger().info(
+            f"trial {self.trial_index} seed {seed}: goal {self.world.goal_side}, "
+            f"obstacle {'none' if rect is None else rect.as_tuple()}"
+        )
+
+    def _interval_ns(self) -> int:
+        return int(round(self.world.params.interval_s * 1e9))
+
+    def _event(self, event: str, **extra) -> None:
+        values = {
+            "event": event, "trial": self.trial_index, "exp": self.p["exp"],
+            "goal_side": self.world.goal_side, "step": self.world.step_index,
+            "start_time_ns": self.trial_start_ns, "interval": self.world.params.interval_s,
+            "trial_steps": self.world.params.steps,
+            "stop_after_red": self.world.params.stop_after_red, "cs_seen": self.world.cs_seen,
+            "success": self.world.success, **extra,
+        }
+        msg = conv.status_msg("maze/trial", event, values, hardware_id="maze_sim")
+        self._publish(self.pub_trial, c.TRIAL, msg)
+
+    def _world_markers(self) -> MarkerArray:
+        markers = [conv.delete_all_marker(self.sim_ns)]
+        for i, rect in enumerate(self.world.wall_rects()):
+            markers.append(conv.box_marker("walls", i, rect.as_tuple(), (0.3, 0.3, 0.3, 1.0),
+                                           0.3, self.sim_ns))
+        for i, (rect, colour) in enumerate(self.world.floor_regions()):
+            markers.append(conv.box_marker("floors", i, rect.as_tuple(),
+                                           (*COLOUR_RGB[colour], 0.8), 0.01, self.sim_ns))
+        if self.world.obstacle_rect is not None:
+            markers.append(conv.box_marker("obstacle", 0, self.world.obstacle_rect.as_tuple(),
+                                           (0.1, 0.1, 0.1, 1.0), 0.3, self.sim_ns))
+        return conv.marker_array(markers)
+
+    # ----------------------------------------------------------------- publishing
+    def _publish(self, pub, topic: c.Topic, msg) -> None:
+        pub.publish(msg)
+        self.counts[topic.name] += 1
+
+    def _send_observation(self) -> None:
+        """The burst of one step: clock, range, position, then colour."""
+        obs = self.obs
+        assert obs is not None
+        self._publish(self.pub_clock, c.CLOCK, conv.clock_msg(self.sim_ns))
+        self._publish(self.pub_range, c.RANGE,
+                      conv.range_msg(self.sim_ns, obs.ranges, self.world.params.interval_s))
+        self._publish(self.pub_position, c.POSITION, conv.point_msg(self.sim_ns, obs.position))
+        self._publish(self.pub_colour, c.COLOUR, conv.colour_msg(obs.rgb))
+        self.last_sent = time.monotonic()
+
+    def _subscribers_ready(self) -> bool:
+        """Each observation publisher has matched `wait_for_subscribers` subscriptions, and
+        every publisher of a step's burst (/clock too) every subscription the graph shows on
+        its topic, so the listeners of the whole step (agent, recorder) get step 0. (A
+        controller that matches later still gets the position: the lockstep re-send.)"""
+        need = self.p["wait_for_subscribers"]
+        burst = ((self.pub_clock, c.CLOCK), (self.pub_range, c.RANGE),
+                 (self.pub_position, c.POSITION), (self.pub_colour, c.COLOUR))
+        return all(
+            pub.get_subscription_count()
+            >= max(0 if t is c.CLOCK else need, self.count_subscribers(t.name))
+            for pub, t in burst
+        )
+
+    # ----------------------------------------------------------------- stepping
+    def _advance(self, velocity: np.ndarray) -> None:
+        was_cs = self.world.cs_seen
+        self.obs = self.world.step(velocity)
+        self.sim_ns += self._interval_ns()
+        self._send_observation()
+        if self.world.cs_seen and not was_cs:
+            self._event("cs_seen")
+        if self.world.done:
+            if self.world.success:
+                self._event("goal_reached")
+            self.state = "ended"
+            self._event("end", published=dict(self.counts))
+            self.get_logger().info(
+                f"trial {self.trial_index} ended after {self.world.step_index} steps: "
+                f"cs_seen={self.world.cs_seen} success={self.world.success}"
+            )
+            limit = self.p["max_trials"]
+            if limit and self.trial_index + 1 >= limit:
+                self._exit_when_delivered()
+            elif limit:
+                self._start_trial()
+
+    def _on_tick(self) -> None:
+        now = time.monotonic()
+        if self.state == "gated" and self._subscribers_ready():
+            self._send_observation()
+            self.state = "waiting" if self.p["step_mode"] == "lockstep" else "running"
+            self.next_step_wall = now + self._wall_interval()
+        elif self.state == "waiting" and now - self.last_sent >= self.p["resend_period"]:
+            self._send_observation()
+        elif self.state == "running" and now >= self.next_step_wall:
+            self.next_step_wall += self._wall_interval()
+            fresh = now - self.cmd_wall <= self.p["cmd_timeout"]
+            self._advance(self.cmd if fresh else np.zeros(2))
+
+    def _wall_interval(self) -> float:
+        return self.world.params.interval_s / self.p["realtime_factor"]
+
+    def _on_cmd_vel(self, msg: Twist) -> None:
+        velocity = conv.twist_xy(msg)
+        if not np.all(np.isfinite(velocity)):
+            self.get_logger().error(
+                f"rejected /cmd_vel with non-finite velocity {velocity.tolist()}; disc holds still",
+                throttle_duration_sec=1.0,
+            )
+            return
+        self.cmd, self.cmd_wall = velocity, time.monotonic()
+        if self.state == "waiting":
+            self._advance(velocity)
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if self.state not in ("ended", "idle"):
+            self._event("end", aborted=True, published=dict(self.counts))
+        self._start_trial()
+        response.success = True
+        response.message = f"trial {self.trial_index} started (goal {self.world.goal_side})"
+        return response
+
+    def _exit_when_delivered(self) -> None:
+        """Last trial done: let every subscriber acknowledge what was sent, then exit 0."""
+        for pub in (self.pub_clock, self.pub_range, self.pub_position, self.pub_colour,
+                    self.pub_trial, self.pub_world):
+            pub.wait_for_all_acked(Duration(seconds=5.0))
+        self.get_logger().info(f"ran max_trials={self.p['max_trials']}; exiting")
+        raise SystemExit(0)
+
+
+def main(args: list[str] | None = None) -> None:
+    run_node("maze_sim", MazeSimNode, args)
+
+
+if __name__ == "__main__":
+    main()

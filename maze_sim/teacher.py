@@ -1,0 +1,139 @@
+"""The scripted teacher: waypoints along the corridor centre lines (Section 4.2, 4.3).
+
+A pattern is a polyline of centre-line vertices; each step the teacher proposes the point
+one stride (at most `max_step`) from the current position toward the current vertex, and
+moves on to the next vertex once within `tolerance` of it. At the last vertex, the middle
+of a coloured end, it holds: within `HOLD_RADIUS` the waypoint is the position itself, so
+the disc stands still (as in the authors' data) instead of chasing its own sensor noise.
+The P controller (v = Kp (w − p) / Δt, Kp = 0.85) then moves
+the disc 85 % of each stride per interval.
+
+Exp. 3 adds the obstacle hanging from the top wall, which the teacher does not know in
+advance. In the top bar it reads the vertical clearance above and below from the diagonal
+range beams (a 45° beam of length r rises r / √2), keeps centred between what it sees, and
+so dips to the free lower half (y ≈ 2.25) when the obstacle comes into range, at half
+stride while the obstacle is in sight. Straight overhead the two up beams can straddle the
+obstacle and miss it, so on the horizontal legs the teacher climbs back toward the centre
+line by at most `CLIMB_STEP` per step: a hidden obstacle comes back into sight (the beams
+close in as the clearance shrinks) long before the disc could touch it. The teacher is a
+pure function of its inputs and of its vertex index: the same positions and ranges always
+give the same waypoints.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from maze_sim import geometry as g
+
+PATTERNS = ("left", "right", "cs-left", "cs-right")
+# m per interval: the teacher's stride, calibrated so that with the controller's Kp = 0.85 the
+# disc advances as in the authors' training sets (median 0.234 m/step in Exp. 2, 0.108 in
+# Exp. 3); the controller's cap (0.5 / 0.2 m) is only an upper bound the teacher stays under.
+STRIDE = {2: 0.28, 3: 0.13}
+TOLERANCE = 0.08  # m: within this of a vertex, head for the next (≫ the 0.01 m noise)
+HOLD_RADIUS = 0.03  # m: at the last vertex, closer than this holds still (3 × still noise)
+OBSTACLE_MARGIN = 0.05  # m: the up clearance must fall this far below the clear-bar value
+BESIDE_OBSTACLE_STRIDE = 0.5  # fraction of max_step while the obstacle is in sight
+CLIMB_STEP = 0.05  # m per step: the fastest rise in the bar between the ends (Exp. 3)
+_ROOT2 = math.sqrt(2.0)
+_CLEAR_REACH = g.RANGE_MAX / _ROOT2  # m, the vertical reach of an unobstructed diagonal beam
+
+
+def pattern_vertices(pattern: str) -> tuple[np.ndarray, ...]:
+    """Centre-line vertices after START: (2,) points in metres, in the order visited."""
+    if pattern not in PATTERNS:
+        raise ValueError(f"unknown teacher pattern {pattern!r}; one of {PATTERNS}")
+    end = g.LEFT_GOAL if pattern.endswith("left") else g.RIGHT_GOAL
+    points = [g.CS_POINT] if pattern.startswith("cs-") else []
+    points += [g.JUNCTION, end]
+    return tuple(np.array(p, dtype=float) for p in points)
+
+
+def obstacle_in_sight(position: np.ndarray, ranges: np.ndarray) -> bool:
+    """True when an up beam is cut short by something other than the top wall.
+
+    Only inside the top bar and outside the coloured ends (the obstacle never reaches
+    them, while their end walls cut the up beams too).
+    """
+    x, y = float(position[0]), float(position[1])
+    if y < g.BAR_Y0 or g.region(x, y) in ("left", "right"):
+        return False
+    up = min(ranges[g.NE], ranges[g.NW]) / _ROOT2
+    return up < min(g.BAR_Y1 - y, _CLEAR_REACH) - OBSTACLE_MARGIN
+
+
+def centred_y(position: np.ndarray, ranges: np.ndarray) -> float:
+    """The height in m midway between what the beams see above and below, inside the bar.
+
+    A beam that reaches beyond the bar (into the stem's mouth, or clipped at RANGE_MAX)
+    counts as seeing the bar's own floor or ceiling, so the result stays in [2, 3].
+    """
+    y = float(position[1])
+    up = min(min(ranges[g.NE], ranges[g.NW]) / _ROOT2, g.BAR_Y1 - y)
+    down = min(min(ranges[g.SW], ranges[g.SE]) / _ROOT2, y - g.BAR_Y0)
+    return y + (up - down) / 2.0
+
+
+class Teacher:
+    """Waypoints of one pattern for one experiment; `reset()` before each trial."""
+
+    def __init__(self, pattern: str, exp: int, max_step: float | None = None,
+                 tolerance: float = TOLERANCE) -> None:
+        if exp not in STRIDE:
+            raise ValueError(f"the teacher drives Exp. 2 or 3, got exp={exp!r}")
+        self.pattern = pattern
+        self.exp = exp
+        self.vertices = pattern_vertices(pattern)
+        self.max_step = STRIDE[exp] if max_step is None else float(max_step)
+        if not (math.isfinite(self.max_step) and self.max_step > 0):
+            raise ValueError(f"max_step must be a positive length in m, got {max_step}")
+        if not (math.isfinite(tolerance) and tolerance > 0):
+            raise ValueError(f"tolerance must be a positive length in m, got {tolerance}")
+        self.tolerance = float(tolerance)
+        self.index = 0  # the vertex being approached
+
+    def reset(self) -> None:
+        self.index = 0
+
+    @property
+    def at_last_vertex(self) -> bool:
+        """True once the teacher is holding at the end of its pattern."""
+        return self.index == len(self.vertices) - 1
+
+    def waypoint(self, position: np.ndarray, ranges: np.ndarray | None = None) -> np.ndarray:
+        """The next waypoint (2,) in m, from the (noisy) position (2,) and, in Exp. 3, the
+        ranges (4,) NE, NW, SW, SE. Without ranges the teacher follows the plain centre line.
+        """
+        p = np.asarray(position, dtype=float)
+        aware = self.exp == 3 and ranges is not None
+        r = np.asarray(ranges, dtype=float) if aware else None
+        while True:
+            target, stride = self._target(p, r)
+            if self.at_last_vertex or np.hypot(*(target - p)) > self.tolerance:
+                break
+            self.index += 1
+        if self.at_last_vertex and np.hypot(*(target - p)) <= HOLD_RADIUS:
+            return p.copy()
+        delta = target - p
+        length = float(np.hypot(*delta))
+        if length > stride:
+            delta *= stride / length
+        if aware and self._on_bar_leg(p):
+            delta[1] = min(delta[1], CLIMB_STEP)
+        return p + delta
+
+    def _on_bar_leg(self, p: np.ndarray) -> bool:
+        """Heading for an end, inside the top bar, where the obstacle may hang overhead."""
+        return (self.at_last_vertex and p[1] >= g.BAR_Y0
+                and g.region(float(p[0]), float(p[1])) not in ("left", "right"))
+
+    def _target(self, p: np.ndarray, r: np.ndarray | None) -> tuple[np.ndarray, float]:
+        """The current vertex, lowered under a sensed obstacle, and the stride to use."""
+        vertex = self.vertices[self.index].copy()
+        if r is None or vertex[1] != g.BAR_Y or not obstacle_in_sight(p, r):
+            return vertex, self.max_step
+        vertex[1] = min(vertex[1], centred_y(p, r))
+        return vertex, self.max_step * BESIDE_OBSTACLE_STRIDE

@@ -1,0 +1,419 @@
+"""The continuous T-maze of Exp. 2 and 3: a velocity-commanded disc in a pymunk space.
+
+One `step` is one sensor interval: the command (vx, vy) in m/s is held for `interval_s`
+seconds, pymunk resolves the contacts with walls and obstacle, and the world answers with an
+`Observation` (noisy position, floor colour, four range beams). Everything random (goal side,
+obstacle, sensor noise) comes from one generator seeded by `reset(seed)`, so a seed fixes a
+trial bit for bit.
+
+How a command meets the walls (why the stepping looks the way it does): Chipmunk, under
+pymunk, integrates positions *first* in `Space.step`, then finds contacts and solves
+velocities. A velocity written to the body just before `Space.step` is therefore integrated
+unchecked, and the solver's correction is thrown away by the next write: the disc sinks into
+walls. The command is instead applied in the body's `velocity_func`, i.e. in the velocity
+phase the contact solver sees, so the solved (wall-respecting) velocity is what moves the
+disc. A contact is only found once shapes overlap, so the last substep may leave an overlap
+of up to one substep's travel; two closing substeps with a zero command integrate the last
+solved velocity and then let the solver push the disc out (`collision_bias = 0` corrects
+all of an overlap in one step, down to `collision_slop`). Free motion therefore covers
+exactly velocity × interval, and after every step the disc overlaps nothing by more than
+`COLLISION_SLOP`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pymunk
+
+from maze_sim import geometry as g
+
+EXPERIMENTS = (2, 3)
+INTERVAL_S = {2: 0.5, 3: 0.2}  # s of sim time per step (paper, Section 4)
+TRIAL_STEPS = {2: 25, 3: 60}  # steps per trial (paper; also the training sequence lengths)
+MAX_STEP = {2: 0.5, 3: 0.2}  # m per interval: the teacher's / controller's stride cap
+SPEED_SAFETY = 1.5  # dimensionless: the speed limit's head-room over the stride cap
+MOVING_THRESHOLD = 1e-3  # m per step: above this true displacement the disc is "moving"
+MAX_SUBSTEP_TRAVEL = 0.05  # m, half the disc radius: no substep may carry it past a wall
+WALL_THICKNESS = 0.25  # m, frame boxes around the bounds (≫ one substep's travel)
+COLLISION_SLOP = 1e-4  # m, overlap the solver tolerates (pymunk default 0.1 is huge here)
+COLLISION_BIAS = 0.0  # fraction of overlap left after 1 s: 0 = push out fully each step
+DISC_MASS = 1.0  # kg; irrelevant to the kinematics (velocity is commanded) but must be > 0
+GOAL_CHOICES = ("left", "right", "random")
+OBSTACLE_CHOICES = ("on", "off", "random")
+WALL_CATEGORY = 0b01  # pymunk shape-filter bit of the walls and the obstacle
+DISC_CATEGORY = 0b10  # ... and of the disc, which the range beams must not see
+
+
+def trial_seed(run_seed: int, trial_index: int) -> int:
+    """The seed of trial `trial_index` of a run: independent streams per trial, in 32 bits."""
+    return int(np.random.SeedSequence([int(run_seed), int(trial_index)]).generate_state(1)[0])
+
+
+@dataclass
+class WorldParams:
+    """Settings of the continuous T-maze; `None` means "the experiment's value" (a property).
+
+    Derived values are properties, so `dataclasses.replace(params, exp=3)` re-derives them.
+    """
+
+    exp: int = 2  # 2: one-hot colour; 3: RGB, range sensors, obstacle
+    interval: float | None = None  # s per step override; None → 0.5 (Exp. 2) / 0.2 (Exp. 3)
+    trial_steps: int | None = None  # steps per trial override; None → 25 / 60
+    noise_moving: float = 0.01  # m, position-noise sigma while moving (paper)
+    noise_still: float = 0.005  # m, position-noise sigma while stationary (paper)
+    range_noise: float = 0.0  # m, range-sensor noise sigma (the paper's beams are exact)
+    max_speed: float | None = None  # m/s override of the speed limit; None → derived
+    substeps: int = 20  # pymunk steps per interval (contact stability; travel ≤ 0.05 m each)
+    stop_after_red: int = 3  # end a trial after this many consecutive steps on red; 0: never
+    goal_side: str = "random"  # 'left' | 'right' | 'random' (fair coin per trial)
+    obstacle: str | None = None  # 'on' | 'off' | 'random'; None → 'on' in Exp. 3, 'off' in 2
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise ValueError naming the first bad setting."""
+        if self.exp not in EXPERIMENTS:
+            raise ValueError(f"exp must be one of {EXPERIMENTS}, got {self.exp!r}")
+        if self.interval is not None and not (math.isfinite(self.interval) and self.interval > 0):
+            raise ValueError(f"interval must be a positive number of seconds, got {self.interval}")
+        if self.trial_steps is not None and not (
+            isinstance(self.trial_steps, int) and self.trial_steps >= 1
+        ):
+            raise ValueError(f"trial_steps must be an int >= 1, got {self.trial_steps!r}")
+        for name in ("noise_moving", "noise_still", "range_noise"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite sigma >= 0 m, got {value}")
+        if self.max_speed is not None and not (
+            math.isfinite(self.max_speed) and self.max_speed > 0
+        ):
+            raise ValueError(f"max_speed must be a positive speed in m/s, got {self.max_speed}")
+        if not (isinstance(self.substeps, int) and self.substeps >= 1):
+            raise ValueError(f"substeps must be an int >= 1, got {self.substeps!r}")
+        if not (isinstance(self.stop_after_red, int) and self.stop_after_red >= 0):
+            raise ValueError(f"stop_after_red must be an int >= 0, got {self.stop_after_red!r}")
+        if self.goal_side not in GOAL_CHOICES:
+            raise ValueError(f"goal_side must be one of {GOAL_CHOICES}, got {self.goal_side!r}")
+        if self.obstacle is not None and self.obstacle not in OBSTACLE_CHOICES:
+            raise ValueError(
+                f"obstacle must be one of {OBSTACLE_CHOICES} or None, got {self.obstacle!r}")
+        if self.exp == 2 and self.obstacle_mode != "off":
+            raise ValueError(f"Exp. 2 has no obstacle; obstacle must be 'off', got "
+                             f"{self.obstacle!r}")
+        travel = self.speed_limit * self.interval_s / self.substeps
+        if travel > MAX_SUBSTEP_TRAVEL:
+            raise ValueError(
+                f"one substep may carry the disc {travel:.3g} m (speed limit "
+                f"{self.speed_limit:.3g} m/s × {self.interval_s:.3g} s / {self.substeps} "
+                f"substeps) > {MAX_SUBSTEP_TRAVEL} m; raise substeps or lower max_speed")
+
+    @property
+    def interval_s(self) -> float:
+        """Seconds of sim time per step."""
+        return INTERVAL_S[self.exp] if self.interval is None else float(self.interval)
+
+    @property
+    def steps(self) -> int:
+        """Steps per trial (the observation of step `steps` is the trial's last)."""
+        return TRIAL_STEPS[self.exp] if self.trial_steps is None else self.trial_steps
+
+    @property
+    def max_step(self) -> float:
+        """The stride cap in m per interval that the teacher and controller respect."""
+        return MAX_STEP[self.exp]
+
+    @property
+    def speed_limit(self) -> float:
+        """m/s; faster commands are scaled down to this (head-room over the stride cap)."""
+        if self.max_speed is not None:
+            return float(self.max_speed)
+        return SPEED_SAFETY * self.max_step / self.interval_s
+
+    @property
+    def substep_s(self) -> float:
+        """The constant dt, in s, given to every `Space.step`."""
+        return self.interval_s / self.substeps
+
+    @property
+    def obstacle_mode(self) -> str:
+        """'on', 'off' or 'random', with the experiment's default filled in."""
+        if self.obstacle is not None:
+            return self.obstacle
+        return "on" if self.exp == 3 else "off"
+
+
+@dataclass(frozen=True, eq=False)
+class Observation:
+    """What the disc senses at one step (arrays are read-only)."""
+
+    step: int  # index in the trial; 0 = at START, before any command
+    time: float  # s since the trial start: step × interval
+    position: np.ndarray  # (2,) m, disc centre plus Gaussian noise
+    colour: str  # floor colour name under the true centre (see geometry.COLOUR_NAMES)
+    rgb: np.ndarray  # (3,) that colour in [0, 1]
+    ranges: np.ndarray  # (4,) m in [0, RANGE_MAX]: beams NE, NW, SW, SE from the centre
+    true_position: np.ndarray  # (2,) m, noise-free disc centre
+
+
+def build_space(obstacle: g.Rect | None = None) -> tuple[pymunk.Space, pymunk.Body, pymunk.Circle]:
+    """The whole physical world: walls (+ obstacle) as static boxes and the disc at START.
+
+    Walls are thick solid boxes rather than segments so that no substep can carry the disc
+    through one. The disc has infinite moment (it never spins), no friction (it slides along
+    walls instead of sticking) and no elasticity (it stops at a wall instead of bouncing).
+    """
+    space = pymunk.Space()
+    space.gravity = (0.0, 0.0)
+    space.collision_slop = COLLISION_SLOP
+    space.collision_bias = COLLISION_BIAS
+    rects = wall_rects() + (() if obstacle is None else (obstacle,))
+    for rect in rects:
+        box = pymunk.Poly.create_box_bb(space.static_body, pymunk.BB(*rect.as_tuple()))
+        box.friction = 0.0
+        box.elasticity = 0.0
+        box.filter = pymunk.ShapeFilter(categories=WALL_CATEGORY)
+        space.add(box)
+    body = pymunk.Body(DISC_MASS, math.inf)
+    body.position = g.START
+    disc = pymunk.Circle(body, g.DISC_RADIUS)
+    disc.friction = 0.0
+    disc.elasticity = 0.0
+    disc.filter = pymunk.ShapeFilter(categories=DISC_CATEGORY)
+    space.add(body, disc)
+    return space, body, disc
+
+
+def wall_rects() -> tuple[g.Rect, ...]:
+    """The static walls: the blocks beside the stem, then a frame around the 3 × 3 bounds."""
+    t, s = WALL_THICKNESS, g.MAZE_SIZE
+    return (
+        g.LEFT_BLOCK,
+        g.RIGHT_BLOCK,
+        g.Rect(-t, -t, s + t, 0.0),  # bottom
+        g.Rect(-t, s, s + t, s + t),  # top
+        g.Rect(-t, 0.0, 0.0, s),  # left
+        g.Rect(s, 0.0, s + t, s),  # right
+    )
+
+
+class TMazeWorld:
+    """One T-maze trial at a time: `reset(seed)`, then `step(velocity)` until `done`."""
+
+    def __init__(self, params: WorldParams | None = None) -> None:
+        self.params = params if params is not None else WorldParams()
+        self.params.validate()
+        self._rng = np.random.default_rng(0)  # replaced by reset(seed)
+        self._command = (0.0, 0.0)  # m/s, read by the disc's velocity_func
+        self._goal_side = "left"
+        self._obstacle: g.Rect | None = None
+        self._build()
+        self._step = 0
+        self._cs_seen = False
+        self._red_streak = 0
+        self._started = False
+        self._last: Observation | None = None
+
+    # ----------------------------------------------------------------- physics
+    def _build(self) -> None:
+        self.space, self.body, self.disc = build_space(self._obstacle)
+        self.body.velocity_func = self._apply_command
+        self._beam_filter = pymunk.ShapeFilter(mask=WALL_CATEGORY)
+
+    def _apply_command(self, body: pymunk.Body, gravity: pymunk.Vec2d, damping: float,
+                       dt: float) -> None:
+        """Velocity phase of `Space.step`: the disc's velocity is the command, nothing else."""
+        body.velocity = self._command
+
+    def _integrate(self, velocity: tuple[float, float]) -> None:
+        """Hold `velocity` for one interval (see the module docstring for the two extra steps)."""
+        dt = self.params.substep_s
+        self._command = velocity
+        for _ in range(self.params.substeps):
+            self.space.step(dt)
+        self._command = (0.0, 0.0)
+        self.space.step(dt)  # integrates the last solved command velocity
+        self.space.step(dt)  # pushes out any overlap the previous integration made
+        self.body.velocity = (0.0, 0.0)
+
+    # ----------------------------------------------------------------- trial control
+    def reset(self, seed: int, goal_side: str | None = None,
+              obstacle: str | bool | g.Rect | None = None) -> Observation:
+        """Start a trial seeded by `seed`; returns the step-0 observation at START.
+
+        `goal_side` ('left'/'right'/'random') and `obstacle` ('on'/'off'/'random', a bool, or
+        an explicit `Rect`, e.g. `geometry.obstacle_rect(0.9)` for tests and replays) override
+        the params for this trial. The random choices are always drawn, in a fixed order, so
+        that an override changes nothing else about the trial (same noise, same goal).
+        """
+        self.params.validate()  # the params are mutable; catch a bad edit before it bites
+        rng = np.random.default_rng(seed)
+        goal_draw = g.GOAL_SIDES[int(rng.integers(2))]
+        obstacle_draw = bool(rng.integers(2))
+        placement = g.sample_obstacle(rng)
+
+        goal = self.params.goal_side if goal_side is None else goal_side
+        if goal not in GOAL_CHOICES:
+            raise ValueError(f"goal_side must be one of {GOAL_CHOICES}, got {goal!r}")
+        choice = self.params.obstacle_mode if obstacle is None else obstacle
+        if isinstance(choice, g.Rect):
+            if not g.in_free_space(*g.START, g.DISC_RADIUS, choice):
+                raise ValueError(f"obstacle {choice.as_tuple()} overlaps the disc at START")
+            placement, with_obstacle = choice, True
+        elif isinstance(choice, bool):
+            with_obstacle = choice
+        elif choice in OBSTACLE_CHOICES:
+            with_obstacle = obstacle_draw if choice == "random" else choice == "on"
+        else:
+            raise ValueError(
+                f"obstacle must be one of {OBSTACLE_CHOICES}, a bool or a Rect, got {choice!r}")
+        if self.params.exp == 2 and (with_obstacle or choice == "random"):
+            raise ValueError(f"Exp. 2 has no obstacle; got obstacle={choice!r}")
+
+        self._rng = rng
+        self._goal_side = goal_draw if goal == "random" else goal
+        self._obstacle = placement if with_obstacle else None
+        self._build()  # a fresh space: no contact cache survives from an earlier trial
+        self._command = (0.0, 0.0)
+        self._step = 0
+        self._cs_seen = False
+        self._red_streak = 0
+        self._started = True
+        return self._observe(moved=0.0)
+
+    def step(self, velocity: np.ndarray | tuple[float, float]) -> Observation:
+        """Hold `velocity` (vx, vy) in m/s for one interval; returns the new observation.
+
+        Raises ValueError (world unchanged) for a non-finite or mis-shaped command and
+        RuntimeError before `reset` or after the trial is done. Faster commands than
+        `params.speed_limit` keep their direction at the limit's speed.
+        """
+        v = np.asarray(velocity, dtype=float)
+        if v.shape != (2,):
+            raise ValueError(f"velocity must be (vx, vy), got shape {v.shape}")
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"velocity must be finite, got {v.tolist()}")
+        if not self._started:
+            raise RuntimeError("reset(seed) the world before stepping it")
+        if self.done:
+            raise RuntimeError(f"the trial is done (step {self._step}); reset it first")
+        speed = float(np.hypot(v[0], v[1]))
+        if speed > self.params.speed_limit:
+            v = v * (self.params.speed_limit / speed)
+        before = self.true_position
+        self._integrate((float(v[0]), float(v[1])))
+        self._step += 1
+        return self._observe(moved=float(np.hypot(*(self.true_position - before))))
+
+    # ----------------------------------------------------------------- sensing
+    def _observe(self, moved: float) -> Observation:
+        """Sense at the current true position and update the trial state."""
+        true = self.true_position
+        sigma = self.params.noise_moving if moved > MOVING_THRESHOLD else self.params.noise_still
+        position = true + self._rng.normal(0.0, sigma, 2)
+        ranges = self.true_ranges() + self._rng.normal(0.0, self.params.range_noise, 4)
+        ranges = np.clip(ranges, 0.0, g.RANGE_MAX)
+        colour = g.floor_colour(true[0], true[1], self._goal_side)
+        self._cs_seen |= colour in ("blue", "green")
+        self._red_streak = self._red_streak + 1 if colour == "red" else 0
+        arrays = [position, np.array(g.COLOUR_RGB[colour]), ranges, true]
+        for array in arrays:
+            array.setflags(write=False)
+        self._last = Observation(
+            step=self._step, time=self._step * self.params.interval_s, position=arrays[0],
+            colour=colour, rgb=arrays[1], ranges=arrays[2], true_position=arrays[3])
+        return self._last
+
+    def true_ranges(self) -> np.ndarray:
+        """(4,) noise-free beam lengths in m from the disc centre (NE, NW, SW, SE), ≤ RANGE_MAX.
+
+        The beams see walls and obstacle only (a shape filter hides the disc itself).
+        """
+        x, y = self.body.position
+        out = np.full(4, g.RANGE_MAX)
+        for k, angle in enumerate(g.RANGE_ANGLES):
+            end = (x + g.RANGE_MAX * math.cos(angle), y + g.RANGE_MAX * math.sin(angle))
+            hit = self.space.segment_query_first((x, y), end, 0.0, self._beam_filter)
+            if hit is not None:
+                out[k] = hit.alpha * g.RANGE_MAX
+        return out
+
+    # ----------------------------------------------------------------- state
+    @property
+    def goal_side(self) -> str:
+        """'left' or 'right': where the red end is this trial."""
+        return self._goal_side
+
+    @property
+    def obstacle_rect(self) -> g.Rect | None:
+        """The obstacle of this trial, or None."""
+        return self._obstacle
+
+    @property
+    def step_index(self) -> int:
+        """Steps taken in this trial (the index of the latest observation)."""
+        return self._step
+
+    @property
+    def time(self) -> float:
+        """s since the trial start."""
+        return self._step * self.params.interval_s
+
+    @property
+    def true_position(self) -> np.ndarray:
+        """(2,) m, the noise-free disc centre."""
+        return np.array(self.body.position, dtype=float)
+
+    @property
+    def observation(self) -> Observation | None:
+        """The latest observation (None before the first reset)."""
+        return self._last
+
+    @property
+    def colour(self) -> str:
+        """Floor colour under the disc now."""
+        x, y = self.true_position
+        return g.floor_colour(x, y, self._goal_side)
+
+    @property
+    def cs_seen(self) -> bool:
+        """True once the colour sensor has read blue or green in this trial (step 0 included)."""
+        return self._cs_seen
+
+    @property
+    def red_streak(self) -> int:
+        """Consecutive observations, up to the latest, on the red floor."""
+        return self._red_streak
+
+    @property
+    def on_red(self) -> bool:
+        return self._red_streak > 0
+
+    @property
+    def done(self) -> bool:
+        """The trial has run its steps or sat on red for `stop_after_red` steps."""
+        if self._step >= self.params.steps:
+            return True
+        limit = self.params.stop_after_red
+        return limit > 0 and self._red_streak >= limit
+
+    @property
+    def success(self) -> bool:
+        """The trial is done and its final observation is on red."""
+        return self.done and self.on_red
+
+    # ----------------------------------------------------------------- drawing
+    def wall_rects(self) -> tuple[g.Rect, ...]:
+        """The static wall boxes (not the obstacle), as the physics uses them."""
+        return wall_rects()
+
+    def static_rects(self) -> tuple[g.Rect, ...]:
+        """Every static box: walls, then the obstacle if there is one."""
+        return wall_rects() + (() if self._obstacle is None else (self._obstacle,))
+
+    def floor_regions(self) -> list[tuple[g.Rect, str]]:
+        """The coloured ends of this trial as (rectangle, colour name)."""
+        return g.floor_regions(self._goal_side)

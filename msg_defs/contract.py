@@ -1,0 +1,161 @@
+"""Topic and service names, standard message types, QoS profiles, frames and units.
+
+Only types from common_interfaces / rcl_interfaces are used, so a stock `ros2 topic echo`,
+`ros2 bag`, RViz or Foxglove understands every topic. QoS is kept as plain data here and
+turned into an `rclpy.qos.QoSProfile` lazily, so that importing the contract never loads rclpy.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Any
+
+FRAME_ID = "maze"  # every stamped message is in the maze frame: metres, origin at the
+# lower-left corner of the 3 x 3 m bounding square, x to the right, y up.
+
+
+@dataclass(frozen=True)
+class Qos:
+    """A QoS profile as data (reliable + keep-last unless stated)."""
+
+    depth: int = 10  # bounded: a flood never grows a queue past this many messages
+    reliable: bool = True
+    transient_local: bool = False  # "latched": late joiners get the last `depth` messages
+
+    def profile(self) -> Any:
+        """The equivalent `rclpy.qos.QoSProfile` (imports rclpy on first use)."""
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=self.depth,
+            reliability=(
+                ReliabilityPolicy.RELIABLE if self.reliable else ReliabilityPolicy.BEST_EFFORT
+            ),
+            durability=(
+                DurabilityPolicy.TRANSIENT_LOCAL
+                if self.transient_local
+                else DurabilityPolicy.VOLATILE
+            ),
+        )
+
+    def deeper(self, depth: int) -> Qos:
+        """The same policies with another history depth (depth is not part of QoS matching)."""
+        return Qos(depth=depth, reliable=self.reliable, transient_local=self.transient_local)
+
+    def as_yaml(self) -> str:
+        """The `offered_qos_profiles` text rosbag2 stores with a topic in metadata.yaml / MCAP."""
+        return (
+            "- history: 1\n"
+            f"  depth: {self.depth}\n"
+            f"  reliability: {1 if self.reliable else 2}\n"
+            f"  durability: {1 if self.transient_local else 2}\n"
+            "  deadline:\n    sec: 2147483647\n    nsec: 4294967295\n"
+            "  lifespan:\n    sec: 2147483647\n    nsec: 4294967295\n"
+            "  liveliness: 1\n"
+            "  liveliness_lease_duration:\n    sec: 2147483647\n    nsec: 4294967295\n"
+            "  avoid_ros_namespace_conventions: false"
+        )
+
+
+STREAM = Qos(depth=10)  # sensor and command streams: reliable so lockstep loses no step
+LATCHED = Qos(depth=1, transient_local=True)  # static world description
+EVENTS = Qos(depth=10, transient_local=True)  # trial events: a late joiner learns the trial
+VIEW = Qos(depth=10)  # visualisation; deep enough that a recorder that lags a little keeps all
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One topic of the contract."""
+
+    name: str
+    type_name: str  # ROS 2 type, e.g. "geometry_msgs/msg/PointStamped"
+    qos: Qos
+    units: str
+    meaning: str
+
+    @property
+    def msg_class(self) -> type:
+        """The Python message class (e.g. geometry_msgs.msg.PointStamped)."""
+        return message_class(self.type_name)
+
+
+def message_class(type_name: str) -> type:
+    """Import a message or service class from its "pkg/msg/Type" (or "pkg/srv/Type") name."""
+    try:
+        pkg, kind, cls = type_name.split("/")
+    except ValueError:
+        raise ValueError(f"not a ROS 2 type name (want pkg/msg/Type): {type_name!r}") from None
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), cls)
+
+
+POSITION = Topic(
+    "/maze/position", "geometry_msgs/msg/PointStamped", STREAM, "m",
+    "disc centre (x, y) in the maze frame, with sensor noise; z = 0; stamp = sim time of the step",
+)
+COLOUR = Topic(
+    "/maze/colour", "std_msgs/msg/ColorRGBA", STREAM, "1",
+    "floor colour under the disc: r, g, b in [0, 1], a = 1 (no header: see agent pairing)",
+)
+RANGE = Topic(
+    "/maze/range", "sensor_msgs/msg/LaserScan", STREAM, "m",
+    "4 beams at 45, 135, 225, 315 deg from the disc centre; range_max 0.7",
+)
+WORLD = Topic(
+    "/maze/world", "visualization_msgs/msg/MarkerArray", LATCHED, "m",
+    "walls, coloured floors and the obstacle (latched)",
+)
+CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", STREAM, "s", "simulation time")
+TRIAL = Topic(
+    "/maze/trial", "diagnostic_msgs/msg/DiagnosticStatus", EVENTS, "-",
+    "trial events: start (goal side, obstacle), cs_seen, goal_reached, end",
+)
+WAYPOINT = Topic(
+    "/agent/waypoint", "geometry_msgs/msg/PointStamped", STREAM, "m",
+    "next planned position; stamp = stamp of the observation it answers",
+)
+PLAN = Topic("/agent/plan", "nav_msgs/msg/Path", VIEW, "m", "the selected plan's future positions")
+CANDIDATES = Topic(
+    "/agent/candidates", "visualization_msgs/msg/MarkerArray", VIEW, "m",
+    "all N candidate trajectories, the chosen one highlighted",
+)
+STATUS = Topic(
+    "/agent/status", "diagnostic_msgs/msg/DiagnosticStatus", STREAM, "-",
+    "step, selected candidate, EFE, extrinsic, epistemic, prior-preference variance, planning ms",
+)
+CMD_VEL = Topic("/cmd_vel", "geometry_msgs/msg/Twist", STREAM, "m/s", "velocity command")
+
+TOPICS: tuple[Topic, ...] = (
+    POSITION, COLOUR, RANGE, WORLD, CLOCK, TRIAL, WAYPOINT, PLAN, CANDIDATES, STATUS, CMD_VEL,
+)
+TOPIC_BY_NAME: dict[str, Topic] = {t.name: t for t in TOPICS}
+
+
+@dataclass(frozen=True)
+class Service:
+    """One service of the contract."""
+
+    name: str
+    type_name: str
+    meaning: str
+
+    @property
+    def srv_class(self) -> type:
+        return message_class(self.type_name)
+
+
+RESET = Service(
+    "/maze/reset", "std_srvs/srv/Trigger",
+    "start a new trial with the simulator's parameters (goal side, obstacle, seed)",
+)
+SERVICES: tuple[Service, ...] = (RESET,)
+
+# Keys of the DiagnosticStatus messages, so publishers and readers agree on spelling.
+TRIAL_EVENTS = ("start", "cs_seen", "goal_reached", "end")
+STATUS_KEYS = (
+    "step", "selected", "efe", "extrinsic", "epistemic", "preference_variance", "planning_ms",
+)
+
+# Node names (also the executables registered in setup.py).
+NODE_NAMES = ("maze_sim", "controller", "agent", "recorder", "replay")

@@ -1,0 +1,69 @@
+"""Shared fixtures: a private-domain stack of real node processes plus a probe node."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from ros_harness import NodeProcess, Probe, new_domain_id
+
+# ament_index lookups (message definitions) need the prefix; the venv is it (as env.sh sets).
+os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+
+
+class Stack:
+    """Starts node processes on one private domain; stops them all (recorder last)."""
+
+    def __init__(self, log_dir: Path) -> None:
+        self.domain_id = new_domain_id()
+        self.log_dir = log_dir
+        self.procs: list[NodeProcess] = []
+        self.probe = Probe(self.domain_id)
+        self.may_exit: set[str] = set()  # executables expected to finish on their own
+
+    def start(self, exe: str, **params: object) -> NodeProcess:
+        proc = NodeProcess(exe, params, self.domain_id, self.log_dir)
+        self.procs.append(proc)
+        return proc
+
+    def spin_until(self, condition, timeout: float, what: str) -> None:
+        """Spin the probe until `condition()`; fail at once if a node process died."""
+        def dead() -> list[str]:
+            return [p.exe for p in self.procs if p.proc.poll() is not None and p.exe not in
+                    self.may_exit]
+
+        def check() -> bool:
+            if dead():
+                raise AssertionError(f"node(s) {dead()} exited while waiting for {what}\n"
+                                     + self.logs())
+            return condition()
+
+        self.probe.spin_until(check, timeout, what, self.logs)
+
+    def logs(self) -> str:
+        return "\n".join(f"----- {p.exe} -----\n{p.log()[-4000:]}" for p in self.procs)
+
+    def stop(self) -> None:
+        for proc in self.procs:
+            if proc.exe != "recorder":
+                proc.stop(signal.SIGINT)
+        for proc in self.procs:
+            if proc.exe == "recorder":
+                proc.stop(signal.SIGINT)
+
+    def close(self) -> None:
+        self.stop()
+        self.probe.close()
+
+
+@pytest.fixture
+def stack(tmp_path: Path) -> Iterator[Stack]:
+    s = Stack(tmp_path)
+    try:
+        yield s
+    finally:
+        s.close()
