@@ -2,7 +2,10 @@
 
     efe-glean node-params NODE        parameter names a node declares (used by the scripts)
     efe-glean replay BAG [--rate R]   republish a bag with its recorded timing
+    efe-glean wait-topic TOPIC [--subscribers N] [--timeout S]
+                                      wait until the graph shows N subscribers of TOPIC
     efe-glean bag info BAG [--json]   topics, counts, trial events of a bag
+    efe-glean bag outcome BAG         one line per recorded trial; exit 1 unless all succeeded
     efe-glean bag repair BAG          rebuild the index and metadata.yaml of a crashed bag
 
 Each verb imports only what it needs, so `efe-glean --help` stays fast.
@@ -43,6 +46,29 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_wait_topic(args: argparse.Namespace) -> int:
+    import time
+
+    import rclpy
+    from rclpy.node import Node
+
+    rclpy.init()
+    node = Node("efe_glean_wait_topic")
+    try:
+        deadline = time.monotonic() + args.timeout
+        while node.count_subscribers(args.topic) < args.subscribers:
+            if time.monotonic() > deadline:
+                print(f"efe-glean wait-topic: {args.topic} has "
+                      f"{node.count_subscribers(args.topic)} subscribers after {args.timeout} s, "
+                      f"wanted {args.subscribers}", file=sys.stderr)
+                return 1
+            rclpy.spin_once(node, timeout_sec=0.05)  # graph events wake it early
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
 def cmd_bag_info(args: argparse.Namespace) -> int:
     from efe_glean_ros.bag_summary import summarise_bag
     from efe_glean_ros.recording.bag_reader import BagError
@@ -65,6 +91,25 @@ def cmd_bag_info(args: argparse.Namespace) -> int:
                   f"(step {event.get('step')}, cs_seen {event.get('cs_seen')}, "
                   f"success {event.get('success')})")
     return 0
+
+
+def cmd_bag_outcome(args: argparse.Namespace) -> int:
+    from efe_glean_ros.bag_summary import summarise_bag
+    from efe_glean_ros.recording.bag_reader import BagError
+
+    try:
+        ends = [e for e in summarise_bag(Path(args.bag))["trial_events"] if e["event"] == "end"]
+    except BagError as exc:
+        print(f"efe-glean bag outcome: {exc}", file=sys.stderr)
+        return 2
+    if not ends:
+        print(f"efe-glean bag outcome: {args.bag} records no finished trial", file=sys.stderr)
+        return 1
+    for end in ends:
+        verdict = "SUCCESS" if end["success"] == "true" else "FAILURE"
+        print(f"trial {end['trial']}: {verdict} (goal {end['goal_side']}, CS seen "
+              f"{end['cs_seen']}, {end['step']} steps) bag {args.bag}")
+    return 0 if all(e["success"] == "true" for e in ends) else 1
 
 
 def cmd_bag_repair(args: argparse.Namespace) -> int:
@@ -94,12 +139,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1.0)")
     p.set_defaults(func=cmd_replay)
 
+    p = verbs.add_parser("wait-topic", help="wait for subscribers of a topic (graph)")
+    p.add_argument("topic")
+    p.add_argument("--subscribers", type=int, default=1)
+    p.add_argument("--timeout", type=float, default=30.0, help="seconds (default 30)")
+    p.set_defaults(func=cmd_wait_topic)
+
     bag = verbs.add_parser("bag", help="inspect or repair a bag").add_subparsers(
         dest="bag_verb", required=True)
     p = bag.add_parser("info", help="topics, counts and trial events")
     p.add_argument("bag")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bag_info)
+    p = bag.add_parser("outcome", help="success of each recorded trial")
+    p.add_argument("bag")
+    p.set_defaults(func=cmd_bag_outcome)
     p = bag.add_parser("repair", help="rebuild index and metadata.yaml after a crash")
     p.add_argument("bag")
     p.set_defaults(func=cmd_bag_repair)

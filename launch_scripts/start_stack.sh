@@ -67,7 +67,11 @@ wait_or_kill() {
 }
 trap 'stop_all; exit 130' INT TERM
 
-if [ "$record" = true ]; then launch recorder 0; fi
+if [ "$record" = true ]; then
+  launch recorder 0
+  # The recorder listens before anything is published, so the bag holds the whole run.
+  "$VIRTUAL_ENV/bin/efe-glean" wait-topic /cmd_vel --subscribers 1 --timeout 30
+fi
 launch maze_sim "$sim_gate"
 launch controller "$hop_gate"
 launch agent "$hop_gate"

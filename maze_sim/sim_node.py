@@ -260,7 +260,7 @@ class MazeSimNode(Node):
         """Last trial done: let every subscriber acknowledge what was sent, then exit 0."""
         for pub in (self.pub_clock, self.pub_range, self.pub_position, self.pub_colour,
                     self.pub_trial, self.pub_world):
-            pub.wait_for_all_acked(Duration(seconds=5.0))
+            pub.wait_for_all_acked(Duration(seconds=5.0))  # DDS heartbeats: up to ~3 s
         self.get_logger().info(f"ran max_trials={self.p['max_trials']}; exiting")
         raise SystemExit(0)
 

@@ -25,6 +25,7 @@ finalised bag. This module uses only `mcap`, PyYAML and the `.msg` files; no rcl
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import threading
@@ -141,6 +142,7 @@ def _duration(key: str, value: Any) -> dict[str, int]:
     return {"sec": sec, "nsec": nsec}
 
 
+@functools.cache  # metadata.yaml is rewritten after every chunk: parse each QoS text once
 def normalize_qos_profiles(text: str) -> list[dict[str, Any]]:
     """Parse an `offered_qos_profiles` YAML text into v9 form (policy names, Jazzy infinity).
 
@@ -290,10 +292,16 @@ def bagfile_information(
     }
 
 
+# libyaml's emitter when PyYAML has it: metadata.yaml is rewritten after every chunk, and the
+# pure-Python emitter costs ~15 ms per rewrite.
+_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
 def dump_metadata(info: Mapping[str, Any]) -> str:
     """metadata.yaml text: the information under its `rosbag2_bagfile_information` key."""
-    return yaml.safe_dump(
-        {"rosbag2_bagfile_information": dict(info)}, sort_keys=False, default_flow_style=False
+    return yaml.dump(
+        {"rosbag2_bagfile_information": dict(info)}, Dumper=_DUMPER, sort_keys=False,
+        default_flow_style=False,
     )
 
 

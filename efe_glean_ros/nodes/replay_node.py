@@ -1,0 +1,92 @@
+"""The replay node: republishes a recorded bag with its recorded timing.
+
+Every message is sent as the CDR bytes the bag holds (nothing is re-encoded), on its topic,
+with the contract's QoS, `rate` times as fast as it was recorded; the bag's own `/clock`
+messages are republished, so nodes running with `use_sim_time` follow the replayed time. A
+damaged bag is refused with the reason (exit status 2) unless `allow_damaged:=true`, which
+replays what could be recovered. The node exits once everything has been delivered.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.duration import Duration
+from rclpy.node import Node
+
+from efe_glean_ros.nodes.node_params import Param, declare_params
+from efe_glean_ros.nodes.spin import run_node
+from efe_glean_ros.recording.bag_reader import BagError, read_bag
+from msg_defs import contract as c
+
+PARAMS = (
+    Param("bag", "", "bag directory (or .mcap file) to replay", read_only=True),
+    Param("rate", 1.0, "speed factor: 2.0 plays twice as fast", low=1e-3, high=1e4,
+          read_only=True),
+    Param("wait_for_subscribers", 0, "matched subscriptions per topic before playing starts",
+          low=0, high=100, read_only=True),
+    Param("allow_damaged", False, "replay what can be recovered from a truncated or damaged bag",
+          read_only=True),
+)
+
+
+class ReplayNode(Node):
+    def __init__(self) -> None:
+        super().__init__("replay")
+        self.p = declare_params(self, PARAMS)
+        if not self.p["bag"]:
+            raise ValueError("no bag given: replay needs -p bag:=PATH")
+        path = Path(self.p["bag"]).expanduser()
+        try:
+            self.contents = read_bag(path, recover=self.p["allow_damaged"])
+        except BagError as exc:
+            raise ValueError(f"cannot replay {path}: {exc}") from None
+        if self.contents.problems:
+            problems = "; ".join(self.contents.problems)
+            self.get_logger().warning(f"replaying a damaged bag: {problems}")
+        self.pubs = {}
+        for name, info in self.contents.topic_info.items():
+            topic = c.TOPIC_BY_NAME.get(name)
+            qos = topic.qos if topic is not None else c.STREAM
+            self.pubs[name] = self.create_publisher(c.message_class(info.type_name), name,
+                                                    qos.profile())
+        self.sent = 0
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._play, name="replay", daemon=True)
+        self.thread.start()
+
+    def _play(self) -> None:
+        messages = self.contents.messages
+        need = self.p["wait_for_subscribers"]
+        while need and not self.stop.is_set() and any(
+                pub.get_subscription_count() < need for pub in self.pubs.values()):
+            self.stop.wait(0.02)  # polling the match count: DDS offers no event for it here
+        self.get_logger().info(f"replaying {len(messages)} messages from {self.contents.path} "
+                               f"at rate {self.p['rate']}")
+        if messages:
+            t0_bag, t0_wall = messages[0].log_time_ns, time.monotonic()
+            for msg in messages:
+                due = t0_wall + (msg.log_time_ns - t0_bag) / 1e9 / self.p["rate"]
+                if self.stop.wait(max(0.0, due - time.monotonic())):
+                    return
+                self.pubs[msg.topic].publish(msg.data)
+                self.sent += 1
+        for pub in self.pubs.values():
+            pub.wait_for_all_acked(Duration(seconds=5.0))
+        self.get_logger().info(f"replay finished: {self.sent} messages sent")
+        rclpy.try_shutdown()
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(timeout=5.0)
+
+
+def main(args: list[str] | None = None) -> None:
+    run_node("replay", ReplayNode, args)
+
+
+if __name__ == "__main__":
+    main()

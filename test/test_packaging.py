@@ -1,0 +1,62 @@
+"""Packaging: colcon sees an ament_python package and installs what `ros2 run` needs; the
+ROS-free cores import without rclpy; the launch file is valid Python."""
+
+from __future__ import annotations
+
+import ast
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+VENV_BIN = Path(sys.executable).parent
+EXECUTABLES = ("maze_sim", "controller", "agent", "recorder", "replay", "efe-glean")
+CORES = ("maze_sim.geometry", "maze_sim.world", "maze_sim.teacher", "maze_sim.discrete_env",
+         "efe_glean_ros.controller_law", "efe_glean_ros.decision", "msg_defs.observation")
+
+
+def test_colcon_builds_an_ament_python_package_with_ros2_run_executables(tmp_path: Path) -> None:
+    src = tmp_path / "ws" / "src" / "efe_glean_ros"
+    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(".venv", ".git", "runs", "data",
+                                                             "build", "install", "log"))
+    ws = tmp_path / "ws"
+    colcon = str(VENV_BIN / "colcon")
+    listed = subprocess.run([colcon, "list"], cwd=ws, capture_output=True, text=True,
+                            check=True, timeout=120).stdout
+    assert "(ros.ament_python)" in listed, listed
+    subprocess.run([colcon, "build"], cwd=ws, capture_output=True, text=True, check=True,
+                   timeout=300)
+    prefix = ws / "install" / "efe_glean_ros"
+    for exe in EXECUTABLES:
+        assert (prefix / "lib" / "efe_glean_ros" / exe).is_file(), exe
+    share = prefix / "share"
+    assert (share / "ament_index" / "resource_index" / "packages" / "efe_glean_ros").is_file()
+    assert (share / "efe_glean_ros" / "package.xml").is_file()
+    assert (share / "efe_glean_ros" / "launch" / "stack.launch.py").is_file()
+    assert (share / "efe_glean_ros" / "config" / "exp2.yaml").is_file()
+
+
+@pytest.mark.parametrize("module", CORES)
+def test_cores_import_without_ros(module: str) -> None:
+    forbidden = ["rclpy", "rosidl_runtime_py", "geometry_msgs"]
+    if module.startswith("maze_sim"):
+        forbidden.append("torch")  # the world is numpy + pymunk only
+    code = (f"import sys, {module}; bad = [m for m in {forbidden!r} if m in sys.modules]; "
+            "assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120, cwd=ROOT)
+
+
+def test_agent_core_never_imports_the_simulator() -> None:
+    for module in ("efe_glean_ros.controller_law", "efe_glean_ros.decision"):
+        code = f"import sys, {module}; assert 'maze_sim' not in sys.modules"
+        subprocess.run([sys.executable, "-c", code], check=True, timeout=120, cwd=ROOT)
+
+
+def test_launch_file_declares_the_stack_arguments() -> None:
+    tree = ast.parse((ROOT / "launch" / "stack.launch.py").read_text())
+    names = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant)}
+    for arg in ("exp", "policy", "seed", "step_mode", "bag_dir"):
+        assert arg in names
