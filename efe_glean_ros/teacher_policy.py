@@ -11,9 +11,9 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from maze_sim.teacher import PATTERNS, Teacher
 
 from efe_glean_ros.decision import Decision, Percept
+from maze_sim.teacher import PATTERNS, Teacher
 
 TEACHER_PATTERNS = (*PATTERNS, "goal", "cs-goal")
 

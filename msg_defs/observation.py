@@ -13,6 +13,7 @@ These match the authors' published training sets channel for channel.
 from __future__ import annotations
 
 import numpy as np
+
 from maze_sim.geometry import COLOUR_NAMES, COLOUR_RGB
 
 SENSED_DIMS = {2: 6, 3: 9}  # channels before the goal block
