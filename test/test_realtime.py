@@ -1,0 +1,47 @@
+"""Realtime stepping: the simulator steps on its own timer, the controller follows the newest
+waypoint, and stops the disc when waypoints stop coming."""
+
+from __future__ import annotations
+
+import signal
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PointStamped, Twist
+
+from msg_defs import contract as c
+from msg_defs import conversions as conv
+from msg_defs.conversions import status_values
+
+
+def test_teacher_trial_in_realtime_mode(stack) -> None:
+    events: list[dict[str, str]] = []
+    stack.probe.node.create_subscription(
+        DiagnosticStatus, c.TRIAL.name, lambda m: events.append(status_values(m)),
+        c.TRIAL.qos.profile())
+    stack.start("maze_sim", exp=2, step_mode="realtime", realtime_factor=5.0, seed=3,
+                goal_side="right", wait_for_subscribers=1)
+    stack.start("controller", exp=2, step_mode="realtime")
+    stack.start("agent", exp=2, pattern="goal", wait_for_subscribers=1)
+    stack.spin_until(lambda: any(e["event"] == "end" for e in events), 60.0, "the trial end")
+    end = next(e for e in events if e["event"] == "end")
+    assert end["success"] == "true", stack.logs()
+
+
+def test_controller_stops_the_disc_when_waypoints_stop(stack) -> None:
+    node = stack.probe.node
+    commands: list[np.ndarray] = []
+    node.create_subscription(Twist, c.CMD_VEL.name, lambda m: commands.append(conv.twist_xy(m)),
+                             c.CMD_VEL.qos.profile())
+    pub_pos = node.create_publisher(PointStamped, c.POSITION.name, c.POSITION.qos.profile())
+    pub_wp = node.create_publisher(PointStamped, c.WAYPOINT.name, c.WAYPOINT.qos.profile())
+    controller = stack.start("controller", exp=2, step_mode="realtime", waypoint_timeout=0.3)
+    stack.spin_until(lambda: pub_wp.get_subscription_count() == 1
+                     and pub_pos.get_subscription_count() == 1, 30.0, "the controller")
+    pub_wp.publish(conv.point_msg(0, (1.5, 2.0)))
+    pub_pos.publish(conv.point_msg(0, (1.5, 1.5)))
+    stack.spin_until(lambda: commands and commands[-1][1] > 0, 30.0, "a command toward it")
+    # No more waypoints: within the timeout the controller sends a zero command.
+    stack.spin_until(lambda: not np.any(commands[-1]), 5.0, "the stop command")
+    assert "no waypoint for 0.3 s: stopping the disc" in controller.log()
+    controller.stop(signal.SIGINT)
