@@ -71,13 +71,8 @@ def cmd_wait_topic(args: argparse.Namespace) -> int:
 
 def cmd_bag_info(args: argparse.Namespace) -> int:
     from efe_glean_ros.bag_summary import summarise_bag
-    from efe_glean_ros.recording.bag_reader import BagError
 
-    try:
-        summary = summarise_bag(Path(args.bag))
-    except BagError as exc:
-        print(f"efe-glean bag info: {exc}", file=sys.stderr)
-        return 2
+    summary = summarise_bag(Path(args.bag))
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
@@ -95,13 +90,8 @@ def cmd_bag_info(args: argparse.Namespace) -> int:
 
 def cmd_bag_outcome(args: argparse.Namespace) -> int:
     from efe_glean_ros.bag_summary import summarise_bag
-    from efe_glean_ros.recording.bag_reader import BagError
 
-    try:
-        ends = [e for e in summarise_bag(Path(args.bag))["trial_events"] if e["event"] == "end"]
-    except BagError as exc:
-        print(f"efe-glean bag outcome: {exc}", file=sys.stderr)
-        return 2
+    ends = [e for e in summarise_bag(Path(args.bag))["trial_events"] if e["event"] == "end"]
     if not ends:
         print(f"efe-glean bag outcome: {args.bag} records no finished trial", file=sys.stderr)
         return 1
@@ -113,14 +103,9 @@ def cmd_bag_outcome(args: argparse.Namespace) -> int:
 
 
 def cmd_bag_repair(args: argparse.Namespace) -> int:
-    from efe_glean_ros.recording.bag_reader import BagError, repair_bag
+    from efe_glean_ros.recording.bag_reader import repair_bag
 
-    try:
-        report = repair_bag(Path(args.bag))
-    except BagError as exc:
-        print(f"efe-glean bag repair: {exc}", file=sys.stderr)
-        return 2
-    print(report)
+    print(repair_bag(Path(args.bag)))
     return 0
 
 
@@ -162,7 +147,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
-    sys.exit(args.func(args))
+    try:
+        status = args.func(args)
+    except Exception as exc:
+        from efe_glean_ros.recording.bag_reader import BagError
+
+        if not isinstance(exc, BagError):
+            raise
+        verb = " ".join(v for v in (args.verb, getattr(args, "bag_verb", None)) if v)
+        print(f"efe-glean {verb}: {exc}", file=sys.stderr)  # one line: what and where
+        status = 2
+    sys.exit(status)
 
 
 if __name__ == "__main__":

@@ -44,6 +44,26 @@ class Stack:
 
         self.probe.spin_until(check, timeout, what, self.logs)
 
+    def controller_io(self, **params: object):
+        """Start a controller; return (commands received, position pub, waypoint pub) once it
+        listens to both."""
+        import numpy as np
+        from geometry_msgs.msg import PointStamped, Twist
+
+        from msg_defs import contract as c
+        from msg_defs.conversions import twist_xy
+
+        node = self.probe.node
+        commands: list[np.ndarray] = []
+        node.create_subscription(Twist, c.CMD_VEL.name, lambda m: commands.append(twist_xy(m)),
+                                 c.CMD_VEL.qos.profile())
+        pub_pos = node.create_publisher(PointStamped, c.POSITION.name, c.POSITION.qos.profile())
+        pub_wp = node.create_publisher(PointStamped, c.WAYPOINT.name, c.WAYPOINT.qos.profile())
+        self.start("controller", **params)
+        self.spin_until(lambda: pub_wp.get_subscription_count() == 1
+                        and pub_pos.get_subscription_count() == 1, 30.0, "the controller")
+        return commands, pub_pos, pub_wp
+
     def logs(self) -> str:
         return "\n".join(f"----- {p.exe} -----\n{p.log()[-4000:]}" for p in self.procs)
 

@@ -15,15 +15,7 @@ from msg_defs import conversions as conv
 
 def commands_after(stack, waypoints: list[tuple[float, float]]) -> list[np.ndarray]:
     """Start a controller; give it a position and `waypoints`, one at a time (stamp 0)."""
-    node = stack.probe.node
-    got: list[np.ndarray] = []
-    node.create_subscription(Twist, c.CMD_VEL.name, lambda m: got.append(conv.twist_xy(m)),
-                             c.CMD_VEL.qos.profile())
-    pub_pos = node.create_publisher(PointStamped, c.POSITION.name, c.POSITION.qos.profile())
-    pub_wp = node.create_publisher(PointStamped, c.WAYPOINT.name, c.WAYPOINT.qos.profile())
-    stack.start("controller", exp=2, resend_guard=0.01)
-    stack.spin_until(lambda: pub_wp.get_subscription_count() == 1
-                     and pub_pos.get_subscription_count() == 1, 30.0, "the controller")
+    got, pub_pos, pub_wp = stack.controller_io(exp=2, resend_guard=0.01)
     pub_pos.publish(conv.point_msg(0, (1.5, 1.5)))
     for i, waypoint in enumerate(waypoints):
         pub_wp.publish(conv.point_msg(0, waypoint))

@@ -7,7 +7,6 @@ import signal
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import PointStamped, Twist
 
 from msg_defs import contract as c
 from msg_defs import conversions as conv
@@ -29,15 +28,9 @@ def test_teacher_trial_in_realtime_mode(stack) -> None:
 
 
 def test_controller_stops_the_disc_when_waypoints_stop(stack) -> None:
-    node = stack.probe.node
-    commands: list[np.ndarray] = []
-    node.create_subscription(Twist, c.CMD_VEL.name, lambda m: commands.append(conv.twist_xy(m)),
-                             c.CMD_VEL.qos.profile())
-    pub_pos = node.create_publisher(PointStamped, c.POSITION.name, c.POSITION.qos.profile())
-    pub_wp = node.create_publisher(PointStamped, c.WAYPOINT.name, c.WAYPOINT.qos.profile())
-    controller = stack.start("controller", exp=2, step_mode="realtime", waypoint_timeout=0.3)
-    stack.spin_until(lambda: pub_wp.get_subscription_count() == 1
-                     and pub_pos.get_subscription_count() == 1, 30.0, "the controller")
+    commands, pub_pos, pub_wp = stack.controller_io(exp=2, step_mode="realtime",
+                                                    waypoint_timeout=0.3)
+    controller = stack.procs[-1]
     pub_wp.publish(conv.point_msg(0, (1.5, 2.0)))
     pub_pos.publish(conv.point_msg(0, (1.5, 1.5)))
     stack.spin_until(lambda: commands and commands[-1][1] > 0, 30.0, "a command toward it")
