@@ -14,6 +14,7 @@ from rcl_interfaces.srv import SetParameters
 from rosbags.highlevel import AnyReader
 from std_srvs.srv import Trigger
 
+from efe_glean_ros.recording.bag_reader import read_bag
 from msg_defs import contract as c
 from msg_defs.conversions import status_values
 
@@ -80,6 +81,9 @@ def test_teacher_trials_through_the_stack(stack, tmp_path: Path, exp: int) -> No
 
     bag = tmp_path / "bags" / "trial"
     assert (bag / "metadata.yaml").is_file() and (bag / "trial_0.mcap").is_file()
+    custom = read_bag(bag).custom_data
+    first = json.loads(custom["trial_0"])
+    assert first["seed"] == starts[0]["seed"] and first["goal_side"] == "left"
     counts: dict[str, int] = {}
     stamps: set[int] = set()
     with AnyReader([bag]) as reader:

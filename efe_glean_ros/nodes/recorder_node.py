@@ -10,16 +10,19 @@ metadata.yaml). After a SIGKILL the bag still reads up to its last complete chun
 
 from __future__ import annotations
 
+import os
 import time
 from datetime import datetime
 from pathlib import Path
 
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 
 from efe_glean_ros.nodes.node_params import Param, declare_params
 from efe_glean_ros.nodes.spin import run_node
 from efe_glean_ros.recording.bag_writer import BagWriter
 from msg_defs import contract as c
+from msg_defs.conversions import status_values
 
 QUEUE_DEPTH = 1000  # messages per topic the recorder may lag behind without losing any
 
@@ -61,7 +64,17 @@ class RecorderNode(Node):
     def _writer_for(self, topic: str):
         def write(data: bytes, info: dict) -> None:
             self.bag.write(topic, data, time.time_ns(), int(info["source_timestamp"]))
+            if topic == c.TRIAL.name:
+                self._note_trial(data)
         return write
+
+    def _note_trial(self, data: bytes) -> None:
+        """Keep each trial's seed and set-up in metadata.yaml's custom_data."""
+        values = status_values(deserialize_message(data, c.TRIAL.msg_class))
+        if values.get("event") == "start":
+            keys = ("seed", "exp", "goal_side", "obstacle", "interval", "trial_steps")
+            self.bag.update_custom_data(
+                {f"trial_{values['trial']}": {k: values.get(k) for k in keys}})
 
     def close(self) -> None:
         """Finalise the bag (called once spinning has stopped and the queue is drained)."""
@@ -72,8 +85,6 @@ class RecorderNode(Node):
 
 
 def _domain_id() -> str:
-    import os
-
     return os.environ.get("ROS_DOMAIN_ID", "0")
 
 

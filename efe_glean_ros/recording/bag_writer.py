@@ -541,6 +541,12 @@ class BagWriter:
             elif self._clock() - self._last_chunk_close >= self._flush_period_s:
                 self._close_chunk()
 
+    def update_custom_data(self, extra: Mapping[str, Any]) -> None:
+        """Add run information learnt while recording (e.g. a trial's seed) to `custom_data`:
+        it reaches metadata.yaml at the next chunk and the final summary at `close()`."""
+        with self._lock:
+            self._custom_data.update(custom_data_strings(extra))
+
     def flush(self) -> None:
         """Close the current chunk now and hand it to the OS (no-op if it is empty)."""
         with self._lock:
