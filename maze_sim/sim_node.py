@@ -25,7 +25,6 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, Twist
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan
@@ -34,7 +33,7 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from efe_glean_ros.nodes.node_params import Param, declare_params
-from efe_glean_ros.nodes.spin import run_node
+from efe_glean_ros.nodes.spin import StopNode, run_node
 from maze_sim.geometry import COLOUR_RGB
 from maze_sim.world import Observation, TMazeWorld, WorldParams, trial_seed
 from msg_defs import contract as c
@@ -257,12 +256,9 @@ class MazeSimNode(Node):
         return response
 
     def _exit_when_delivered(self) -> None:
-        """Last trial done: let every subscriber acknowledge what was sent, then exit 0."""
-        for pub in (self.pub_clock, self.pub_range, self.pub_position, self.pub_colour,
-                    self.pub_trial, self.pub_world):
-            pub.wait_for_all_acked(Duration(seconds=5.0))  # DDS heartbeats: up to ~3 s
+        """Last trial done: exit 0 (run_node first waits until subscribers acknowledged)."""
         self.get_logger().info(f"ran max_trials={self.p['max_trials']}; exiting")
-        raise SystemExit(0)
+        raise StopNode
 
 
 def main(args: list[str] | None = None) -> None:

@@ -59,7 +59,9 @@ class Qos:
         )
 
 
-STREAM = Qos(depth=10)  # sensor and command streams: reliable so lockstep loses no step
+# Sensor and command streams: reliable, and a history deep enough that a reader which lags
+# (a recorder on a loaded machine) gets every message rather than the newest 10; still bounded.
+STREAM = Qos(depth=100)
 LATCHED = Qos(depth=1, transient_local=True)  # static world description
 EVENTS = Qos(depth=10, transient_local=True)  # trial events: a late joiner learns the trial
 VIEW = Qos(depth=10)  # visualisation; deep enough that a recorder that lags a little keeps all

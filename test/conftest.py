@@ -68,9 +68,12 @@ class Stack:
         return "\n".join(f"----- {p.exe} -----\n{p.log()[-4000:]}" for p in self.procs)
 
     def stop(self) -> None:
-        for proc in self.procs:
-            if proc.exe != "recorder":
-                proc.stop(signal.SIGINT)
+        """SIGINT to every node at once (each flushes to the recorder), the recorder last."""
+        nodes = [p for p in self.procs if p.exe != "recorder"]
+        for proc in nodes:
+            proc.send(signal.SIGINT)
+        for proc in nodes:
+            proc.stop(signal.SIGINT)
         for proc in self.procs:
             if proc.exe == "recorder":
                 proc.stop(signal.SIGINT)

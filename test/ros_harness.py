@@ -7,14 +7,17 @@ Each `Stack` gets its own ROS_DOMAIN_ID, with discovery limited to this host.
 
 from __future__ import annotations
 
+import fcntl
 import itertools
 import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import IO
 
 import rclpy
 from rclpy.context import Context
@@ -22,11 +25,28 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 VENV_BIN = Path(sys.executable).parent
-_domains = itertools.count((os.getpid() % 20) * 4 + 10)  # 10..89, distinct per pytest process
+DOMAINS = range(10, 100)  # ROS_DOMAIN_IDs the tests may use
+_held: list[IO[bytes]] = []  # locks of the domains this process holds, kept open
+_next = itertools.count(os.getpid())
 
 
 def new_domain_id() -> int:
-    return 10 + (next(_domains) - 10) % 80
+    """A ROS_DOMAIN_ID no other test process on this machine is using.
+
+    Each domain is claimed with an exclusive lock file (held until this process exits), so two
+    pytest runs side by side never put their stacks on one domain and hear each other.
+    """
+    for _ in range(len(DOMAINS)):
+        domain = DOMAINS[next(_next) % len(DOMAINS)]
+        lock = open(Path(tempfile.gettempdir()) / f"efe_glean_ros-domain-{domain}.lock", "wb")
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            lock.close()
+            continue
+        _held.append(lock)
+        return domain
+    raise RuntimeError(f"every test ROS domain in {DOMAINS} is in use")
 
 
 def ros_env(domain_id: int) -> dict[str, str]:
@@ -62,6 +82,10 @@ class NodeProcess:
         except subprocess.TimeoutExpired:
             message = f"{self.exe} still running after {timeout} s\n{self.log()}"
             raise AssertionError(message) from None
+
+    def send(self, sig: int) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
 
     def stop(self, sig: int = signal.SIGINT, timeout: float = 15.0) -> int | None:
         if self.proc.poll() is None:

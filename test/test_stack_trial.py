@@ -66,6 +66,11 @@ def test_teacher_trials_through_the_stack(stack, tmp_path: Path, exp: int) -> No
 
     stack.probe.spin_until(contract_visible, 30.0, "every contract topic with its type",
                            lambda: str(stack.probe.node.get_topic_names_and_types()))
+    for topic in c.TOPICS:  # and with the contract's QoS, as `ros2 topic info -v` shows it
+        for info in stack.probe.node.get_publishers_info_by_topic(topic.name):
+            want = topic.qos.profile()
+            assert info.qos_profile.reliability == want.reliability, topic.name
+            assert info.qos_profile.durability == want.durability, topic.name
     services = dict(stack.probe.node.get_service_names_and_types())
     assert services.get(c.RESET.name) == [c.RESET.type_name]
 

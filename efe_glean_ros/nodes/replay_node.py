@@ -9,12 +9,12 @@ replays what could be recovered. The node exits once everything has been deliver
 
 from __future__ import annotations
 
+import os
+import signal
 import threading
 import time
 from pathlib import Path
 
-import rclpy
-from rclpy.duration import Duration
 from rclpy.node import Node
 
 from efe_glean_ros.nodes.node_params import Param, declare_params
@@ -74,10 +74,8 @@ class ReplayNode(Node):
                     return
                 self.pubs[msg.topic].publish(msg.data)
                 self.sent += 1
-        for pub in self.pubs.values():
-            pub.wait_for_all_acked(Duration(seconds=5.0))
         self.get_logger().info(f"replay finished: {self.sent} messages sent")
-        rclpy.try_shutdown()
+        os.kill(os.getpid(), signal.SIGINT)  # run_node's clean stop: acknowledgements, exit 0
 
     def close(self) -> None:
         self.stop.set()

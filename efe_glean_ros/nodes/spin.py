@@ -1,12 +1,15 @@
-"""The Jazzy-style `main()` shared by every node: init, build, spin, clean shutdown.
+"""The `main()` shared by every node: init, build, spin, and a shutdown that loses nothing.
 
 A node whose constructor rejects its configuration raises ValueError or OSError (bad
 parameter, missing model file, unwritable bag directory); that becomes one
 `<node>: <reason>` line on stderr and exit status 2, instead of a traceback.
 
-With `drain_s > 0` (the recorder) SIGINT/SIGTERM do not tear the context down at once: the
-node first executes every callback that is already waiting (bounded by `drain_s` seconds),
-so nothing that reached the process is lost, and then its `close()` runs.
+SIGINT and SIGTERM do not tear the context down at once (rclpy's default): spinning stops,
+then (1) with `drain_s > 0`, the recorder's case, every callback already waiting runs, so
+nothing that reached the process is lost; (2) every publisher waits, bounded, until its
+reliable subscribers have acknowledged what it sent. Reliable DDS repairs a lost sample only
+at the writer's next heartbeat (seconds later), so a node that exits right after publishing
+could otherwise take undelivered messages with it. Then the node's `close()` runs.
 """
 
 from __future__ import annotations
@@ -17,46 +20,51 @@ import time
 from collections.abc import Callable
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 IDLE_S = 0.1  # a drain ends once no callback has run for this long
+ACK_TIMEOUT_S = 5.0  # at most this long, all publishers together, for acknowledgements
+
+
+class StopNode(Exception):
+    """Raised inside a callback to end the node cleanly (exit status 0)."""
 
 
 def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = None,
              drain_s: float = 0.0) -> None:
-    options = SignalHandlerOptions.NO if drain_s > 0 else SignalHandlerOptions.ALL
-    rclpy.init(args=args, signal_handler_options=options)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = factory()
     except (ValueError, OSError) as exc:
         print(f"{name}: {exc}", file=sys.stderr, flush=True)
         rclpy.try_shutdown()
         sys.exit(2)
-    try:
-        if drain_s > 0:
-            _spin_then_drain(node, drain_s)
-        else:
-            rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        close = getattr(node, "close", None)
-        if close is not None:
-            close()
-        node.destroy_node()
-        rclpy.try_shutdown()
-
-
-def _spin_then_drain(node: Node, drain_s: float) -> None:
     stop: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, _frame: stop.append(signum))
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    while not stop:
-        executor.spin_once(timeout_sec=0.1)
+    try:
+        while not stop:
+            executor.spin_once(timeout_sec=0.1)
+        if drain_s > 0:
+            _drain(executor, drain_s)
+    except (KeyboardInterrupt, ExternalShutdownException, StopNode):
+        pass
+    finally:
+        _await_acknowledgements(node)
+        close = getattr(node, "close", None)
+        if close is not None:
+            close()
+        executor.remove_node(node)
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _drain(executor: SingleThreadedExecutor, drain_s: float) -> None:
     deadline = time.monotonic() + drain_s
     idle_since = time.monotonic()
     while time.monotonic() < deadline and time.monotonic() - idle_since < IDLE_S:
@@ -64,4 +72,14 @@ def _spin_then_drain(node: Node, drain_s: float) -> None:
         executor.spin_once(timeout_sec=IDLE_S / 2)
         if time.monotonic() - before < IDLE_S / 2 * 0.9:  # returned early: a callback ran
             idle_since = time.monotonic()
-    executor.remove_node(node)
+
+
+def _await_acknowledgements(node: Node) -> None:
+    if not rclpy.ok():
+        return
+    deadline = time.monotonic() + ACK_TIMEOUT_S
+    for pub in node.publishers:
+        left = deadline - time.monotonic()
+        if left <= 0 or not pub.wait_for_all_acked(Duration(seconds=left)):
+            node.get_logger().warning(f"{pub.topic_name}: not every subscriber acknowledged "
+                                      "the last messages before shutdown")
