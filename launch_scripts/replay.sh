@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Replays a recorded bag with its recorded timing (and /clock from the bag):
-#   launch_scripts/replay.sh BAG [rate:=2.0] [loop:=false] [--ros-args ...]
+#   launch_scripts/replay.sh BAG [rate:=2.0] [wait_for_subscribers:=1] [allow_damaged:=true] [--ros-args ...]
 set -euo pipefail
 usage() { sed -n '2,3p' "$0" | sed 's/^# \{0,1\}//'; }
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
