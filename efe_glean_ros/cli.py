@@ -103,7 +103,7 @@ def cmd_bag_outcome(args: argparse.Namespace) -> int:
 
 
 def cmd_bag_repair(args: argparse.Namespace) -> int:
-    from efe_glean_ros.recording.bag_reader import repair_bag
+    from efe_glean_ros.recording.bag_repair import repair_bag
 
     print(repair_bag(Path(args.bag)))
     return 0

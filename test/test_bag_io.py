@@ -40,9 +40,9 @@ from efe_glean_ros.recording.bag_reader import (
     BagMessage,
     deserialize,
     read_bag,
-    repair_bag,
     topics,
 )
+from efe_glean_ros.recording.bag_repair import repair_bag
 from efe_glean_ros.recording.bag_writer import (
     METADATA_VERSION,
     BagWriter,

@@ -4,12 +4,15 @@ A bag is a directory holding `<name>_0.mcap` and `metadata.yaml`, written the wa
 MCAP storage plugin writes them (profile `ros2`, schema encoding `ros2msg` with the full
 concatenated message definitions, message encoding `cdr`), so that `ros2 bag info/play`,
 Foxglove and independent readers such as `rosbags` open it. The code here needs only the
-`mcap` library, PyYAML and the `.msg` files in the ament index: it never imports rclpy
-(`bag_reader.deserialize` does, lazily, when a caller wants message objects), so the recorder,
+`mcap` library, PyYAML, the `.msg` files in the ament index and the contract's type names
+(`msg_defs.contract`): it never imports rclpy (`bag_reader.deserialize` does, lazily, when a
+caller wants message objects), so the recorder,
 replay and report tools share it and tests drive it in-process.
 
 - `msg_definitions`: the `ros2msg` schema text and type hash of a message type.
 - `bag_writer`: `BagWriter`, crash-tolerant writing (a killed recorder loses at most the last
   chunk) and the `metadata.yaml` format.
-- `bag_reader`: `read_bag` (also of truncated or damaged bags), `deserialize`, `repair_bag`.
+- `mcap_scan`: the recovering scanner of one .mcap file's records (and `BagError`).
+- `bag_reader`: `read_bag` (also of truncated or damaged bags), `deserialize`.
+- `bag_repair`: `repair_bag`, which finalises a crashed bag.
 """

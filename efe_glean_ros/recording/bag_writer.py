@@ -19,7 +19,7 @@ the operating system whole. The writer therefore
 - writes chunk CRCs and the data-section CRC, so a reader can tell a damaged chunk from a good
   one (rosbag2 switches chunk CRCs off by default; we keep them for recovery).
 
-`bag_reader.read_bag` recovers such a file and `bag_reader.repair_bag` turns it back into a
+`bag_reader.read_bag` recovers such a file and `bag_repair.repair_bag` turns it back into a
 finalised bag. This module uses only `mcap`, PyYAML and the `.msg` files; no rclpy.
 """
 
