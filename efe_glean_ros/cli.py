@@ -1,5 +1,10 @@
 """`efe-glean`: the project's command line.
 
+    efe-glean collect --exp N --seed S --out PATH      training set from the simulator + teacher
+    efe-glean train --exp N --data PATH --out PATH [--epochs E] [--seed S] [--resume]
+    efe-glean inspect-model [PATH | --exp N] --data PATH [--json]
+                                      reconstruction and what the prior generates
+    efe-glean bench train --exp N      epochs per second, projected time for 200,000 epochs
     efe-glean node-params NODE        parameter names a node declares (used by the scripts)
     efe-glean replay BAG [--rate R]   republish a bag with its recorded timing
     efe-glean wait-topic TOPIC [--subscribers N] [--timeout S]
@@ -18,6 +23,14 @@ import importlib
 import json
 import sys
 from pathlib import Path
+
+# Verbs that own their argument parsing: module path and function taking argv, returning a status.
+DELEGATED = {
+    "collect": ("efe_glean_ros.data_collection", "main"),
+    "train": ("efe_glean_ros.pvrnn.training", "train_main"),
+    "inspect-model": ("efe_glean_ros.pvrnn.inspect_model", "inspect_main"),
+    "bench": ("efe_glean_ros.bench", "bench_main"),
+}
 
 NODE_MODULES = {
     "maze_sim": "maze_sim.sim_node",
@@ -113,6 +126,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="efe-glean", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     verbs = parser.add_subparsers(dest="verb", required=True)
+    for verb in DELEGATED:  # listed in --help; their own parsers handle the arguments
+        verbs.add_parser(verb, help=f"see efe-glean {verb} --help", add_help=False)
 
     p = verbs.add_parser("node-params", help="parameters a node declares")
     p.add_argument("node", choices=sorted(NODE_MODULES))
@@ -146,6 +161,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] in DELEGATED:
+        module, function = DELEGATED[argv[0]]
+        sys.exit(getattr(importlib.import_module(module), function)(argv[1:]))
     args = build_parser().parse_args(argv)
     try:
         status = args.func(args)

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 import numpy as np
 
 KP_REFERENCE = 0.85  # proportional gain of the reference controller (STACK.md)
-MAX_STEP_REFERENCE = {1: 1.0, 2: 0.5, 3: 0.2}  # metres per interval, by experiment
 
 
 @dataclass(frozen=True)

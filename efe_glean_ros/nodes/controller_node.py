@@ -22,7 +22,7 @@ from geometry_msgs.msg import PointStamped, Twist
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from efe_glean_ros.controller_law import KP_REFERENCE, MAX_STEP_REFERENCE, ControlLaw
+from efe_glean_ros.controller_law import KP_REFERENCE, ControlLaw
 from efe_glean_ros.nodes.node_params import Param, declare_params
 from efe_glean_ros.nodes.spin import run_node
 from maze_sim.geometry import distance_to_free_space
@@ -75,7 +75,7 @@ class ControllerNode(Node):
         world = WorldParams(exp=self.p["exp"], interval=self.p["interval"] or None)
         return ControlLaw(
             kp=self.p["kp"],
-            max_step=self.p["max_step"] or MAX_STEP_REFERENCE[self.p["exp"]],
+            max_step=self.p["max_step"] or world.max_step,
             interval=world.interval_s,
         )
 

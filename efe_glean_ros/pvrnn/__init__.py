@@ -1,0 +1,14 @@
+"""The world model of EFE-GLean: a multi-layer PV-RNN (SPEC.md §1–2), in PyTorch.
+
+Part of the agent core, so it imports torch and numpy only (never rclpy, never maze_sim):
+the same code serves offline training, the ROS agent node and the command line.
+
+    config.py         LayerConfig / HeadConfig / ModelConfig and the paper's presets (Table 1)
+    model.py          the PV-RNN module: prior, posterior from caller-held adaptive vectors A,
+                      recurrence over a window from held states, prior sampling
+    free_energy.py    the terms of the evidence free energy (eq. 6): Gaussian KL, likelihood
+    fused.py          the same free energy with a hand-written backward (fast training)
+    training.py       full-batch training of weights + per-sequence A, resumable
+    checkpoint.py     weights-only checkpoints: save, load, refuse what does not fit
+    inspect_model.py  the model check: posterior reconstruction and prior generation
+"""

@@ -1,0 +1,156 @@
+"""What a PV-RNN is made of: layers, output heads and the paper's presets (Table 1).
+
+The model receives only a `ModelConfig`; everything else it knows (normalisation, weights)
+is learned or loaded. Layers are listed bottom-up: `layers[0]` is layer 1 of the paper, the
+one the outputs read from; the last entry is the top layer.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+HEAD_KINDS = ("linear", "softmax")
+
+
+@dataclass(frozen=True)
+class LayerConfig:
+    """One PV-RNN layer (a row of the paper's Table 1)."""
+
+    d: int  # deterministic units: capacity of the layer's memory
+    z: int  # stochastic units: how many independent random variables carry the posterior
+    tau: float  # time constant in steps: 1 = no leak (fast), larger = slower dynamics
+    w: float  # meta-prior: weight of this layer's KL against the reconstruction
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.d, int) and self.d >= 1):
+            raise ValueError(f"LayerConfig.d must be an int >= 1, got {self.d!r}")
+        if not (isinstance(self.z, int) and self.z >= 1):
+            raise ValueError(f"LayerConfig.z must be an int >= 1, got {self.z!r}")
+        if not (math.isfinite(self.tau) and self.tau >= 1.0):
+            raise ValueError(f"LayerConfig.tau must be >= 1 (steps), got {self.tau!r}")
+        if not (math.isfinite(self.w) and self.w >= 0.0):
+            raise ValueError(f"LayerConfig.w must be finite and >= 0, got {self.w!r}")
+
+
+@dataclass(frozen=True)
+class HeadConfig:
+    """One output modality: channels [start, start + size) of an observation row."""
+
+    name: str  # e.g. 'position', 'colour', 'goal'
+    start: int  # first channel
+    size: int  # number of channels
+    kind: str  # 'linear': Gaussian, σ² = 1, normalised units; 'softmax': categorical
+
+    def __post_init__(self) -> None:
+        if self.kind not in HEAD_KINDS:
+            raise ValueError(f"head {self.name!r}: kind must be one of {HEAD_KINDS}, "
+                             f"got {self.kind!r}")
+        if self.start < 0 or self.size < 1:
+            raise ValueError(f"head {self.name!r}: bad channels start={self.start} "
+                             f"size={self.size}")
+        if self.kind == "softmax" and self.size < 2:
+            raise ValueError(f"head {self.name!r}: a softmax needs >= 2 channels")
+
+    @property
+    def channels(self) -> slice:
+        return slice(self.start, self.start + self.size)
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """The whole architecture; `to_dict` / `from_dict` round-trip it through checkpoints."""
+
+    layers: tuple[LayerConfig, ...]  # bottom-up: layers[0] feeds the outputs
+    heads: tuple[HeadConfig, ...]  # contiguous, in channel order, covering obs_dim
+    obs_dim: int  # channels of an observation row (the goal block included)
+    w_first: float = 1.0  # meta-prior at a trial's first step, every layer (Table 1 caption)
+    sigma_min: float = 1e-5  # posterior σ floor: keeps log σ and the KL finite (SPEC §1)
+    sigma_max: float = 5.0  # posterior σ ceiling: stops A^σ running away early (SPEC §1)
+    norm_range: float = 0.75  # continuous channels are mapped to [−0.75, 0.75] (SPEC §2)
+    name: str = field(default="custom")  # which preset, for messages
+
+    def __post_init__(self) -> None:
+        if not self.layers:
+            raise ValueError("ModelConfig needs at least one layer")
+        object.__setattr__(self, "layers", tuple(self.layers))
+        object.__setattr__(self, "heads", tuple(self.heads))
+        at = 0
+        for head in self.heads:
+            if head.start != at:
+                raise ValueError(f"head {head.name!r} starts at channel {head.start}, "
+                                 f"expected {at} (heads must be contiguous, in order)")
+            at += head.size
+        if at != self.obs_dim:
+            raise ValueError(f"heads cover {at} channels, obs_dim is {self.obs_dim}")
+        if not (0.0 < self.sigma_min < self.sigma_max):
+            raise ValueError(f"need 0 < sigma_min < sigma_max, got {self.sigma_min}, "
+                             f"{self.sigma_max}")
+        if not (math.isfinite(self.w_first) and self.w_first >= 0):
+            raise ValueError(f"w_first must be finite and >= 0, got {self.w_first}")
+
+    @property
+    def n_layers(self) -> int:
+        return len(self.layers)
+
+    def head(self, name: str) -> HeadConfig:
+        for head in self.heads:
+            if head.name == name:
+                return head
+        raise KeyError(f"no head named {name!r}; heads: {[h.name for h in self.heads]}")
+
+    def continuous_mask(self) -> list[bool]:
+        """(obs_dim,) True for channels of linear heads (the normalised ones)."""
+        mask = [False] * self.obs_dim
+        for head in self.heads:
+            if head.kind == "linear":
+                mask[head.channels] = [True] * head.size
+        return mask
+
+    def to_dict(self) -> dict:
+        """Plain lists, numbers and strings (safe in a weights-only checkpoint)."""
+        out = asdict(self)
+        out["layers"] = [asdict(layer) for layer in self.layers]
+        out["heads"] = [asdict(head) for head in self.heads]
+        return out
+
+    @classmethod
+    def from_dict(cls, raw: dict) -> ModelConfig:
+        """Inverse of `to_dict`; ValueError if something is missing or malformed."""
+        try:
+            layers = tuple(LayerConfig(d=int(x["d"]), z=int(x["z"]), tau=float(x["tau"]),
+                                       w=float(x["w"])) for x in raw["layers"])
+            heads = tuple(HeadConfig(name=str(x["name"]), start=int(x["start"]),
+                                     size=int(x["size"]), kind=str(x["kind"]))
+                          for x in raw["heads"])
+            extra = {k: raw[k] for k in ("w_first", "sigma_min", "sigma_max", "norm_range",
+                                          "name") if k in raw}
+            return cls(layers=layers, heads=heads, obs_dim=int(raw["obs_dim"]), **extra)
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"malformed model config: {exc!r}") from exc
+
+
+def preset(exp: int) -> ModelConfig:
+    """The paper's architecture for Exp. 1, 2 or 3 (Table 1) with the project's channels."""
+    if exp == 1:
+        # one layer, τ 1: a 3-step discrete task needs no slow context
+        layers = (LayerConfig(d=10, z=2, tau=1.0, w=0.1),)
+        heads = (HeadConfig("position", 0, 4, "softmax"),  # centre, bottom, left, right
+                 HeadConfig("colour", 4, 4, "softmax"),  # blue, green, red, white
+                 HeadConfig("goal", 8, 2, "softmax"))  # reached, not reached
+        return ModelConfig(layers=layers, heads=heads, obs_dim=10, name="exp1")
+    if exp in (2, 3):
+        # fast sensorimotor layer below, a slow context layer (τ 8) on top
+        layers = (LayerConfig(d=80, z=6, tau=2.0, w=0.005),
+                  LayerConfig(d=20, z=3, tau=8.0, w=0.01))
+        if exp == 2:
+            heads = (HeadConfig("position", 0, 2, "linear"),  # x, y
+                     HeadConfig("colour", 2, 4, "softmax"),  # blue, green, red, white
+                     HeadConfig("goal", 6, 4, "softmax"))  # final colour, one-hot
+            return ModelConfig(layers=layers, heads=heads, obs_dim=10, name="exp2")
+        heads = (HeadConfig("position", 0, 2, "linear"),  # x, y
+                 HeadConfig("colour", 2, 3, "linear"),  # r, g, b
+                 HeadConfig("ranges", 5, 4, "linear"),  # NE, NW, SW, SE
+                 HeadConfig("goal", 9, 3, "linear"))  # final colour r, g, b
+        return ModelConfig(layers=layers, heads=heads, obs_dim=12, name="exp3")
+    raise ValueError(f"presets exist for Exp. 1, 2 and 3, got {exp!r}")
