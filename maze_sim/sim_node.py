@@ -131,7 +131,9 @@ class MazeSimNode(Node):
         self.trial_start_ns = self.sim_ns
         self._publish(self.pub_world, c.WORLD, self._world_markers())
         rect = self.world.obstacle_rect
-        self._event("start", seed=seed, obstacle=None if rect is None else list(rect.as_tuple()))
+        self.start_extra = {"seed": seed,
+                            "obstacle": None if rect is None else list(rect.as_tuple())}
+        self._event("start", **self.start_extra)
         self.state = "gated"
         self.get_logger().info(
             f"trial {self.trial_index} seed {seed}: goal {self.world.goal_side}, "
@@ -226,6 +228,9 @@ class MazeSimNode(Node):
             self.state = "waiting" if self.p["step_mode"] == "lockstep" else "running"
             self.next_step_wall = now + self._wall_interval()
         elif self.state == "waiting" and now - self.last_sent >= self.p["resend_period"]:
+            # Nobody answered: re-send the step, and the trial's start event with it, in case
+            # a late-matched subscriber missed the latched copy (it is ignored if known).
+            self._event("start", **self.start_extra)
             self._send_observation()
         elif self.state == "running" and now >= self.next_step_wall:
             self.next_step_wall += self._wall_interval()

@@ -74,7 +74,7 @@ def test_teacher_trials_through_the_stack(stack, tmp_path: Path, exp: int) -> No
     services = dict(stack.probe.node.get_service_names_and_types())
     assert services.get(c.RESET.name) == [c.RESET.type_name]
 
-    starts = [e for e in events if e["event"] == "start"]
+    starts = list({e["trial"]: e for e in events if e["event"] == "start"}.values())  # re-sends
     assert [s["goal_side"] for s in starts] == ["left", "right"]
     for end in ends():
         assert end["success"] == "true", (end, stack.logs())
