@@ -1,0 +1,378 @@
+r"""The EFE-GLean agent and its two baselines, on one code path (SPEC.md §3).
+
+    agent = load_agent(2, "efe-glean", samples=30)
+    agent.reset(seed)
+    decision = agent.step(percept)      # once per simulator step, step 0 = START
+
+Model time. Row t of a training sequence is the observation *after* move t + 1: the first
+row is already one move from START and no row is START itself. Two mappings of the world's
+step k (k moves taken, k = 0 at START) onto model steps are offered:
+
+- `start_is_step_zero=True` (the default): START is fed as model step 0 and world step k is
+  model step k. At world step k the agent has c = k + 1 observations, the newest at model
+  step k, plans model steps k + 1 … T − 1 and sends the predicted position at model step
+  k + 1 as the waypoint. Why this is the default: with the meta-prior w = 1 at the first
+  step, training holds q(z) of that step at N(0, I), so the trained model cannot tell
+  whether the first move goes up (y ≈ 1.74) or down (≈ 1.26) and predicts about START
+  (≈ 1.5) for row 0 — START *is* its own first prediction. Measured with the shipped Exp. 2
+  model at paper settings (seeds 0–19): CS seen 15/20, success 18/20, against 11/20 and
+  17/20 with the other mapping. The agent runs one step ahead of the teacher's timeline.
+- `start_is_step_zero=False`: world step k is model step k − 1 (c = k); START is not fed
+  and the first decision plans from the prior alone, N(0, I) at its first step — the literal
+  reading of the data. Its first waypoint is that ambiguous row-0 prediction, so the agent
+  spends its first move standing still (measured: it sits at (1.48, 1.51) after move 1).
+
+The default horizon runs to the model's trial length T (25 steps in Exp. 2, 60 in Exp. 3):
+F = T − c future steps (at least 1; at the last world step it extrapolates one step).
+
+Agent types (Table 3):
+- 'efe-glean': error regression, plan generation, G = extrinsic(1/MAD) − epistemic, select,
+  sync A.
+- 't-glean': the same plan generation scored by the extrinsic term only, σ² = 1 (no
+  epistemic term, no MAD precision), select, sync A.
+- 'habituation': error regression only. Each sample's posterior is rolled forward on the
+  prior; the waypoint is the prediction of the sample that explains the past best (lowest
+  evidence free energy after error regression — VFE minimisation, no EFE); its A are not
+  averaged, and its future columns take the rollout's prior (what it believes before seeing).
+
+Selection (config.selection): 'argmin' (the paper's), 'softmax' (P ∝ exp(−β G)), or
+'sticky': slot 0 of the N samples carries the plan selected at the previous step (its A,
+and as future targets its own remaining predictions), so it is re-fitted to the new
+observation and re-scored with the others; the agent keeps it (Decision.selected = 0)
+unless another candidate's G is strictly lower.
+
+Warm start: A over the whole window [s, c + F) is carried from step to step (the synced mean
+after plan generation), so the newly observed step starts from what the last plan believed
+about it; columns that enter at the far end (a fixed horizon) start at 0 (q = N(0, I)).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from efe_glean_ros.decision import Decision, Percept
+from efe_glean_ros.planning.efe_terms import (
+    MAD_FLOOR,
+    SELECTION_RULES,
+    preference_variance,
+    select,
+)
+from efe_glean_ros.planning.error_regression import (
+    AdaptiveWindow,
+    ErrorRegressionResult,
+    atanh_clipped,
+    draw_eps,
+    error_regression,
+    log_sigma_clipped,
+)
+from efe_glean_ros.planning.plan_generation import (
+    PLAN_SOURCES,
+    average_adaptive,
+    generate_plans,
+    rollout_prior,
+)
+from efe_glean_ros.pvrnn.checkpoint import load_model
+from efe_glean_ros.pvrnn.model import PVRNN
+
+AGENT_TYPES = ("efe-glean", "habituation", "t-glean")
+TRIAL_STEPS = {2: 25, 3: 60}  # model steps per trial: the training sequences' length (SPEC §4)
+MODELS_DIR = Path(__file__).resolve().parents[1] / "models"  # shipped expN.pt
+
+# The floor colours, in the one-hot order of the observation vector. These mirror
+# maze_sim.geometry (COLOUR_NAMES, COLOUR_RGB), which the agent core may not import; a test
+# checks that they agree.
+COLOUR_NAMES = ("blue", "green", "red", "white")
+COLOUR_RGB = np.array([(0.0, 0.0, 1.0), (0.0, 1.0, 0.0), (1.0, 0.0, 0.0), (1.0, 1.0, 1.0)])
+PREFERRED_COLOUR = "red"  # the goal ĝ: the final sensation is red
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Every setting of an agent; the defaults are the paper's where it gives one."""
+
+    exp: int = 2  # 2 (one-hot colour) or 3 (RGB + ranges); Exp. 1 is discrete, not here
+    agent: str = "efe-glean"  # 'efe-glean' | 'habituation' | 't-glean' (Table 3)
+    samples: int = 100  # N: the paper's number of parallel samples (Section 4.1)
+    er_iterations: int = 100  # Adam steps of error regression per step (paper: 100)
+    plan_iterations: int = 100  # Adam steps of plan generation per step (paper: 100)
+    lr: float = 0.1  # Adam step size on A at test time (paper: "increased" to 0.1)
+    past_window: int | None = None  # τ_p in model steps; None: the whole trial (Table 4's 60)
+    horizon: int | None = None  # F in steps; None: to the trial's end T (the paper's choice)
+    trial_steps: int | None = None  # T; None: the training length, 25 (Exp. 2) / 60 (Exp. 3)
+    selection: str = "argmin"  # 'argmin' (paper, Appendix A) | 'softmax' | 'sticky'
+    beta: float = 1.0  # softmax inverse temperature (Table A1 tries 0.1 … 100)
+    seed: int = 0  # seeds the agent's noise generator when reset() gets none
+    device: str = "cpu"  # torch device; 'cuda' runs the autograd path (fused is CPU-only)
+    dtype: str = "float32"  # the model was trained in float32; 'float64' for checks
+    threads: int | None = 1  # torch intra-op threads (process-wide; None: leave it). 1: on
+    # 2 cores a second thread gave 4 % (831 vs 865 ms/step, paper settings) and contends
+    fused: bool = True  # hand-written backward of pvrnn.fused: same values, 2.4× faster plan
+    # generation (592 vs 1415 ms per 100 iterations, N = 100, 25 steps)
+    resample_eps: bool = True  # fresh ε per Adam iteration (stochastic VI); see
+    # error_regression's docstring: a fixed ε lets the plan copy the rollout's noise
+    mad_floor: float = MAD_FLOOR  # σ² floor (model units): keeps 1/σ² finite
+    start_is_step_zero: bool = True  # START is model step 0: the trained model's own first
+    # prediction (module docstring, measured); False: world step k ↔ model step k − 1
+    plan_source: str = "posterior"  # plan and ḡ from the optimised posterior; 'rollout':
+    # the prior's x^p, g^p (checked the CS far less often, see plan_generation's docstring)
+
+    def __post_init__(self) -> None:
+        if self.exp not in TRIAL_STEPS:
+            raise ValueError(f"exp must be 2 or 3, got {self.exp!r}")
+        if self.agent not in AGENT_TYPES:
+            raise ValueError(f"agent must be one of {AGENT_TYPES}, got {self.agent!r}")
+        if self.selection not in SELECTION_RULES:
+            raise ValueError(f"selection must be one of {SELECTION_RULES}, got "
+                             f"{self.selection!r}")
+        for name in ("samples",):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
+                raise ValueError(f"{name} must be an int >= 1, got {getattr(self, name)!r}")
+        for name in ("er_iterations", "plan_iterations"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 0):
+                raise ValueError(f"{name} must be an int >= 0, got {getattr(self, name)!r}")
+        for name in ("past_window", "horizon", "trial_steps", "threads"):
+            value = getattr(self, name)
+            if value is not None and not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"{name} must be None or an int >= 1, got {value!r}")
+        if not (math.isfinite(self.lr) and self.lr > 0):
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if not (math.isfinite(self.beta) and self.beta > 0):
+            raise ValueError(f"beta must be > 0, got {self.beta}")
+        if self.dtype not in ("float32", "float64"):
+            raise ValueError(f"dtype must be 'float32' or 'float64', got {self.dtype!r}")
+        if self.plan_source not in PLAN_SOURCES:
+            raise ValueError(f"plan_source must be one of {PLAN_SOURCES}, got "
+                             f"{self.plan_source!r}")
+        if not self.mad_floor > 0:
+            raise ValueError(f"mad_floor must be > 0, got {self.mad_floor}")
+
+    @property
+    def steps(self) -> int:
+        """T: model steps per trial."""
+        return TRIAL_STEPS[self.exp] if self.trial_steps is None else self.trial_steps
+
+    @property
+    def torch_dtype(self) -> torch.dtype:
+        return torch.float64 if self.dtype == "float64" else torch.float32
+
+
+# --------------------------------------------------------------------------- observations
+def colour_one_hot(rgb: np.ndarray) -> np.ndarray:
+    """(4,) one-hot of the floor colour nearest to `rgb` (3,), in COLOUR_NAMES order."""
+    distance = ((COLOUR_RGB - np.asarray(rgb, dtype=float)) ** 2).sum(-1)
+    out = np.zeros(len(COLOUR_NAMES))
+    out[int(np.argmin(distance))] = 1.0
+    return out
+
+
+def preferred_goal(exp: int) -> np.ndarray:
+    """ĝ in data units: one-hot red (4,) in Exp. 2, RGB red (3,) in Exp. 3."""
+    index = COLOUR_NAMES.index(PREFERRED_COLOUR)
+    if exp == 2:
+        return np.eye(len(COLOUR_NAMES))[index]
+    if exp == 3:
+        return COLOUR_RGB[index].copy()
+    raise ValueError(f"continuous experiments are 2 and 3, got {exp}")
+
+
+def observation_row(exp: int, percept: Percept) -> np.ndarray:
+    """One observation row in data units, goal block = ĝ: (10,) Exp. 2, (12,) Exp. 3.
+
+    Channel order is msg_defs.observation's (sensed_vector + goal_vector), which a test
+    checks.
+    """
+    position = np.asarray(percept.position, dtype=float)
+    if exp == 2:
+        sensed = np.concatenate([position, colour_one_hot(percept.rgb)])
+    elif exp == 3:
+        sensed = np.concatenate([position, np.asarray(percept.rgb, float),
+                                 np.asarray(percept.ranges, float)])
+    else:
+        raise ValueError(f"continuous experiments are 2 and 3, got {exp}")
+    return np.concatenate([sensed, preferred_goal(exp)])
+
+
+# --------------------------------------------------------------------------- the agent
+@dataclass
+class StepTerms:
+    """Per-candidate numbers of the latest step, for plots and logs (numpy, (N,) each)."""
+
+    efe: np.ndarray | None = None
+    extrinsic: np.ndarray | None = None
+    epistemic: np.ndarray | None = None
+    past_fe: np.ndarray | None = None  # F_e of each sample after error regression
+    er_losses: np.ndarray | None = None  # (n_itr,) mean F_e per iteration
+    plan_losses: np.ndarray | None = None
+
+
+class EfeGleanAgent:
+    """One agent: `reset(seed)`, then `step(percept)` once per step (0, 1, 2, … in order).
+
+    The model is moved to the config's device and dtype and frozen (requires_grad False)
+    in place: after learning only adaptive vectors are optimised.
+    """
+
+    def __init__(self, model: PVRNN, config: AgentConfig) -> None:
+        names = [h.name for h in model.config.heads]
+        if "position" not in names or "goal" not in names:
+            raise ValueError(f"the model needs 'position' and 'goal' heads, has {names}")
+        if model.config.head("position").kind != "linear" or \
+                model.config.head("position").size != 2:
+            raise ValueError("the model's position head must be linear (x, y)")
+        want = len(observation_row(config.exp, _dummy_percept()))
+        if model.config.obs_dim != want:
+            raise ValueError(f"model {model.config.name!r} has {model.config.obs_dim} "
+                             f"channels, Exp. {config.exp} observations have {want}")
+        if config.threads is not None:
+            torch.set_num_threads(config.threads)
+        self.config = config
+        self.device = torch.device(config.device)
+        self.model = model.to(device=self.device, dtype=config.torch_dtype).eval()
+        self.model.requires_grad_(False)
+        self.fused = config.fused and self.device.type == "cpu"
+        goal = torch.as_tensor(preferred_goal(config.exp), dtype=config.torch_dtype)
+        full = torch.zeros(model.config.obs_dim, dtype=config.torch_dtype)
+        full[model.config.head("goal").channels] = goal
+        self.goal_pref = self.model.normalise(full.to(self.device))[
+            model.config.head("goal").channels]  # (G,) ĝ in model units
+        self.generator = torch.Generator()
+        self.reset(config.seed)
+
+    # ----------------------------------------------------------------- trial control
+    def reset(self, seed: int | None = None) -> None:
+        """Start a trial: empty belief, noise generator seeded by `seed` (config.seed)."""
+        self.seed = self.config.seed if seed is None else int(seed)
+        self.generator.manual_seed(self.seed)
+        self.window = AdaptiveWindow.empty(self.model, self.config.samples, self.device)
+        self.observations: list[Tensor] = []  # (D,) normalised rows of model steps 0 … c−1
+        self.next_step = 0
+        self.held_target: Tensor | None = None  # sticky: (F, D) the kept plan's predictions
+        self.terms = StepTerms()
+
+    # ----------------------------------------------------------------- one step
+    def step(self, percept: Percept) -> Decision:
+        """Plan once for world step `percept.step` (must be the next one: 0, 1, 2, …)."""
+        if percept.step != self.next_step:
+            raise ValueError(f"expected the percept of step {self.next_step}, got step "
+                             f"{percept.step} (reset() starts a trial at step 0)")
+        cfg, model = self.config, self.model
+        timings: dict[str, float] = {}
+        clock = _Clock(self.device, timings)
+
+        # model time: c observations, the newest at model step c − 1 (c = k + 1 with START
+        # as model step 0, else c = k)
+        if percept.step > 0 or cfg.start_is_step_zero:
+            row = torch.as_tensor(observation_row(cfg.exp, percept), dtype=cfg.torch_dtype)
+            self.observations.append(model.normalise(row.to(self.device)))
+        self.next_step += 1
+        c = len(self.observations)
+        start = 0 if cfg.past_window is None else max(0, c - cfg.past_window)
+        self.window.slide_to(model, start)
+        n_future = cfg.horizon if cfg.horizon is not None else max(1, cfg.steps - c)
+        past = (torch.stack(self.observations[start:c]) if c > start
+                else torch.zeros((0, model.config.obs_dim), dtype=cfg.torch_dtype,
+                                 device=self.device))  # (P, D)
+        clock.lap("observe")
+
+        er = error_regression(model, self.window, past, n_itr=cfg.er_iterations, lr=cfg.lr,
+                              generator=self.generator, resample=cfg.resample_eps,
+                              fused=self.fused)
+        clock.lap("error_regression")
+        self.terms = StepTerms(past_fe=er.fe.cpu().numpy(), er_losses=er.losses.numpy())
+        if cfg.agent == "habituation":
+            return self._habituate(er, past.shape[0], n_future, clock, timings)
+
+        sticky = cfg.selection == "sticky"
+        held = None if self.held_target is None else self.held_target[1:]  # one step on
+        plan = generate_plans(model, self.window, past, er, n_future, self.goal_pref,
+                              n_itr=cfg.plan_iterations, lr=cfg.lr, generator=self.generator,
+                              epistemic_weight=1.0 if cfg.agent == "efe-glean" else 0.0,
+                              use_mad=cfg.agent == "efe-glean", resample=cfg.resample_eps,
+                              fused=self.fused, mad_floor=cfg.mad_floor,
+                              held_target=held if sticky else None,
+                              plan_source=cfg.plan_source)
+        clock.lap("plan_generation")
+        kept = sticky and held is not None and held.shape[0] > 0
+        index = select(plan.efe, cfg.selection, cfg.beta, self.generator,
+                       previous_index=0 if kept else None,
+                       previous_efe=float(plan.efe[0]) if kept else None)
+        if sticky:
+            self.held_target = plan.plan[index].clone()  # (F, D) the plan to keep
+        clock.lap("selection")
+        average_adaptive(self.window, keep=index if sticky else None)
+        clock.lap("sync")
+        candidates = plan.positions.cpu().numpy().astype(float)  # (N, F, 2) m
+        efe, extrinsic, epistemic = (x.cpu().numpy().astype(float)
+                                     for x in (plan.efe, plan.extrinsic, plan.epistemic))
+        self.terms.efe, self.terms.extrinsic, self.terms.epistemic = efe, extrinsic, epistemic
+        self.terms.plan_losses = plan.losses.numpy()
+        return Decision(waypoint=candidates[index, 0].copy(), plan=candidates[index].copy(),
+                        candidates=candidates, selected=index, efe=float(efe[index]),
+                        extrinsic=float(extrinsic[index]), epistemic=float(epistemic[index]),
+                        preference_variance=float(plan.mad), timings_ms=timings)
+
+    def _habituate(self, er: ErrorRegressionResult, steps: int, n_future: int, clock: _Clock,
+                   timings: dict[str, float]) -> Decision:
+        """Habituation-only: the best-fitting sample's own prior prediction of the future."""
+        model, window = self.model, self.window
+        window.ensure_width(steps + n_future)
+        eps = draw_eps(model, window.samples, n_future, self.generator, self.device)
+        rollout = rollout_prior(model, er.state, eps, first_step=window.start == 0 and steps == 0)
+        # what each sample believes about the future before seeing it: its prior
+        for i in range(model.config.n_layers):
+            window.a_mu[i][:, steps:steps + n_future] = atanh_clipped(rollout.mu_p[i])
+            window.a_sigma[i][:, steps:steps + n_future] = log_sigma_clipped(
+                model, rollout.sigma_p[i])
+        pos = model.config.head("position").channels
+        candidates = model.denormalise(rollout.pred)[..., pos].cpu().numpy().astype(float)
+        index = int(torch.argmin(er.fe)) if steps > 0 else 0
+        clock.lap("rollout")
+        mad = float(preference_variance(rollout.pred[..., pos], self.config.mad_floor))
+        return Decision(waypoint=candidates[index, 0].copy(), plan=candidates[index].copy(),
+                        candidates=candidates, selected=index, preference_variance=mad,
+                        timings_ms=timings)
+
+
+class _Clock:
+    """Wall milliseconds per phase (synchronising CUDA so that a phase is what it costs)."""
+
+    def __init__(self, device: torch.device, out: dict[str, float]) -> None:
+        self.device, self.out = device, out
+        self.t = time.perf_counter()
+
+    def lap(self, name: str) -> None:
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)
+        now = time.perf_counter()
+        self.out[name] = self.out.get(name, 0.0) + (now - self.t) * 1e3
+        self.t = now
+
+
+def _dummy_percept() -> Percept:
+    return Percept(step=0, position=np.zeros(2), rgb=np.ones(3), ranges=np.zeros(4))
+
+
+# --------------------------------------------------------------------------- loading
+def default_model_path(exp: int) -> Path:
+    """The shipped model of an experiment: efe_glean_ros/models/exp{exp}.pt."""
+    return MODELS_DIR / f"exp{exp}.pt"
+
+
+def load_agent(exp: int, agent_type: str = "efe-glean", model_path: str | Path | None = None,
+               **overrides) -> EfeGleanAgent:
+    """An agent on a checkpoint (default: the shipped model of `exp`); `overrides` are
+    AgentConfig fields. ValueError (one line) for a missing or mismatched model file."""
+    path = Path(model_path) if model_path is not None else default_model_path(exp)
+    model, _meta = load_model(path)
+    config = AgentConfig(**{"exp": exp, "agent": agent_type, **overrides})
+    try:
+        return EfeGleanAgent(model, config)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None

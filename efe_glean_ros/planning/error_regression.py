@@ -1,0 +1,248 @@
+r"""Online posterior inference over the past window (SPEC.md §3.1, paper Section 3.3).
+
+At the current step, with c observations in model time, the past window covers model steps
+[s, c), s = max(0, c − τ_p): it grows from the trial start and slides once c > τ_p. The
+N samples are one batch: each has its own adaptive vectors A (B = N rows of every tensor)
+and its own noise ε; nothing loops over samples in Python. Error regression minimises the
+evidence free energy of eq. 6 over the window,
+
+    F_e = Σ_{t∈[s,c)} [ Σ_l w_{l,t} KL(q(z^l_t) ‖ p(z^l_t | d^l_{t−1})) − log p(x_t, ĝ | d_t) ]
+
+with `n_itr` Adam steps (lr 0.1) on A only — the weights are frozen by the caller
+(`model.requires_grad_(False)`) — against what was actually observed. The goal channels of
+the past targets hold the preferred goal ĝ: the paper's posterior is q(z_t | x_t, ĝ) with
+ĝ "given at each time step", and the goal is never observed during a trial, so conditioning
+the past on ĝ is the only reading that gives those channels a target.
+
+The belief lives in an `AdaptiveWindow`: A over model steps [start, start + width) (the past
+window followed by the future window the planner uses) and the recurrent state *before*
+`start`, which is held fixed: no gradient reaches it. When the window slides, the held state
+is advanced through the dropped steps with their current posterior mean (ε = 0) — the
+deterministic summary of what was inferred there — and those columns of A are dropped.
+
+Noise: with `resample=True` (the default) ε is drawn afresh at every Adam iteration
+(stochastic variational inference, as PV-RNN error regression usually does): a fixed ε can
+be fitted by the posterior itself, which is an artefact of the draw, not evidence. With
+`resample=False` one ε per sample is drawn for the step and kept for all iterations.
+Noise is drawn on the CPU from the caller's `torch.Generator` and then moved to the device,
+so a seed gives the same draws on every device.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from efe_glean_ros.pvrnn.free_energy import FreeEnergy, evidence_free_energy
+from efe_glean_ros.pvrnn.fused import fused_free_energy
+from efe_glean_ros.pvrnn.model import PVRNN, LayerState
+
+
+# --------------------------------------------------------------------------- helpers
+def draw_eps(model: PVRNN, batch: int, steps: int, generator: torch.Generator,
+             device: torch.device | str = "cpu") -> list[Tensor]:
+    """ε ~ N(0, I) per layer, (batch, steps, z), drawn on the CPU from `generator`."""
+    return [torch.randn((batch, steps, lay.z), generator=generator, dtype=model.dtype)
+            .to(device) for lay in model.config.layers]
+
+
+def zeros_eps(model: PVRNN, batch: int, steps: int,
+              device: torch.device | str = "cpu") -> list[Tensor]:
+    """ε = 0 per layer (batch, steps, z): runs the posterior mean."""
+    return [torch.zeros((batch, steps, lay.z), dtype=model.dtype, device=device)
+            for lay in model.config.layers]
+
+
+def zero_state(model: PVRNN, batch: int, device: torch.device | str = "cpu") -> list[LayerState]:
+    """(h, d) = 0 per layer, (batch, d): the state before a trial's first step, on `device`."""
+    return [LayerState(torch.zeros(batch, lay.d, dtype=model.dtype, device=device),
+                       torch.zeros(batch, lay.d, dtype=model.dtype, device=device))
+            for lay in model.config.layers]
+
+
+def window_free_energy(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Tensor],
+                       eps: Sequence[Tensor], target: Tensor, state: Sequence[LayerState],
+                       first_step: bool, fused: bool = True) -> FreeEnergy:
+    """Eq. 6 over a window from held states; `per_sequence` is (B,) one F_e per sample.
+
+    a_mu, a_sigma, eps: per layer (B, T, z); target (B, T, D) normalised; state per layer
+    (B, d) before the window. fused=True uses the hand-written backward of
+    `pvrnn.fused` (CPU; same numbers as autograd), False the plain autograd path.
+    """
+    if fused:
+        return fused_free_energy(model, a_mu, a_sigma, eps, target, state=state,
+                                 first_step=first_step)
+    out = model(a_mu, a_sigma, eps, state=state, first_step=first_step)
+    return evidence_free_energy(out.raw, target, out.kl, model.config, first_step=first_step)
+
+
+def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Tensor],
+                      target: Tensor, state: Sequence[LayerState], first_step: bool, *,
+                      n_itr: int, lr: float, generator: torch.Generator,
+                      eps: Sequence[Tensor] | None = None, resample: bool = True,
+                      fused: bool = True) -> tuple[list[Tensor], list[Tensor], Tensor]:
+    """`n_itr` Adam steps on A minimising Σ_n F_e,n over a window; returns (A^μ, A^σ, losses).
+
+    a_mu, a_sigma: per layer (B, T, z) initial values (not modified); target (B, T, D);
+    state: per layer (B, d), held. eps: per layer (B, T, z) used at every iteration when
+    `resample` is False (drawn once from `generator` if None); with `resample` True a fresh
+    ε is drawn from `generator` each iteration. The loss is the *sum* over samples, so each
+    sample's gradient is that of its own F_e, whatever N. losses: (n_itr,) mean F_e per
+    sample at each iteration (before its update).
+    """
+    batch, steps = a_mu[0].shape[:2]
+    device = a_mu[0].device
+    params = [a.detach().clone().requires_grad_(True) for a in (*a_mu, *a_sigma)]
+    n = model.config.n_layers
+    losses = torch.zeros(n_itr, dtype=torch.float64)
+    if n_itr <= 0 or steps == 0:
+        return params[:n], params[n:], losses
+    fixed = None if resample else (list(eps) if eps is not None
+                                   else draw_eps(model, batch, steps, generator, device))
+    optimiser = torch.optim.Adam(params, lr=lr)
+    for it in range(n_itr):
+        noise = fixed if fixed is not None else draw_eps(model, batch, steps, generator, device)
+        optimiser.zero_grad(set_to_none=True)
+        fe = window_free_energy(model, params[:n], params[n:], noise, target, state,
+                                first_step, fused)
+        (fe.total * batch).backward()
+        optimiser.step()
+        losses[it] = float(fe.total.detach())
+    return [p.detach() for p in params[:n]], [p.detach() for p in params[n:]], losses
+
+
+# --------------------------------------------------------------------------- the belief
+@dataclass
+class AdaptiveWindow:
+    """The agent's posterior over model time: A over [start, start + width), held state.
+
+    a_mu, a_sigma: per layer (N, width, z). held: per layer (N, d), the state after model
+    step start − 1 (zeros when start = 0: the trial start). Columns [0, c − start) are the
+    past window, the rest the future window the planner uses.
+    """
+
+    start: int
+    a_mu: list[Tensor]
+    a_sigma: list[Tensor]
+    held: list[LayerState]
+
+    @classmethod
+    def empty(cls, model: PVRNN, samples: int,
+              device: torch.device | str = "cpu") -> AdaptiveWindow:
+        """No columns yet, held state zero: the belief at a trial start."""
+        a_mu = [torch.zeros((samples, 0, lay.z), dtype=model.dtype, device=device)
+                for lay in model.config.layers]
+        return cls(start=0, a_mu=a_mu, a_sigma=[a.clone() for a in a_mu],
+                   held=zero_state(model, samples, device))
+
+    @property
+    def width(self) -> int:
+        return int(self.a_mu[0].shape[1])
+
+    @property
+    def samples(self) -> int:
+        return int(self.a_mu[0].shape[0])
+
+    def ensure_width(self, width: int) -> None:
+        """Append zero columns (μ^q = 0, σ^q = 1) until the window is `width` wide."""
+        extra = width - self.width
+        if extra <= 0:
+            return
+        self.a_mu = [torch.cat([a, a.new_zeros((a.shape[0], extra, a.shape[2]))], 1)
+                     for a in self.a_mu]
+        self.a_sigma = [torch.cat([a, a.new_zeros((a.shape[0], extra, a.shape[2]))], 1)
+                        for a in self.a_sigma]
+
+    def slide_to(self, model: PVRNN, new_start: int) -> None:
+        """Drop the columns before `new_start`, advancing the held state through them with
+        their current posterior mean (ε = 0). Columns not yet in the window count as 0."""
+        drop = new_start - self.start
+        if drop <= 0:
+            return
+        self.ensure_width(drop)
+        first = self.start == 0
+        with torch.no_grad():
+            out = model([a[:, :drop] for a in self.a_mu], [a[:, :drop] for a in self.a_sigma],
+                        zeros_eps(model, self.samples, drop, self.a_mu[0].device),
+                        state=self.held, first_step=first)
+        self.held = list(out.state)
+        self.a_mu = [a[:, drop:].contiguous() for a in self.a_mu]
+        self.a_sigma = [a[:, drop:].contiguous() for a in self.a_sigma]
+        self.start = new_start
+
+
+@dataclass
+class ErrorRegressionResult:
+    """What error regression leaves besides the updated window (lists are per layer)."""
+
+    losses: Tensor  # (n_itr,) mean F_e per sample at each iteration
+    fe: Tensor  # (N,) F_e of each sample after ER, under the posterior sample `eps`
+    state: list[LayerState]  # (N, d) per layer after model step c − 1: a posterior sample
+    eps: list[Tensor]  # (N, P, z) the noise of that posterior sample
+
+
+def past_free_energy(model: PVRNN, window: AdaptiveWindow, target: Tensor,
+                     eps: Sequence[Tensor] | None = None) -> tuple[Tensor, list[LayerState]]:
+    """(F_e per sample (N,), state after the window) of the past columns, no gradient.
+
+    target (P, D) or (N, P, D): the normalised past observations (goal block = ĝ);
+    eps per layer (N, P, z), or None for the posterior mean (ε = 0).
+    """
+    n, steps = window.samples, target.shape[-2]
+    target = target.expand(n, *target.shape[-2:])
+    device = window.a_mu[0].device
+    if eps is None:
+        eps = zeros_eps(model, n, steps, device)
+    with torch.no_grad():
+        out = model([a[:, :steps] for a in window.a_mu], [a[:, :steps] for a in window.a_sigma],
+                    eps, state=window.held, first_step=window.start == 0)
+        fe = evidence_free_energy(out.raw, target, out.kl, model.config,
+                                  first_step=window.start == 0)
+    return fe.per_sequence, list(out.state)
+
+
+def error_regression(model: PVRNN, window: AdaptiveWindow, target: Tensor, *, n_itr: int,
+                     lr: float, generator: torch.Generator, resample: bool = True,
+                     fused: bool = True) -> ErrorRegressionResult:
+    """Fit the past columns [0, P) of `window` to the observations; updates `window` in place.
+
+    target (P, D) or (N, P, D): the normalised observations of model steps
+    [window.start, window.start + P) with the goal block set to ĝ. P = 0 (nothing observed
+    yet in model time) does nothing and returns the held state. Afterwards one posterior
+    sample per sample is drawn (fresh ε from `generator`) and run to the window's end: its
+    state at t_c is where the prior rollout of the planner starts.
+    """
+    n, steps = window.samples, target.shape[-2]
+    device = window.a_mu[0].device
+    if steps == 0:
+        return ErrorRegressionResult(losses=torch.zeros(0, dtype=torch.float64),
+                                     fe=torch.zeros(n, dtype=model.dtype, device=device),
+                                     state=list(window.held), eps=zeros_eps(model, n, 0, device))
+    window.ensure_width(steps)
+    target = target.expand(n, steps, target.shape[-1])
+    first = window.start == 0
+    a_mu, a_sigma, losses = optimise_adaptive(
+        model, [a[:, :steps] for a in window.a_mu], [a[:, :steps] for a in window.a_sigma],
+        target, window.held, first, n_itr=n_itr, lr=lr, generator=generator,
+        resample=resample, fused=fused)
+    for i in range(model.config.n_layers):
+        window.a_mu[i] = torch.cat([a_mu[i], window.a_mu[i][:, steps:]], 1)
+        window.a_sigma[i] = torch.cat([a_sigma[i], window.a_sigma[i][:, steps:]], 1)
+    eps = draw_eps(model, n, steps, generator, device)
+    fe, state = past_free_energy(model, window, target, eps)
+    return ErrorRegressionResult(losses=losses, fe=fe, state=state, eps=eps)
+
+
+def atanh_clipped(x: Tensor, limit: float = 0.999) -> Tensor:
+    """atanh(x) with x clipped to ±`limit`: A^μ whose tanh gives a prior mean (finite)."""
+    return torch.atanh(x.clamp(-limit, limit))
+
+
+def log_sigma_clipped(model: PVRNN, sigma: Tensor) -> Tensor:
+    """log σ clipped to the posterior's [log σ_min, log σ_max]: A^σ giving a prior σ."""
+    lo, hi = math.log(model.config.sigma_min), math.log(model.config.sigma_max)
+    return torch.log(sigma).clamp(lo, hi)

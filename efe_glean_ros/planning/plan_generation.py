@@ -1,0 +1,210 @@
+r"""Plan generation over the future window and the scores of the candidates (SPEC.md §3.2–3.6).
+
+With c observations in model time, the past window [s, c) and the F future steps [c, c + F):
+
+1. Future sampling: from each sample's posterior state after step c − 1 (a posterior sample,
+   `ErrorRegressionResult.state`), run the network forward on its *prior*, z_t = μ^p_t +
+   σ^p_t ε_t, to get the mean predictions x^p_t and g^p_t at every future step
+   (`rollout_prior`; at a trial's first step the prior is N(0, I)).
+2. Plan generation: optimise each sample's A over past + future (`n_itr` Adam steps, lr
+   0.1) to minimise the evidence free energy with the past observations (goal block ĝ) as
+   targets in the past and the sample's own predictions x^p, g^p in the future.
+3. Scores (`efe_terms`): the extrinsic term from the predicted goal ḡ in the future window
+   against ĝ, scaled by the MAD precision 1/σ² (σ² from the spread of the rollout's
+   predicted positions x^p across candidates), the epistemic term from the future KL of
+   the optimised posterior (run with ε = 0), and G = extrinsic − epistemic.
+   `plan_source` says whose predictions are the candidate plan and ḡ: 'posterior' (the
+   default) the optimised posterior-mean run, 'rollout' the prior rollout's x^p, g^p (one
+   reading of the paper's "x^p_{t_c+1}"). Measured with the shipped Exp. 2 model (paper
+   settings, seeds 0–9, START not fed): 'posterior' checked the CS in 7/10 trials,
+   'rollout' in 1/10 (0/10 with START as model step 0).
+   A likely reason (not isolated): the rollout's goal prediction is not conditioned on ĝ,
+   so the extrinsic term differs widely across candidates and favours the direct paths,
+   while the posterior's ḡ is held near ĝ by the past targets, leaving the choice to the
+   epistemic term.
+4. Sync (`average_adaptive`): after selection, every sample's A over the whole window is
+   reset to the mean over the candidates (Fig. 1a (iii)); it is the next step's warm start.
+
+Everything is one batch over the N samples; shapes are noted as (N, F, D) etc.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from efe_glean_ros.planning.efe_terms import (
+    MAD_FLOOR,
+    epistemic_term,
+    expected_free_energy,
+    extrinsic_term,
+    preference_variance,
+)
+from efe_glean_ros.planning.error_regression import (
+    AdaptiveWindow,
+    ErrorRegressionResult,
+    draw_eps,
+    optimise_adaptive,
+    zeros_eps,
+)
+from efe_glean_ros.pvrnn.free_energy import meta_prior_weights
+from efe_glean_ros.pvrnn.model import PVRNN, LayerState
+
+PLAN_SOURCES = ("rollout", "posterior")
+
+
+@dataclass
+class PriorPrediction:
+    """A free-running prior rollout (lists per layer, bottom-up)."""
+
+    pred: Tensor  # (N, F, D) mean predictions x^p, g^p: normalised units / probabilities
+    mu_p: list[Tensor]  # (N, F, z) prior means
+    sigma_p: list[Tensor]  # (N, F, z) prior standard deviations
+    state: list[LayerState]  # (N, d) after the last step
+
+
+def rollout_prior(model: PVRNN, state: Sequence[LayerState], eps: Sequence[Tensor],
+                  first_step: bool) -> PriorPrediction:
+    """Generate from the prior, top layer first at every step, from held states (no grad).
+
+    state: per layer (N, d) after the step before the rollout; eps: per layer (N, F, z);
+    first_step: the rollout's first step is the trial's first (prior N(0, I) there).
+    Same arithmetic as `PVRNN.generate`, but every tensor stays on the states' device.
+    """
+    n_layers = model.config.n_layers
+    steps = eps[0].shape[1]
+    hs = [state[i].h for i in range(n_layers)]
+    ds = [state[i].d for i in range(n_layers)]
+    mus: list[list[Tensor]] = [[] for _ in range(n_layers)]
+    sigmas: list[list[Tensor]] = [[] for _ in range(n_layers)]
+    d0s = []
+    with torch.no_grad():
+        for t in range(steps):
+            for i in reversed(range(n_layers)):
+                lay, p = model.config.layers[i], model.layers[i]
+                if first_step and t == 0:
+                    mu_p = torch.zeros_like(eps[i][:, 0])
+                    log_p = torch.zeros_like(mu_p)
+                else:
+                    mu_p, log_p = model.prior(i, ds[i])  # (N, z)
+                sigma_p = torch.exp(log_p)
+                z = mu_p + sigma_p * eps[i][:, t]  # (N, z)
+                u = ds[i] @ p.w_dd.T + z @ p.w_dz.T + p.b_h  # (N, d)
+                if p.w_top is not None:
+                    u = u + ds[i + 1] @ p.w_top.T  # the layer above, already at step t
+                hs[i] = (1.0 - 1.0 / lay.tau) * hs[i] + u / lay.tau
+                ds[i] = torch.tanh(hs[i])
+                mus[i].append(mu_p)
+                sigmas[i].append(sigma_p)
+            d0s.append(ds[0])
+        _, pred = model.readout(torch.stack(d0s, dim=1))  # (N, F, D)
+    return PriorPrediction(pred=pred, mu_p=[torch.stack(m, 1) for m in mus],
+                           sigma_p=[torch.stack(s, 1) for s in sigmas],
+                           state=[LayerState(hs[i], ds[i]) for i in range(n_layers)])
+
+
+@dataclass
+class PlanResult:
+    """The N candidates of one step and their scores (model units unless said)."""
+
+    rollout: PriorPrediction  # the prior predictions x^p, g^p that served as targets
+    plan: Tensor  # (N, F, D) the candidate plans: x^p (rollout) or the posterior's run
+    posterior_pred: Tensor  # (N, F, D) the optimised posterior's predictions (ε = 0)
+    positions: Tensor  # (N, F, 2) metres: plan's position head
+    goal_pred: Tensor  # (N, F, G) plan's goal block, the ḡ of the extrinsic term
+    kl_future: Tensor  # (L, N, F) KL(q ‖ p) per layer at the future steps (unweighted)
+    extrinsic: Tensor  # (N,) as it enters G (scaled by 1/σ²)
+    epistemic: Tensor  # (N,) meta-prior-weighted future KL (before epistemic_weight)
+    efe: Tensor  # (N,) G = extrinsic − epistemic_weight · epistemic
+    mad: Tensor  # () the measured prior-preference variance (MAD), floored
+    sigma2: Tensor  # () the σ² used in the extrinsic term (the MAD, or 1 without it)
+    losses: Tensor  # (n_itr,) mean F_e per sample over past + future, per iteration
+
+
+def generate_plans(model: PVRNN, window: AdaptiveWindow, past_target: Tensor,
+                   er: ErrorRegressionResult, n_future: int, goal_pref: Tensor, *,
+                   n_itr: int, lr: float, generator: torch.Generator,
+                   epistemic_weight: float = 1.0, use_mad: bool = True,
+                   resample: bool = True, fused: bool = True,
+                   mad_floor: float = MAD_FLOOR, held_target: Tensor | None = None,
+                   plan_source: str = "posterior") -> PlanResult:
+    """Roll out, optimise past + future A, and score the N candidates; updates `window`.
+
+    past_target (P, D): normalised observations of the past columns (goal block ĝ), P ≥ 0;
+    er: the error-regression result of this step (its state is the rollout's start, its
+    ε the past noise when `resample` is False); n_future F ≥ 1; goal_pref (G,) ĝ in model
+    units. epistemic_weight / use_mad select the agent: EFE-GLean (1, True) or T-GLean
+    (0, False: σ² = 1). With `resample` False each sample keeps one ε for the whole step
+    (past: ER's posterior sample; future: the rollout's noise) and is scored under it;
+    otherwise ε is redrawn every iteration and the plan is scored at ε = 0.
+    held_target (F', D): for sticky selection, slot 0 carries the plan kept from the last
+    step; its future targets are that plan's own remaining predictions instead of a new
+    rollout (the first min(F', F) future steps), so it is re-fitted and re-scored, not new.
+    plan_source: 'posterior' or 'rollout' (see the module docstring).
+    """
+    if plan_source not in PLAN_SOURCES:
+        raise ValueError(f"plan_source must be one of {PLAN_SOURCES}, got {plan_source!r}")
+    config = model.config
+    n, steps = window.samples, past_target.shape[-2]
+    device = window.a_mu[0].device
+    width = steps + n_future
+    window.ensure_width(width)
+    first = window.start == 0
+    pos, goal = config.head("position").channels, config.head("goal").channels
+
+    # 1. future sampling from each sample's posterior state at t_c
+    eps_future = draw_eps(model, n, n_future, generator, device)
+    rollout = rollout_prior(model, er.state, eps_future, first_step=first and steps == 0)
+
+    # 2. plan generation: past observations and own predictions as targets
+    target = torch.cat([past_target.expand(n, steps, config.obs_dim), rollout.pred], 1)
+    if held_target is not None and held_target.shape[0] > 0:
+        kept = min(held_target.shape[0], n_future)
+        target[0, steps:steps + kept] = held_target[:kept]
+    fixed_eps = [torch.cat([e, f], 1) for e, f in zip(er.eps, eps_future, strict=True)] \
+        if steps > 0 else eps_future
+    a_mu, a_sigma, losses = optimise_adaptive(
+        model, [a[:, :width] for a in window.a_mu], [a[:, :width] for a in window.a_sigma],
+        target, window.held, first, n_itr=n_itr, lr=lr, generator=generator,
+        eps=fixed_eps, resample=resample, fused=fused)
+    for i in range(config.n_layers):
+        window.a_mu[i] = torch.cat([a_mu[i], window.a_mu[i][:, width:]], 1)
+        window.a_sigma[i] = torch.cat([a_sigma[i], window.a_sigma[i][:, width:]], 1)
+
+    # 3. scores of the optimised candidates
+    eval_eps = zeros_eps(model, n, width, device) if resample else fixed_eps
+    with torch.no_grad():
+        out = model(a_mu, a_sigma, eval_eps, state=window.held, first_step=first)
+    posterior_pred = out.pred[:, steps:]  # (N, F, D)
+    plan = target[:, steps:] if plan_source == "rollout" else posterior_pred  # (N, F, D)
+    kl_future = torch.stack([k[:, steps:] for k in out.kl])  # (L, N, F)
+    w = meta_prior_weights(config, width, first, model.dtype, device)[:, steps:]  # (L, F)
+    mad = preference_variance(rollout.pred[..., pos], floor=mad_floor)
+    sigma2 = mad if use_mad else torch.ones((), dtype=model.dtype, device=device)
+    extrinsic = extrinsic_term(plan[..., goal], goal_pref, sigma2)
+    epistemic = epistemic_term(kl_future, w)
+    efe = expected_free_energy(extrinsic, epistemic, epistemic_weight)
+    positions = model.denormalise(plan)[..., pos]
+    return PlanResult(rollout=rollout, plan=plan, posterior_pred=posterior_pred,
+                      positions=positions, goal_pred=plan[..., goal],
+                      kl_future=kl_future, extrinsic=extrinsic, epistemic=epistemic, efe=efe,
+                      mad=mad, sigma2=sigma2, losses=losses)
+
+
+def average_adaptive(window: AdaptiveWindow, keep: int | None = None) -> None:
+    """Sync: every sample's A (all columns) ← the mean over the N candidates, in place.
+
+    keep: for sticky selection, the index of the selected candidate, whose A is copied
+    into slot 0 (which then carries the kept plan into the next step) instead of the mean.
+    """
+    def synced(a: Tensor) -> Tensor:
+        out = a.mean(0, keepdim=True).expand_as(a).contiguous()
+        if keep is not None:
+            out[0] = a[keep]
+        return out
+
+    window.a_mu = [synced(a) for a in window.a_mu]
+    window.a_sigma = [synced(a) for a in window.a_sigma]

@@ -1,0 +1,327 @@
+"""The agent (`efe_glean_ros.planning`): error regression, the sliding past window, plan
+generation and the sync of A on a tiny random PV-RNN; the decision's shapes; determinism;
+the fused and autograd paths agreeing; the baselines; a short trial with the shipped
+Exp. 2 model in the real (in-process) maze."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from efe_glean_ros.decision import Percept
+from efe_glean_ros.planning import agent as agent_mod
+from efe_glean_ros.planning.agent import AgentConfig, EfeGleanAgent, observation_row
+from efe_glean_ros.planning.error_regression import (
+    AdaptiveWindow,
+    error_regression,
+    past_free_energy,
+    zero_state,
+    zeros_eps,
+)
+from efe_glean_ros.planning.plan_generation import (
+    average_adaptive,
+    generate_plans,
+    rollout_prior,
+)
+from efe_glean_ros.pvrnn.config import HeadConfig, LayerConfig, ModelConfig
+from efe_glean_ros.pvrnn.model import PVRNN
+
+ROOT = Path(__file__).resolve().parents[1]
+T_TINY = 6  # model steps per trial of the tiny tests
+
+
+def tiny_model(seed: int = 0, dtype: torch.dtype = torch.float32) -> PVRNN:
+    """Exp. 2 channel layout (x, y · colour one-hot · goal one-hot) on a 2-layer toy net."""
+    config = ModelConfig(layers=(LayerConfig(d=8, z=2, tau=2.0, w=0.05),
+                                 LayerConfig(d=4, z=1, tau=4.0, w=0.1)),
+                         heads=(HeadConfig("position", 0, 2, "linear"),
+                                HeadConfig("colour", 2, 4, "softmax"),
+                                HeadConfig("goal", 6, 4, "softmax")), obs_dim=10, name="tiny")
+    model = PVRNN(config, torch.Generator().manual_seed(seed))
+    data = np.zeros((2, 10))
+    data[0, :2], data[1, :2] = (0.25, 0.25), (2.75, 2.75)  # positions span the maze
+    model.set_normalisation(data)
+    return model.to(dtype)
+
+
+def tiny_agent(**overrides) -> EfeGleanAgent:
+    dtype = torch.float64 if overrides.get("dtype") == "float64" else torch.float32
+    settings = dict(samples=5, er_iterations=4, plan_iterations=4, trial_steps=T_TINY, seed=3)
+    settings.update(overrides)
+    return EfeGleanAgent(tiny_model(dtype=dtype), AgentConfig(**settings))
+
+
+def percepts(count: int) -> list[Percept]:
+    """A made-up walk down the stem: START, then steps of 0.3 m, white floor, blue at the end."""
+    out = []
+    for k in range(count):
+        rgb = np.array([0.0, 0.0, 1.0]) if k >= 4 else np.ones(3)
+        out.append(Percept(step=k, position=np.array([1.5, 1.5 - 0.3 * k]), rgb=rgb,
+                           ranges=np.full(4, 0.7)))
+    return out
+
+
+# ----------------------------------------------------------------------------- decisions
+def test_decision_shapes_follow_model_time():
+    agent = tiny_agent(start_is_step_zero=False)
+    for k, percept in enumerate(percepts(4)):
+        decision = agent.step(percept)
+        horizon = T_TINY - k  # world step k: c = k observed, F = T − c planned
+        assert decision.waypoint.shape == (2,)
+        assert decision.plan.shape == (horizon, 2)
+        assert decision.candidates.shape == (5, horizon, 2)
+        assert np.array_equal(decision.plan[0], decision.waypoint)
+        assert np.array_equal(decision.candidates[decision.selected], decision.plan)
+        assert all(np.isfinite([decision.efe, decision.extrinsic, decision.epistemic,
+                                decision.preference_variance]))
+        assert decision.efe == pytest.approx(decision.extrinsic - decision.epistemic)
+        assert agent.terms.efe[decision.selected] == pytest.approx(decision.efe)
+        assert {"error_regression", "plan_generation", "selection", "sync"} <= \
+            set(decision.timings_ms)
+        assert len(agent.observations) == k  # START is not model time in this mapping
+    with pytest.raises(ValueError, match="expected the percept of step 4"):
+        agent.step(percepts(6)[5])
+
+
+def test_start_is_model_step_zero_by_default():
+    agent = tiny_agent()
+    for k, percept in enumerate(percepts(3)):
+        decision = agent.step(percept)
+        assert len(agent.observations) == k + 1  # START is model step 0
+        assert decision.plan.shape == (T_TINY - k - 1, 2)
+
+
+def test_the_same_seed_gives_bit_identical_waypoints():
+    def run(seed: int) -> list[np.ndarray]:
+        agent = tiny_agent()
+        agent.reset(seed)
+        return [agent.step(p).waypoint for p in percepts(4)]
+
+    first, second = run(11), run(11)
+    assert all(np.array_equal(a, b) for a, b in zip(first, second, strict=True))
+    assert not all(np.array_equal(a, b) for a, b in zip(first, run(12), strict=True))
+    agent = tiny_agent()  # reset() really restarts the trial
+    before = [agent.step(p).waypoint for p in percepts(3)]
+    agent.reset(3)
+    assert all(np.array_equal(a, agent.step(p).waypoint)
+               for a, p in zip(before, percepts(3), strict=True))
+
+
+def test_fused_and_autograd_steps_agree():
+    """The fast path (hand-written backward) computes the same EFE and the same choice."""
+    fast, plain = tiny_agent(dtype="float64"), tiny_agent(dtype="float64", fused=False)
+    for percept in percepts(4):
+        a, b = fast.step(percept), plain.step(percept)
+        assert a.selected == b.selected
+        np.testing.assert_allclose(fast.terms.efe, plain.terms.efe, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(a.candidates, b.candidates, rtol=1e-9, atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- inference
+def test_error_regression_lowers_the_past_free_energy():
+    """Targets the network can produce (its own posterior-mean output under some A*): error
+    regression from A = 0 closes most of the gap to F_e(A*), every sample on its own."""
+    model = tiny_model().requires_grad_(False)
+    gen = torch.Generator().manual_seed(0)
+    true_mu = [torch.randn(1, 4, lay.z, generator=gen) for lay in model.config.layers]
+    true_sigma = [torch.full((1, 4, lay.z), -1.0) for lay in model.config.layers]
+    with torch.no_grad():
+        target = model(true_mu, true_sigma, zeros_eps(model, 1, 4)).pred[0]  # (4, D)
+    reference = AdaptiveWindow(0, true_mu, true_sigma, zero_state(model, 1))
+    fe_true, _ = past_free_energy(model, reference, target)
+    window = AdaptiveWindow.empty(model, 4)
+    window.ensure_width(4)
+    before, _ = past_free_energy(model, window, target)
+    result = error_regression(model, window, target, n_itr=100, lr=0.1, generator=gen)
+    after, _ = past_free_energy(model, window, target)
+    assert result.losses.shape == (100,) and result.fe.shape == (4,)
+    assert torch.all(after - fe_true < 0.5 * (before - fe_true)), (before, after, fe_true)
+    assert result.losses[-10:].mean() < result.losses[:10].mean()
+
+
+def test_the_held_state_advances_with_the_dropped_posterior():
+    model = tiny_model().requires_grad_(False)
+    gen = torch.Generator().manual_seed(5)
+    a_mu = [torch.randn(3, 5, lay.z, generator=gen) for lay in model.config.layers]
+    a_sigma = [0.3 * torch.randn(3, 5, lay.z, generator=gen) for lay in model.config.layers]
+    window = AdaptiveWindow(start=0, a_mu=[a.clone() for a in a_mu],
+                            a_sigma=[a.clone() for a in a_sigma], held=zero_state(model, 3))
+    window.slide_to(model, 2)
+    window.slide_to(model, 3)
+    whole = model([a[:, :3] for a in a_mu], [a[:, :3] for a in a_sigma], zeros_eps(model, 3, 3),
+                  first_step=True)
+    assert window.start == 3 and window.width == 2
+    for held, want in zip(window.held, whole.state, strict=True):
+        torch.testing.assert_close(held.h, want.h)
+        torch.testing.assert_close(held.d, want.d)
+    assert all(torch.equal(w, a[:, 3:]) for w, a in zip(window.a_mu, a_mu, strict=True))
+
+
+def test_the_past_window_slides_when_tau_p_is_shorter_than_the_trial():
+    agent = tiny_agent(past_window=2, start_is_step_zero=False)
+    for k, percept in enumerate(percepts(6)):
+        decision = agent.step(percept)
+        assert agent.window.start == max(0, k - 2)  # c = k observations, τ_p = 2
+        assert agent.window.width == T_TINY - agent.window.start
+        assert decision.plan.shape == (T_TINY - k, 2)
+        if k >= 1:
+            assert agent.terms.er_losses.shape == (4,)
+
+
+def test_plan_generation_is_batched_and_a_is_averaged_after_selection():
+    model = tiny_model().requires_grad_(False)
+    gen = torch.Generator().manual_seed(2)
+    window = AdaptiveWindow.empty(model, 6)
+    target = model.normalise(torch.tensor(np.stack([observation_row(2, p)
+                                                    for p in percepts(3)[1:]]),
+                                          dtype=torch.float32))
+    er = error_regression(model, window, target, n_itr=5, lr=0.1, generator=gen)
+    goal = torch.tensor([0.0, 0.0, 1.0, 0.0])
+    plan = generate_plans(model, window, target, er, 4, goal, n_itr=5, lr=0.1, generator=gen)
+    assert plan.positions.shape == (6, 4, 2) and plan.kl_future.shape == (2, 6, 4)
+    assert plan.efe.shape == plan.extrinsic.shape == plan.epistemic.shape == (6,)
+    assert float(plan.mad) > 0 and torch.all(plan.epistemic >= 0)
+    assert window.width == 6  # 2 past + 4 future columns
+    optimised = [a.clone() for a in window.a_mu]
+    assert not torch.allclose(optimised[0][0], optimised[0][1])  # each sample its own A
+    average_adaptive(window)
+    for synced, before in zip(window.a_mu, optimised, strict=True):
+        torch.testing.assert_close(synced, before.mean(0, keepdim=True).expand_as(before))
+
+
+def test_rollout_prior_matches_the_models_generator():
+    model = tiny_model(dtype=torch.float64)
+    gen = torch.Generator().manual_seed(4)
+    eps = [torch.randn(3, 5, lay.z, generator=gen, dtype=torch.float64)
+           for lay in model.config.layers]
+    state = [s._replace(h=torch.randn(3, s.h.shape[1], generator=gen, dtype=torch.float64))
+             for s in zero_state(model, 3)]
+    state = [s._replace(d=torch.tanh(s.h)) for s in state]
+    for first in (True, False):
+        mine = rollout_prior(model, state, eps, first_step=first)
+        ref = model.generate(3, 5, eps=eps, state=state, first_step=first)
+        torch.testing.assert_close(mine.pred, ref.pred)
+        for a, b in zip(mine.mu_p, ref.mu_p, strict=True):
+            torch.testing.assert_close(a, b)
+
+
+# ----------------------------------------------------------------------------- baselines
+def test_t_glean_scores_the_extrinsic_term_alone_with_unit_variance():
+    agent = tiny_agent(agent="t-glean")
+    for percept in percepts(3):
+        decision = agent.step(percept)
+        np.testing.assert_array_equal(agent.terms.efe, agent.terms.extrinsic)
+        assert decision.selected == int(np.argmin(agent.terms.efe))
+    efe_agent = tiny_agent()
+    for percept in percepts(3):
+        efe_agent.step(percept)
+    assert not np.array_equal(efe_agent.terms.efe, efe_agent.terms.extrinsic)
+
+
+def test_habituation_follows_the_best_fitting_sample_and_keeps_its_own_a():
+    agent = tiny_agent(agent="habituation")
+    for percept in percepts(4):
+        decision = agent.step(percept)
+        assert decision.candidates.shape[0] == 5
+        assert np.isnan(decision.efe)
+    assert decision.selected == int(np.argmin(agent.terms.past_fe))
+    assert np.array_equal(decision.waypoint, decision.candidates[decision.selected, 0])
+    assert not torch.allclose(agent.window.a_mu[0][0], agent.window.a_mu[0][1])  # not synced
+
+
+def test_sticky_selection_carries_the_kept_plan_in_slot_zero():
+    model = tiny_model().requires_grad_(False)
+    gen = torch.Generator().manual_seed(6)
+    window = AdaptiveWindow.empty(model, 5)
+    er = error_regression(model, window, torch.zeros(0, 10), n_itr=0, lr=0.1, generator=gen)
+    goal = torch.tensor([0.0, 0.0, 1.0, 0.0])
+    held = torch.zeros(4, 10)
+    held[:, :2] = torch.tensor([-0.6, 0.6])  # a plan far from what the prior predicts
+    plan = generate_plans(model, window, torch.zeros(0, 10), er, 4, goal, n_itr=60, lr=0.1,
+                          generator=gen, held_target=held)
+    miss = (plan.posterior_pred[..., :2] - held[:, :2]).pow(2).sum((1, 2))  # (N,)
+    assert int(torch.argmin(miss)) == 0  # slot 0 was fitted to the kept plan
+    before = [a.clone() for a in window.a_mu]
+    average_adaptive(window, keep=3)
+    for synced, a in zip(window.a_mu, before, strict=True):
+        torch.testing.assert_close(synced[0], a[3])  # the selected plan goes on in slot 0
+        torch.testing.assert_close(synced[1:], a.mean(0, keepdim=True).expand_as(a)[1:])
+    agent = tiny_agent(selection="sticky")
+    decisions = [agent.step(p) for p in percepts(5)]
+    assert agent.held_target is not None
+    assert agent.held_target.shape == (T_TINY - 5, 10)  # world step 4 plans steps 5 … T − 1
+    assert decisions[-1].efe == pytest.approx(agent.terms.efe[decisions[-1].selected])
+
+
+# ----------------------------------------------------------------------------- contract
+def test_observation_rows_and_constants_match_the_simulator_side():
+    from maze_sim import geometry as g
+    from maze_sim.world import TRIAL_STEPS
+    from msg_defs.observation import goal_vector, sensed_vector
+
+    assert agent_mod.COLOUR_NAMES == g.COLOUR_NAMES
+    assert agent_mod.TRIAL_STEPS == TRIAL_STEPS
+    for name, rgb in g.COLOUR_RGB.items():
+        assert tuple(agent_mod.COLOUR_RGB[g.COLOUR_NAMES.index(name)]) == rgb
+    for exp in (2, 3):
+        for percept in percepts(6):
+            want = np.concatenate([sensed_vector(exp, percept.position, percept.rgb,
+                                                 percept.ranges), goal_vector(exp, "red")])
+            np.testing.assert_array_equal(observation_row(exp, percept), want)
+
+
+def test_planning_core_imports_neither_rclpy_nor_maze_sim():
+    code = ("import sys, efe_glean_ros.planning.agent; "
+            "bad = [m for m in ('rclpy', 'maze_sim', 'msg_defs') if m in sys.modules]; "
+            "assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120, cwd=ROOT)
+
+
+def test_config_is_validated():
+    with pytest.raises(ValueError, match="agent must be"):
+        AgentConfig(agent="greedy")
+    with pytest.raises(ValueError, match="selection must be"):
+        AgentConfig(selection="best")
+    with pytest.raises(ValueError, match="past_window"):
+        AgentConfig(past_window=0)
+    with pytest.raises(ValueError, match="channels"):
+        EfeGleanAgent(tiny_model(), AgentConfig(exp=3))
+
+
+# ----------------------------------------------------------------------------- shipped model
+def test_a_short_trial_with_the_shipped_exp2_model_stays_in_the_maze():
+    from efe_glean_ros.inprocess_trial import run_trial
+    from maze_sim import geometry as g
+
+    result = run_trial(2, "efe-glean", seed=0, samples=6, er_iterations=8, plan_iterations=8)
+    assert result["steps"] == len(result["waypoints"]) >= 5
+    for x, y in result["waypoints"]:
+        # the corridor floor: the stem x ∈ [1, 2] below y = 2, the whole bar above (10 cm slack)
+        assert -0.1 <= x <= g.MAZE_SIZE + 0.1 and -0.1 <= y <= g.MAZE_SIZE + 0.1
+        assert y >= g.BAR_Y0 - 0.1 or g.STEM_X0 - 0.1 <= x <= g.STEM_X1 + 0.1, (x, y)
+    assert all(np.isfinite(result["efe"])) and isinstance(result["success"], bool)
+
+
+def test_load_agent_refuses_a_missing_or_mismatched_model(tmp_path: Path):
+    from efe_glean_ros.planning.agent import default_model_path, load_agent
+
+    with pytest.raises(ValueError, match="no such checkpoint"):
+        load_agent(2, model_path=tmp_path / "absent.pt")
+    with pytest.raises(ValueError, match=r"exp3\.pt: .*12 channels, Exp\. 2"):
+        load_agent(2, model_path=default_model_path(3))
+
+
+def test_one_exp3_step_with_the_shipped_model():
+    from efe_glean_ros.planning.agent import load_agent
+
+    agent = load_agent(3, "efe-glean", samples=4, er_iterations=2, plan_iterations=2)
+    start = Percept(step=0, position=np.array([1.5, 1.5]), rgb=np.ones(3),
+                    ranges=np.full(4, 0.7))
+    decision = agent.step(start)
+    assert decision.candidates.shape == (4, 59, 2)  # Exp. 3: model steps 1 … 59
+    assert np.all(np.abs(decision.waypoint - 1.5) < 0.5)  # one stride of 0.2 m, give or take

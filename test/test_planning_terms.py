@@ -1,0 +1,151 @@
+"""The expected-free-energy terms (`efe_glean_ros.planning.efe_terms`) against numbers
+worked out by hand, the sign convention, and the selection rules."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from efe_glean_ros.planning.efe_terms import (
+    MAD_FLOOR,
+    epistemic_term,
+    expected_free_energy,
+    extrinsic_term,
+    preference_variance,
+    select,
+    selection_probabilities,
+)
+from efe_glean_ros.pvrnn.free_energy import gaussian_kl
+
+F64 = torch.float64
+
+
+def t(values) -> torch.Tensor:
+    return torch.tensor(values, dtype=F64)
+
+
+# ----------------------------------------------------------------------------- extrinsic
+def test_extrinsic_sums_goal_channels_and_averages_future_steps():
+    goal_pref = t([0.0, 1.0])
+    goal_pred = t([[[0.0, 1.0], [0.5, 0.5]],  # candidate 0: exact, then (.25 + .25) = .5
+                   [[1.0, 0.0], [1.0, 0.0]]])  # candidate 1: (1 + 1) = 2 at both steps
+    # mean over the 2 steps of the per-step sums: 0.25 and 2.0; σ² = 0.5 doubles them
+    got = extrinsic_term(goal_pred, goal_pref, 0.5)
+    assert got.tolist() == pytest.approx([0.5, 4.0])
+    per_candidate = extrinsic_term(goal_pred, goal_pref, t([1.0, 4.0]))
+    assert per_candidate.tolist() == pytest.approx([0.25, 0.5])
+
+
+def test_extrinsic_rejects_a_flat_goal_array():
+    with pytest.raises(ValueError, match=r"\(N, F, G\)"):
+        extrinsic_term(t([[0.0, 1.0]]), t([0.0, 1.0]), 1.0)
+
+
+# ----------------------------------------------------------------------------- epistemic
+def test_epistemic_weights_layers_then_averages_steps():
+    kl_layer0 = t([[1.0, 3.0], [0.0, 0.0]])  # (N=2, F=2)
+    kl_layer1 = t([[2.0, 2.0], [4.0, 0.0]])
+    w = t([0.5, 0.1])
+    # candidate 0: steps (0.5·1 + 0.1·2, 0.5·3 + 0.1·2) = (0.7, 1.7) → 1.2
+    # candidate 1: (0.4, 0.0) → 0.2
+    got = epistemic_term([kl_layer0, kl_layer1], w)
+    assert got.tolist() == pytest.approx([1.2, 0.2])
+    stacked = epistemic_term(torch.stack([kl_layer0, kl_layer1]), w)
+    assert torch.equal(stacked, got)
+    per_step = epistemic_term([kl_layer0, kl_layer1], t([[1.0, 0.5], [0.0, 0.1]]))
+    # candidate 0: (1·1 + 0, 0.5·3 + 0.1·2) = (1, 1.7) → 1.35; candidate 1: (0, 0) → 0
+    assert per_step.tolist() == pytest.approx([1.35, 0.0])
+
+
+def test_epistemic_needs_one_weight_per_layer():
+    with pytest.raises(ValueError, match="layer weights"):
+        epistemic_term([t([[1.0]])], t([0.5, 0.1]))
+
+
+# ----------------------------------------------------------------------------- MAD
+def test_preference_variance_is_the_median_absolute_deviation():
+    # N = 3 candidates, F = 2 steps, (x, y)
+    positions = t([[[0.0, 1.0], [1.0, 1.0]],
+                   [[1.0, 1.0], [2.0, 1.0]],
+                   [[5.0, 1.0], [3.0, 4.0]]])
+    # step 0: x mean 2 → |dev| (2, 1, 3) median 2; y all 1 → 0
+    # step 1: x mean 2 → (1, 0, 1) median 1; y mean 2 → (1, 1, 2) median 1
+    # average over steps and dims: (2 + 0 + 1 + 1) / 4 = 1
+    assert float(preference_variance(positions)) == pytest.approx(1.0)
+
+
+def test_preference_variance_even_n_and_floor():
+    positions = t([[[0.0, 0.0]], [[1.0, 0.0]], [[3.0, 0.0]], [[4.0, 0.0]]])  # N = 4, F = 1
+    # x mean 2 → |dev| (2, 1, 1, 2), median (1 + 2) / 2 = 1.5; y 0 → average 0.75
+    assert float(preference_variance(positions)) == pytest.approx(0.75)
+    same = torch.ones((5, 3, 2), dtype=F64)
+    assert float(preference_variance(same)) == pytest.approx(MAD_FLOOR)
+    assert float(preference_variance(same, floor=0.2)) == pytest.approx(0.2)
+
+
+# ----------------------------------------------------------------------------- G
+def test_efe_is_extrinsic_minus_epistemic():
+    extrinsic, epistemic = t([1.0, 0.5, 2.0]), t([0.25, 0.0, 3.0])
+    assert expected_free_energy(extrinsic, epistemic).tolist() == [0.75, 0.5, -1.0]
+    assert torch.equal(expected_free_energy(extrinsic, epistemic, 0.0), extrinsic)  # T-GLean
+    with pytest.raises(ValueError, match="same shape"):
+        expected_free_energy(extrinsic, epistemic[:2])
+
+
+def test_flipping_the_epistemic_sign_flips_the_choice_when_only_information_separates():
+    """Two candidates reach the preferred goal equally well; candidate 1's future posterior
+    moves away from its prior (information gain), candidate 0's equals its prior."""
+    goal_pref = t([0.0, 0.0, 1.0, 0.0])
+    goal_pred = goal_pref.expand(2, 3, 4).clone()  # (N=2, F=3, G=4): both exactly ĝ
+    mu_p, log_p = torch.zeros(2, 3, 2, dtype=F64), torch.zeros(2, 3, 2, dtype=F64)
+    mu_q, log_q = mu_p.clone(), log_p.clone()
+    mu_q[1] = 0.6  # candidate 1's posterior mean moved by 0.6 on both z ...
+    log_q[1] = math.log(0.5)  # ... and sharpened to σ = 0.5
+    kl = gaussian_kl(mu_q, log_q, mu_p, log_p)  # (N, F)
+    want = 2 * (math.log(2.0) + (0.25 + 0.36) / 2 - 0.5)  # per step, both z units
+    assert kl[1].tolist() == pytest.approx([want] * 3) and kl[0].tolist() == [0.0] * 3
+    extrinsic = extrinsic_term(goal_pred, goal_pref, 0.3)
+    assert extrinsic.tolist() == [0.0, 0.0]
+    epistemic = epistemic_term([kl], t([0.005]))
+    assert epistemic.tolist() == pytest.approx([0.0, 0.005 * want])
+    assert select(expected_free_energy(extrinsic, epistemic)) == 1  # seeks information
+    assert select(expected_free_energy(extrinsic, epistemic, epistemic_weight=-1.0)) == 0
+
+
+# ----------------------------------------------------------------------------- selection
+def test_argmin_takes_the_lowest_and_the_first_of_ties():
+    assert select(t([0.3, -0.2, 0.1])) == 1
+    assert select(t([0.0, -1.0, -1.0]), "argmin") == 1
+
+
+def test_softmax_with_a_large_beta_is_argmin():
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(20):
+        efe = torch.randn(50, generator=gen, dtype=F64)
+        assert select(efe, "softmax", beta=1e6, generator=gen) == int(torch.argmin(efe))
+
+
+def test_softmax_probabilities_and_spread():
+    efe = t([0.0, math.log(2.0), 10.0])
+    probs = selection_probabilities(efe, beta=1.0)
+    assert probs.tolist() == pytest.approx([2 / 3 + 0.0, 1 / 3, 0.0], abs=1e-4)
+    gen = torch.Generator().manual_seed(1)
+    picks = [select(efe, "softmax", beta=1.0, generator=gen) for _ in range(300)]
+    assert 150 < picks.count(0) < 250 and picks.count(2) == 0
+    with pytest.raises(ValueError, match="Generator"):
+        select(efe, "softmax", beta=1.0)
+
+
+def test_sticky_keeps_the_previous_plan_unless_beaten():
+    efe = t([0.4, 0.2, 0.9])
+    assert select(efe, "sticky") == 1  # nothing held: argmin
+    assert select(efe, "sticky", previous_index=-1, previous_efe=0.1) == -1  # not beaten
+    assert select(efe, "sticky", previous_index=-1, previous_efe=0.2) == -1  # a tie keeps it
+    assert select(efe, "sticky", previous_index=-1, previous_efe=0.3) == 1  # beaten
+
+
+def test_unknown_rule_is_refused():
+    with pytest.raises(ValueError, match="unknown selection rule"):
+        select(t([0.0]), "greedy")
