@@ -9,14 +9,12 @@ import sys
 from pathlib import Path
 
 import yaml
-from diagnostic_msgs.msg import DiagnosticStatus
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
 from rosbags.highlevel import AnyReader
 
 from efe_glean_ros.recording.bag_reader import read_bag
 from msg_defs import contract as c
-from msg_defs.conversions import status_values
 
 
 def stream_count(path: Path) -> int:
@@ -31,38 +29,41 @@ def stream_count(path: Path) -> int:
     return count
 
 
+def flushed_count(bag: Path) -> int:
+    """Messages in the recorder's chunks on disk: metadata.yaml is rewritten after each."""
+    try:
+        info = yaml.safe_load((bag / "metadata.yaml").read_text())
+    except (OSError, yaml.YAMLError):  # not written yet, or caught mid-replace
+        return 0
+    return int((info or {}).get("rosbag2_bagfile_information", {}).get("message_count", 0))
+
+
 def test_sigkilled_recorder_loses_at_most_the_last_chunk(stack, tmp_path: Path) -> None:
-    steps: list[int] = []
-    ended: list[bool] = []
     node = stack.probe.node
-    node.create_subscription(DiagnosticStatus, c.STATUS.name,
-                             lambda m: steps.append(int(status_values(m)["step"])),
-                             c.STATUS.qos.profile())
-    node.create_subscription(DiagnosticStatus, c.TRIAL.name,
-                             lambda m: ended.append(status_values(m)["event"] == "end"),
-                             c.TRIAL.qos.profile())
     recorder = stack.start("recorder", bag_dir=str(tmp_path), bag_name="crash",
                            chunk_bytes=4096, flush_period=0.05)
     stack.spin_until(lambda: node.count_subscribers(c.CMD_VEL.name) == 1, 30.0, "recorder")
-    stack.start("maze_sim", exp=3, seed=5, wait_for_subscribers=2, obstacle="present")
+    sim = stack.start("maze_sim", exp=3, seed=5, wait_for_subscribers=2, obstacle="present",
+                      max_trials=1)
+    stack.may_exit.update({"maze_sim", "recorder"})
     stack.start("controller", exp=3, wait_for_subscribers=2)
     stack.start("agent", exp=3, policy="teacher", wait_for_subscribers=2)
-    stack.spin_until(lambda: steps and steps[-1] >= 25, 120.0, "step 25 of the trial")
-    stack.may_exit.add("recorder")
+    # Mid-trial: a 60-step Exp. 3 trial records about 350 messages; kill after 120 are on disk.
+    stack.spin_until(lambda: flushed_count(tmp_path / "crash") >= 120, 120.0,
+                     "120 recorded messages")
     recorder.stop(signal.SIGKILL)
     assert recorder.proc.returncode == -signal.SIGKILL
-    stack.spin_until(lambda: any(ended), 120.0, "the end of the trial")
+    assert sim.wait(120.0) == 0  # the trial goes on without the recorder, to its end
 
     bag = tmp_path / "crash"
     mcap_file = bag / "crash_0.mcap"
-    flushed = yaml.safe_load((bag / "metadata.yaml").read_text())
-    flushed_count = flushed["rosbag2_bagfile_information"]["message_count"]
+    on_disk = flushed_count(bag)
     contents = read_bag(bag, recover=True)
     assert contents.truncated
     # Everything up to the last complete chunk is there: metadata.yaml is rewritten after
     # each chunk, so its count is what the chunks on disk held at the kill.
-    assert len(contents.messages) >= flushed_count > 0
-    assert stream_count(mcap_file) >= flushed_count
+    assert len(contents.messages) >= on_disk >= 120
+    assert stream_count(mcap_file) >= on_disk
     assert any(m.topic == c.POSITION.name for m in contents.messages)
     log_times = [m.log_time_ns for m in contents.messages]
     assert log_times == sorted(log_times)  # a prefix of the recording, in order
