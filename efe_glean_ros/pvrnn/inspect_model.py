@@ -23,7 +23,8 @@ import argparse
 import json
 import sys
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -131,6 +132,26 @@ def reconstruction(model: PVRNN, a_mu: Sequence[torch.Tensor], a_sigma: Sequence
     return result
 
 
+@contextmanager
+def frozen_weights(model: PVRNN) -> Iterator[None]:
+    """Weights out of autograd while only adaptive vectors are fitted; restored afterwards."""
+    flags = [p.requires_grad for p in model.parameters()]
+    for p in model.parameters():
+        p.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p, flag in zip(model.parameters(), flags, strict=True):
+            p.requires_grad_(flag)
+
+
+def _fresh_posterior(model: PVRNN, batch: int, steps: int, lr: float):
+    """A = 0 for `batch` sequences of `steps`, and an Adam optimiser over it alone."""
+    a_mu, a_sigma = model.zero_adaptive(batch, steps)
+    adaptive = [a.requires_grad_() for a in (*a_mu, *a_sigma)]
+    return a_mu, a_sigma, torch.optim.Adam(adaptive, lr=lr)
+
+
 def posterior_fit(model: PVRNN, data: np.ndarray, exp: int, iterations: int = 300,
                   lr: float = 0.1, seed: int = 0) -> dict:
     """Reconstruction of sequences the model never saw, through a posterior fitted to them.
@@ -143,23 +164,15 @@ def posterior_fit(model: PVRNN, data: np.ndarray, exp: int, iterations: int = 30
     data = np.ascontiguousarray(data, dtype=np.float32)
     batch, steps = data.shape[:2]
     target = model.normalise(torch.from_numpy(data))
-    a_mu, a_sigma = model.zero_adaptive(batch, steps)
-    adaptive = [a.requires_grad_() for a in (*a_mu, *a_sigma)]
-    frozen = [p.requires_grad for p in model.parameters()]
-    for p in model.parameters():
-        p.requires_grad_(False)
-    optimizer = torch.optim.Adam(adaptive, lr=lr)
+    a_mu, a_sigma, optimizer = _fresh_posterior(model, batch, steps, lr)
     noise = torch.Generator().manual_seed(seed)
-    try:
+    with frozen_weights(model):
         for _ in range(iterations):
             fe = fused_free_energy(model, a_mu, a_sigma, model.sample_eps(batch, steps, noise),
                                    target)
             optimizer.zero_grad(set_to_none=True)
             fe.total.backward()
             optimizer.step()
-    finally:
-        for p, flag in zip(model.parameters(), frozen, strict=True):
-            p.requires_grad_(flag)
     fitted = reconstruction(model, [a.detach() for a in a_mu], [a.detach() for a in a_sigma],
                             data, exp)
     return {f"heldout_{k}": v for k, v in fitted.items()} | {"heldout_sequences": batch,
@@ -183,15 +196,10 @@ def error_regression_check(model: PVRNN, data: np.ndarray, exp: int, iterations:
     data = np.ascontiguousarray(data, dtype=np.float32)
     batch, steps = data.shape[:2]
     target = model.normalise(torch.from_numpy(data))
-    a_mu, a_sigma = model.zero_adaptive(batch, steps)
-    adaptive = [a.requires_grad_() for a in (*a_mu, *a_sigma)]
-    frozen = [p.requires_grad for p in model.parameters()]
-    for p in model.parameters():
-        p.requires_grad_(False)
-    optimizer = torch.optim.Adam(adaptive, lr=lr)
+    a_mu, a_sigma, optimizer = _fresh_posterior(model, batch, steps, lr)
     noise = torch.Generator().manual_seed(seed)
     current = np.empty_like(data)  # (S, T, D) read-out of step t_c right after fitting it
-    try:
+    with frozen_weights(model):
         for t_c in range(1, steps + 1):
             if t_c > 1:  # start the new step at the prior of the current posterior
                 with torch.no_grad():
@@ -213,9 +221,6 @@ def error_regression_check(model: PVRNN, data: np.ndarray, exp: int, iterations:
                 out = model([a.detach() for a in window_mu], [a.detach() for a in window_sigma],
                             model.zero_eps(batch, t_c))
                 current[:, t_c - 1] = model.denormalise(out.pred[:, -1]).numpy()
-    finally:
-        for p, flag in zip(model.parameters(), frozen, strict=True):
-            p.requires_grad_(flag)
     result = {"er_iterations": iterations, "er_lr": lr, "er_sequences": batch,
               "er_colour_accuracy": float((decode_colours(exp, current)
                                            == decode_colours(exp, data)).mean())}
