@@ -5,6 +5,10 @@
     efe-glean inspect-model [PATH | --exp N] --data PATH [--json]
                                       reconstruction and what the prior generates
     efe-glean bench train --exp N      epochs per second, projected time for 200,000 epochs
+    efe-glean trial --exp N --agent A --seed S [--ros] [--json]
+                                      one trial in-process, or through the whole ROS stack
+    efe-glean report BAG --out FILE.png
+                                      figure of a recorded run: path, plans, EFE, variance
     efe-glean node-params NODE        parameter names a node declares (used by the scripts)
     efe-glean replay BAG [--rate R]   republish a bag with its recorded timing
     efe-glean wait-topic TOPIC [--subscribers N] [--timeout S]
@@ -30,6 +34,8 @@ DELEGATED = {
     "train": ("efe_glean_ros.pvrnn.training", "train_main"),
     "inspect-model": ("efe_glean_ros.pvrnn.inspect_model", "inspect_main"),
     "bench": ("efe_glean_ros.bench", "bench_main"),
+    "trial": ("efe_glean_ros.trial_command", "trial_main"),
+    "report": ("efe_glean_ros.report", "report_main"),
 }
 
 NODE_MODULES = {
@@ -60,22 +66,18 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_wait_topic(args: argparse.Namespace) -> int:
-    import time
-
     import rclpy
-    from rclpy.node import Node
+
+    from efe_glean_ros.nodes.graph_wait import StatusWatcher
 
     rclpy.init()
-    node = Node("efe_glean_wait_topic")
+    node = StatusWatcher()
     try:
-        deadline = time.monotonic() + args.timeout
-        while node.count_subscribers(args.topic) < args.subscribers:
-            if time.monotonic() > deadline:
-                print(f"efe-glean wait-topic: {args.topic} has "
-                      f"{node.count_subscribers(args.topic)} subscribers after {args.timeout} s, "
-                      f"wanted {args.subscribers}", file=sys.stderr)
-                return 1
-            rclpy.spin_once(node, timeout_sec=0.05)  # graph events wake it early
+        if not node.wait_for_subscribers(args.topic, args.subscribers, args.timeout):
+            print(f"efe-glean wait-topic: {args.topic} has "
+                  f"{node.count_subscribers(args.topic)} subscribers after {args.timeout} s, "
+                  f"wanted {args.subscribers}", file=sys.stderr)
+            return 1
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

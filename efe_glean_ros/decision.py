@@ -57,6 +57,15 @@ class TrialInfo:
         return int(round((stamp_ns - self.start_time_ns) / (self.interval_s * 1e9)))
 
 
+def agent_seed(run_seed: int, trial: int) -> int:
+    """The planner's noise seed for trial `trial` of a run seeded `run_seed` (31 bits).
+
+    Trial 0 uses the run seed itself, so `efe-glean trial --seed S` and a stack started
+    with seed:=S plan with the same noise; later trials of a run each get their own.
+    """
+    return (int(run_seed) + int(trial)) % 2**31
+
+
 def ends_trial(step: int, red_streak: int, info: TrialInfo) -> bool:
     """True when the observation of `step` is the trial's last (no command answers it)."""
     return step >= info.trial_steps or (0 < info.stop_after_red <= red_streak)

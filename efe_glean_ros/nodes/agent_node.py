@@ -1,5 +1,12 @@
 """The agent node: observations in, one decision per step out.
 
+Policies: `teacher` (the scripted teacher of the training data) or a planner on the world
+model — `efe-glean`, `habituation`, `t-glean` (`efe_glean_ros.planning.agent`). A planner
+loads its checkpoint at start-up (default: the shipped model of `exp`); a missing or
+mismatched file ends the node with one error line and status 2. Trial i of a run resets the
+planner's noise generator with `agent_seed(seed, i)`, as the in-process trial does, so the
+same seeds give the same waypoints on both paths.
+
 Subscribes `/maze/position`, `/maze/range`, `/maze/colour` (assembled into one percept per
 simulator step by `PerceptAssembler`) and `/maze/trial`; for each new step it asks its policy
 for a decision and publishes `/agent/waypoint` (stamped with the observation it answers),
@@ -20,7 +27,7 @@ from sensor_msgs.msg import LaserScan
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import MarkerArray
 
-from efe_glean_ros.decision import Decision, Percept, TrialInfo, ends_trial
+from efe_glean_ros.decision import Decision, Percept, TrialInfo, agent_seed, ends_trial
 from efe_glean_ros.nodes.node_params import Param, declare_params
 from efe_glean_ros.nodes.percept_assembler import PerceptAssembler
 from efe_glean_ros.nodes.spin import run_node
@@ -29,11 +36,30 @@ from msg_defs import contract as c
 from msg_defs import conversions as conv
 from msg_defs.observation import is_red
 
+PLANNERS = ("efe-glean", "habituation", "t-glean")  # = planning.agent.AGENT_TYPES (a test
+# checks), spelled out so that a teacher-only node does not import torch
 PARAMS = (
     Param("exp", 2, "experiment the policy plays", low=2, high=3, read_only=True),
-    Param("policy", "teacher", "agent type", choices=("teacher",), read_only=True),
+    Param("policy", "teacher", "agent type", choices=("teacher", *PLANNERS), read_only=True),
     Param("pattern", "cs-goal", "teacher: trajectory pattern (goal/cs-goal use the trial's "
           "goal side)", choices=TEACHER_PATTERNS),
+    Param("model", "", "planner: checkpoint file (empty: the shipped model of exp)",
+          read_only=True),
+    Param("samples", 100, "planner: N parallel samples (paper: 100)", low=1, high=100000,
+          read_only=True),
+    Param("iterations", 100, "planner: Adam iterations of error regression and of plan "
+          "generation, each (paper: 100)", low=0, high=1000000, read_only=True),
+    Param("past_window", 0, "planner: past window tau_p in steps (0: the whole trial)",
+          low=0, high=100000, read_only=True),
+    Param("horizon", 0, "planner: future steps planned (0: to the trial's end)", low=0,
+          high=100000, read_only=True),
+    Param("selection", "argmin", "planner: argmin (paper), softmax or sticky",
+          choices=("argmin", "softmax", "sticky"), read_only=True),
+    Param("beta", 1.0, "planner: softmax inverse temperature", low=1e-9, high=1e9,
+          read_only=True),
+    Param("seed", 0, "planner: noise seed; trial i uses agent_seed(seed, i)", low=0,
+          high=2**31 - 1, read_only=True),
+    Param("device", "cpu", "planner: torch device (cpu, cuda, cuda:1, ...)", read_only=True),
     Param("wait_for_subscribers", 1, "matched subscriptions of /agent/waypoint before the "
           "first answer of a trial", low=0, high=100),
 )
@@ -44,7 +70,13 @@ class AgentNode(Node):
     def __init__(self) -> None:
         super().__init__("agent")
         self.p = declare_params(self, PARAMS, self._on_params)
-        self.policy = TeacherPolicy(self.p["exp"], self.p["pattern"])
+        self.policy = make_policy(self.p)
+        if self.p["policy"] != "teacher":
+            cfg = self.policy.config
+            self.get_logger().info(
+                f"{cfg.agent} on {self.p['model'] or 'the shipped Exp. ' + str(cfg.exp)} "
+                f"model: N {cfg.samples}, {cfg.er_iterations} iterations, selection "
+                f"{cfg.selection}, device {cfg.device}")
         self.assembler = PerceptAssembler()
         self.trial: TrialInfo | None = None
         self.answered_stamp = -1  # newest stamp answered (or skipped as terminal)
@@ -67,7 +99,7 @@ class AgentNode(Node):
 
     def _on_params(self, changes: dict) -> None:
         self.p.update(changes)
-        if "pattern" in changes:
+        if "pattern" in changes and self.p["policy"] == "teacher":
             self.policy = TeacherPolicy(self.p["exp"], self.p["pattern"])
             if self.trial is not None:
                 self.policy.reset(self.trial.goal_side)
@@ -90,7 +122,10 @@ class AgentNode(Node):
                                     f"{self.p['exp']}: ignoring the trial")
             return
         self.trial = info
-        self.policy.reset(info.goal_side)
+        if self.p["policy"] == "teacher":
+            self.policy.reset(info.goal_side)
+        else:
+            self.policy.reset(agent_seed(self.p["seed"], info.trial))
         self.red_streak = 0
         self.cached = None
         self.get_logger().info(f"trial {info.trial} started; policy {self.p['policy']}")
@@ -164,6 +199,19 @@ class AgentNode(Node):
         }
         self.pub_status.publish(conv.status_msg("agent/status", self.p["policy"], values,
                                                 hardware_id="agent"))
+
+
+def make_policy(p: dict):
+    """The node's policy from its parameters; ValueError (one line) for a bad model file."""
+    if p["policy"] == "teacher":
+        return TeacherPolicy(p["exp"], p["pattern"])
+    from efe_glean_ros.planning.agent import load_agent  # torch: only for planners
+
+    return load_agent(p["exp"], p["policy"], p["model"] or None, samples=p["samples"],
+                      er_iterations=p["iterations"], plan_iterations=p["iterations"],
+                      past_window=p["past_window"] or None, horizon=p["horizon"] or None,
+                      selection=p["selection"], beta=p["beta"], seed=p["seed"],
+                      device=p["device"])
 
 
 def main(args: list[str] | None = None) -> None:

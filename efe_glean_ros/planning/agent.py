@@ -108,6 +108,8 @@ class AgentConfig:
     trial_steps: int | None = None  # T; None: the training length, 25 (Exp. 2) / 60 (Exp. 3)
     selection: str = "argmin"  # 'argmin' (paper, Appendix A) | 'softmax' | 'sticky'
     beta: float = 1.0  # softmax inverse temperature (Table A1 tries 0.1 … 100)
+    epistemic_weight: float = 1.0  # EFE-GLean's weight on the epistemic term (SPEC §3.4's
+    # G); 2 ranks candidates as the paper's eq. 7 does, whose extrinsic term has 1/(2σ²)
     seed: int = 0  # seeds the agent's noise generator when reset() gets none
     device: str = "cpu"  # torch device; 'cuda' runs the autograd path (fused is CPU-only)
     dtype: str = "float32"  # the model was trained in float32; 'float64' for checks
@@ -145,6 +147,8 @@ class AgentConfig:
             raise ValueError(f"lr must be > 0, got {self.lr}")
         if not (math.isfinite(self.beta) and self.beta > 0):
             raise ValueError(f"beta must be > 0, got {self.beta}")
+        if not (math.isfinite(self.epistemic_weight) and self.epistemic_weight >= 0):
+            raise ValueError(f"epistemic_weight must be >= 0, got {self.epistemic_weight}")
         if self.dtype not in ("float32", "float64"):
             raise ValueError(f"dtype must be 'float32' or 'float64', got {self.dtype!r}")
         if self.plan_source not in PLAN_SOURCES:
@@ -233,7 +237,7 @@ class EfeGleanAgent:
         if config.threads is not None:
             torch.set_num_threads(config.threads)
         self.config = config
-        self.device = torch.device(config.device)
+        self.device = torch_device(config.device)
         self.model = model.to(device=self.device, dtype=config.torch_dtype).eval()
         self.model.requires_grad_(False)
         self.fused = config.fused and self.device.type == "cpu"
@@ -293,7 +297,8 @@ class EfeGleanAgent:
         held = None if self.held_target is None else self.held_target[1:]  # one step on
         plan = generate_plans(model, self.window, past, er, n_future, self.goal_pref,
                               n_itr=cfg.plan_iterations, lr=cfg.lr, generator=self.generator,
-                              epistemic_weight=1.0 if cfg.agent == "efe-glean" else 0.0,
+                              epistemic_weight=(cfg.epistemic_weight
+                                                if cfg.agent == "efe-glean" else 0.0),
                               use_mad=cfg.agent == "efe-glean", resample=cfg.resample_eps,
                               fused=self.fused, mad_floor=cfg.mad_floor,
                               held_target=held if sticky else None,
@@ -353,6 +358,20 @@ class _Clock:
         now = time.perf_counter()
         self.out[name] = self.out.get(name, 0.0) + (now - self.t) * 1e3
         self.t = now
+
+
+def torch_device(name: str) -> torch.device:
+    """torch.device(name), or ValueError saying why it cannot be used here."""
+    try:
+        device = torch.device(name)
+    except RuntimeError as exc:
+        raise ValueError(f"device {name!r} is not a torch device: {exc}") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {name!r}: this torch build sees no CUDA device "
+                         f"(use device cpu)")
+    if device.type not in ("cpu", "cuda"):
+        raise ValueError(f"device {name!r}: only cpu and cuda are supported")
+    return device
 
 
 def _dummy_percept() -> Percept:

@@ -8,7 +8,7 @@ one the outputs read from; the last entry is the top layer.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 HEAD_KINDS = ("linear", "softmax")
 
@@ -98,6 +98,15 @@ class ModelConfig:
             if head.name == name:
                 return head
         raise KeyError(f"no head named {name!r}; heads: {[h.name for h in self.heads]}")
+
+    def with_meta_prior(self, weights: tuple[float, ...]) -> ModelConfig:
+        """This config with meta-prior w per layer (bottom-up) replaced by `weights`."""
+        if len(weights) != self.n_layers:
+            raise ValueError(f"--meta-prior needs {self.n_layers} values (one per layer, "
+                             f"bottom-up), got {len(weights)}")
+        layers = tuple(replace(lay, w=float(w))
+                       for lay, w in zip(self.layers, weights, strict=True))
+        return replace(self, layers=layers)
 
     def continuous_mask(self) -> list[bool]:
         """(obs_dim,) True for channels of linear heads (the normalised ones)."""

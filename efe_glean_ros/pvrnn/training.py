@@ -327,6 +327,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--lr", type=float, default=None, help="Adam lr (default: recommended)")
     p.add_argument("--weight-decay", type=float, default=5e-4)
+    p.add_argument("--meta-prior", default=None, metavar="W1,W2",
+                   help="meta-prior w per layer, bottom-up (default: Table 1 of the paper)")
     p.add_argument("--checkpoint-every", type=int, default=5000)
     p.add_argument("--log-every", type=int, default=100)
     p.add_argument("--threads", type=int, default=1)
@@ -346,7 +348,10 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         data, meta = load_training_array(args.data)
         if meta.get("exp", args.exp) != args.exp:
             raise ValueError(f"{args.data} holds Exp. {meta['exp']} data, not Exp. {args.exp}")
-        result = train(data, preset(args.exp), epochs, args.seed, args.out, lr=lr,
+        config = preset(args.exp)
+        if args.meta_prior:
+            config = config.with_meta_prior(tuple(float(w) for w in args.meta_prior.split(",")))
+        result = train(data, config, epochs, args.seed, args.out, lr=lr,
                        weight_decay=args.weight_decay, checkpoint_every=args.checkpoint_every,
                        resume=args.resume, progress=not args.quiet, log_every=args.log_every,
                        threads=args.threads, fused=not args.autograd, ship_path=args.ship,

@@ -1,0 +1,180 @@
+"""`efe-glean trial`: one seeded T-maze trial, in-process or through the real ROS 2 stack.
+
+    efe-glean trial --exp 2 --agent efe-glean --seed 0            # in-process (no DDS)
+    efe-glean trial --exp 2 --agent efe-glean --seed 0 --ros      # four node processes + bag
+    efe-glean trial ... --json                                     # one JSON object
+
+Both paths run the same world (seeded `trial_seed(seed, 0)`), controller law and agent
+(seeded `agent_seed(seed, 0)`), so for the same arguments they send the same waypoints: the
+in-process loop is the stack's lockstep without DDS. `--seeds A B ...` runs several seeds
+in-process and ends with the CS and success counts (the tables' command).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from collections.abc import Sequence
+from datetime import datetime
+from pathlib import Path
+
+POLICIES = ("efe-glean", "habituation", "t-glean", "teacher")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="efe-glean trial", description=__doc__.splitlines()[0])
+    p.add_argument("--exp", type=int, choices=(2, 3), default=2)
+    p.add_argument("--agent", choices=POLICIES, default="efe-glean")
+    seeds = p.add_mutually_exclusive_group()
+    seeds.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
+    seeds.add_argument("--seeds", type=int, nargs="+", help="several seeds, in-process only")
+    p.add_argument("--ros", action="store_true", help="through the ROS stack (records a bag)")
+    p.add_argument("--json", action="store_true", help="print one JSON object per trial")
+    planner = p.add_argument_group("planner (defaults: the paper's)")
+    planner.add_argument("--model", default=None, help="checkpoint (default: shipped model)")
+    planner.add_argument("--samples", type=int, default=100, help="N (default 100)")
+    planner.add_argument("--iterations", type=int, default=100,
+                         help="Adam iterations of error regression and of plan generation")
+    planner.add_argument("--past-window", type=int, default=0, help="τ_p (0: whole trial)")
+    planner.add_argument("--horizon", type=int, default=0, help="future steps (0: to T)")
+    planner.add_argument("--selection", choices=("argmin", "softmax", "sticky"),
+                         default="argmin")
+    planner.add_argument("--beta", type=float, default=1.0, help="softmax β (default 1)")
+    planner.add_argument("--device", default="cpu", help="torch device (default cpu)")
+    planner.add_argument("--pattern", default="cs-goal", help="teacher: trajectory pattern")
+    world = p.add_argument_group("world")
+    world.add_argument("--goal-side", choices=("random", "left", "right"), default="random")
+    world.add_argument("--obstacle", choices=("default", "present", "absent", "random"),
+                       default="default")
+    world.add_argument("--trial-steps", type=int, default=0, help="0: the experiment's")
+    ros = p.add_argument_group("--ros")
+    ros.add_argument("--bag-dir", default="runs", help="where the bag goes (default runs/)")
+    ros.add_argument("--bag-name", default=None, help="default: date-exp-agent-seed")
+    ros.add_argument("--timeout", type=float, default=1800.0, help="wall seconds (1800)")
+    return p
+
+
+def agent_params(args: argparse.Namespace) -> dict:
+    """The agent node's parameters (also the in-process AgentConfig, via `agent_overrides`)."""
+    out = {"exp": args.exp, "policy": args.agent, "seed": args.seed}
+    if args.agent == "teacher":
+        out["pattern"] = args.pattern
+    else:
+        out.update(samples=args.samples, iterations=args.iterations,
+                   past_window=args.past_window, horizon=args.horizon,
+                   selection=args.selection, beta=args.beta, device=args.device,
+                   model=str(Path(args.model).resolve()) if args.model else "")
+    return out
+
+
+def agent_overrides(args: argparse.Namespace) -> dict:
+    """AgentConfig fields for the in-process planner, equal to what the node is given."""
+    return {"samples": args.samples, "er_iterations": args.iterations,
+            "plan_iterations": args.iterations, "past_window": args.past_window or None,
+            "horizon": args.horizon or None, "selection": args.selection, "beta": args.beta,
+            "device": args.device}
+
+
+def sim_params(args: argparse.Namespace) -> dict:
+    return {"exp": args.exp, "seed": args.seed, "goal_side": args.goal_side,
+            "obstacle": args.obstacle, "trial_steps": args.trial_steps}
+
+
+def run_inprocess(args: argparse.Namespace, seed: int, policy=None) -> dict:
+    from efe_glean_ros.inprocess_trial import run_trial
+    from maze_sim.sim_node import OBSTACLE_WORDS
+    from maze_sim.world import WorldParams
+
+    world = WorldParams(exp=args.exp, trial_steps=args.trial_steps or None,
+                        goal_side=args.goal_side, obstacle=OBSTACLE_WORDS[args.obstacle])
+    if policy is None and args.agent == "teacher":
+        from efe_glean_ros.teacher_policy import TeacherPolicy
+
+        policy = TeacherPolicy(args.exp, args.pattern)
+    result = run_trial(args.exp, args.agent, seed, model_path=args.model, policy=policy,
+                       world=world, **({} if args.agent == "teacher" else agent_overrides(args)))
+    result["bag"] = None
+    return result
+
+
+def run_ros(args: argparse.Namespace, argv: Sequence[str]) -> dict:
+    from efe_glean_ros.ros_trial import StackSettings, run_ros_trial
+
+    name = args.bag_name or (f"{datetime.now():%Y%m%d-%H%M%S}-exp{args.exp}-{args.agent}"
+                             f"-seed{args.seed}")
+    settings = StackSettings(
+        bag_dir=Path(args.bag_dir).resolve(), bag_name=name, sim=sim_params(args),
+        controller={"exp": args.exp}, agent=agent_params(args),
+        run_args="efe-glean trial " + " ".join(shlex.quote(a) for a in argv),
+        timeout_s=args.timeout)
+    print(f"[trial] Exp. {args.exp} {args.agent} seed {args.seed} through the ROS stack; "
+          f"bag {settings.bag_path}, node log {settings.bag_path}.log", file=sys.stderr)
+    t0 = time.perf_counter()
+    result = run_ros_trial(settings, progress=lambda line: print(f"[trial] {line}",
+                                                                 file=sys.stderr, flush=True))
+    result.update(exp=args.exp, agent=args.agent, seed=args.seed,
+                  wall_s=time.perf_counter() - t0)
+    return result
+
+
+def summary_line(r: dict) -> str:
+    yes = {True: "yes", False: "no"}
+    return (f"trial: Exp. {r['exp']} {r['agent']} seed {r['seed']}, goal {r['goal_side']}: "
+            f"CS seen {yes[r['cs_seen']]}, success {yes[r['success']]}, {r['steps']} steps, "
+            f"{r['wall_s']:.1f} s, bag {r['bag'] or 'none (in-process)'}")
+
+
+def check_args(args: argparse.Namespace) -> None:
+    if args.seeds and args.ros:
+        raise ValueError("--seeds runs in-process; run --ros trials one seed at a time")
+    for name in ("samples",):
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name} must be >= 1, got {getattr(args, name)}")
+    for name in ("iterations", "past_window", "horizon", "trial_steps", "seed"):
+        if getattr(args, name) < 0:
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got "
+                             f"{getattr(args, name)}")
+    if args.model and not Path(args.model).is_file():
+        raise ValueError(f"--model {args.model}: no such file")
+
+
+def trial_main(argv: Sequence[str] | None = None) -> int:
+    """Returns 0 when every trial succeeded, 1 when one failed, 2 for bad input."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    try:
+        check_args(args)
+        if args.ros:
+            results = [run_ros(args, argv)]
+        else:
+            from efe_glean_ros.planning.agent import load_agent
+
+            policy = None if args.agent == "teacher" else load_agent(
+                args.exp, args.agent, args.model, **agent_overrides(args))
+            results = []
+            for seed in args.seeds or [args.seed]:
+                args.seed = seed
+                results.append(run_inprocess(args, seed, policy))
+                if not args.json:
+                    print(summary_line(results[-1]), flush=True)
+                else:
+                    print(json.dumps(results[-1]), flush=True)
+    except Exception as exc:  # one line for what the user can fix; tracebacks for bugs
+        from efe_glean_ros.ros_trial import StackError
+
+        if not isinstance(exc, (ValueError, OSError, StackError)):
+            raise
+        print(f"efe-glean trial: {exc}", file=sys.stderr)
+        return 2
+    if args.ros:
+        print(json.dumps(results[0]) if args.json else summary_line(results[0]), flush=True)
+    if len(results) > 1:
+        cs, ok = sum(r["cs_seen"] for r in results), sum(r["success"] for r in results)
+        n = len(results)
+        print(f"{args.agent} Exp. {args.exp}, seeds {args.seeds[0]}..{args.seeds[-1]}: CS "
+              f"{cs}/{n} ({100 * cs / n:.0f} %), success {ok}/{n} ({100 * ok / n:.0f} %)",
+              file=sys.stderr if args.json else sys.stdout, flush=True)
+    return 0 if all(r["success"] for r in results) else 1

@@ -1,0 +1,152 @@
+"""The EFE-GLean agent node in the real stack: same trial as in-process, the contract a `ros2`
+user sees while it plans, clear errors for bad model files, and a figure from its bag.
+
+The planner runs the shipped Exp. 2 model with few samples and iterations on short trials:
+these tests check plumbing and equality of the two paths, not the agent's skill (that is
+`efe-glean trial --seeds ...`, quoted in the README).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PointStamped
+from nav_msgs.msg import Path as PathMsg
+from ros_harness import VENV_BIN, new_domain_id, ros_env
+from visualization_msgs.msg import MarkerArray
+
+from efe_glean_ros.nodes.agent_node import PLANNERS
+from efe_glean_ros.planning.agent import AGENT_TYPES
+from msg_defs import contract as c
+from msg_defs.conversions import point_xy, stamp_ns, status_values
+
+SHORT = ["--exp", "2", "--agent", "efe-glean", "--seed", "3", "--samples", "4",
+         "--iterations", "5", "--trial-steps", "6"]
+STATUS_KEYS = {"step", "selected", "efe", "extrinsic", "epistemic", "preference_variance",
+               "planning_ms", "policy", "trial"}
+
+
+def efe_glean(args: list[str], env: dict[str, str] | None = None,
+              timeout: float = 300.0) -> subprocess.CompletedProcess:
+    return subprocess.run([str(VENV_BIN / "efe-glean"), *args], capture_output=True,
+                          text=True, env=env, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def ros_trial(tmp_path_factory) -> dict:
+    """One short EFE-GLean trial through the stack (`efe-glean trial --ros --json`)."""
+    bags = tmp_path_factory.mktemp("bags")
+    done = efe_glean(["trial", *SHORT, "--ros", "--json", "--bag-dir", str(bags),
+                      "--bag-name", "short"], env=ros_env(new_domain_id()))
+    assert done.returncode in (0, 1), done.stdout[-2000:] + done.stderr[-4000:]
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def test_inprocess_and_ros_trials_send_the_same_waypoints(ros_trial: dict) -> None:
+    done = efe_glean(["trial", *SHORT, "--json"])
+    assert done.returncode in (0, 1), done.stderr[-3000:]
+    local = json.loads(done.stdout.strip().splitlines()[-1])
+    assert local["bag"] is None and Path(ros_trial["bag"]).is_dir()
+    assert len(ros_trial["waypoints"]) == len(local["waypoints"]) == 6
+    np.testing.assert_allclose(ros_trial["waypoints"], local["waypoints"], rtol=0, atol=1e-9)
+    for key in ("cs_seen", "success", "steps", "goal_side"):
+        assert ros_trial[key] == local[key], key
+
+
+def test_report_draws_the_run_from_its_bag(ros_trial: dict, tmp_path: Path) -> None:
+    out = tmp_path / "run.png"
+    done = efe_glean(["report", ros_trial["bag"], "--out", str(out)])
+    assert done.returncode == 0, done.stderr
+    assert out.read_bytes()[:4] == b"\x89PNG" and "6 steps" in done.stdout
+
+
+def test_report_of_a_bag_without_a_planner_says_so(tmp_path: Path) -> None:
+    done = efe_glean(["report", str(tmp_path / "nothing"), "--out", str(tmp_path / "x.png")])
+    assert done.returncode == 2 and "efe-glean report:" in done.stderr
+    assert "Traceback" not in done.stderr
+
+
+def test_the_planning_agent_shows_the_contract(stack, tmp_path: Path) -> None:
+    node = stack.probe.node
+    status: list[dict[str, str]] = []
+    plans: dict[int, np.ndarray] = {}
+    waypoints: dict[int, np.ndarray] = {}
+    candidates: list[MarkerArray] = []
+    ended: list[bool] = []
+    node.create_subscription(DiagnosticStatus, c.STATUS.name,
+                             lambda m: status.append(status_values(m)), c.STATUS.qos.profile())
+    node.create_subscription(
+        PathMsg, c.PLAN.name, lambda m: plans.__setitem__(
+            stamp_ns(m.header.stamp), np.array([[p.pose.position.x, p.pose.position.y]
+                                                for p in m.poses])), c.PLAN.qos.profile())
+    node.create_subscription(
+        PointStamped, c.WAYPOINT.name,
+        lambda m: waypoints.__setitem__(stamp_ns(m.header.stamp), point_xy(m)),
+        c.WAYPOINT.qos.profile())
+    node.create_subscription(MarkerArray, c.CANDIDATES.name, candidates.append,
+                             c.CANDIDATES.qos.profile())
+    node.create_subscription(
+        DiagnosticStatus, c.TRIAL.name,
+        lambda m: ended.append(True) if status_values(m)["event"] == "end" else None,
+        c.TRIAL.qos.profile())
+    stack.may_exit.add("maze_sim")
+    # no recorder: /maze/range has one listener (the agent), /cmd_vel one (the simulator);
+    # /agent/waypoint has two (the controller and this probe)
+    stack.start("maze_sim", exp=2, seed=5, trial_steps=4, max_trials=1,
+                wait_for_subscribers=1)
+    stack.start("controller", exp=2, wait_for_subscribers=1)
+    stack.start("agent", exp=2, policy="efe-glean", samples=5, iterations=3, seed=1,
+                wait_for_subscribers=2)
+    stack.spin_until(lambda: ended, 120.0, "the end of the planner's trial")
+    stack.spin_until(lambda: len(status) >= 4 and candidates, 30.0, "the agent's views")
+
+    seen = dict(node.get_topic_names_and_types())
+    for topic in (c.WAYPOINT, c.PLAN, c.CANDIDATES, c.STATUS):
+        assert seen.get(topic.name) == [topic.type_name], topic.name
+    assert all(set(s) == STATUS_KEYS for s in status), status[0]
+    assert {s["policy"] for s in status} == {"efe-glean"}
+    assert sorted(int(s["step"]) for s in status) == [0, 1, 2, 3]
+    assert all(np.isfinite(float(s["efe"])) and float(s["planning_ms"]) > 0 for s in status)
+    pairs = [k for k in plans if k in waypoints]
+    assert pairs, "no plan with its waypoint received"
+    for stamp in pairs:  # /agent/plan starts at the waypoint sent for the same step
+        np.testing.assert_allclose(plans[stamp][0], waypoints[stamp], atol=1e-9)
+    for array in candidates:  # DELETEALL, the N candidates, the selected one
+        namespaces = [m.ns for m in array.markers if m.points]
+        assert namespaces.count("candidates") == 5 and namespaces.count("selected") == 1
+
+
+@pytest.mark.parametrize("model,reason", [
+    ("/nonexistent/exp2.pt", "/nonexistent/exp2.pt"),
+    ("SHIPPED_EXP3", "channels"),
+])
+def test_a_missing_or_mismatched_model_stops_the_agent_with_one_line(stack, model,
+                                                                     reason) -> None:
+    if model == "SHIPPED_EXP3":  # an Exp. 3 model (12 channels) asked to play Exp. 2
+        from efe_glean_ros.planning.agent import default_model_path
+
+        model = str(default_model_path(3))
+    proc = stack.start("agent", exp=2, policy="efe-glean", model=model)
+    assert proc.wait(60.0) == 2
+    log = proc.log()
+    assert reason in log and "Traceback" not in log, log
+
+
+def test_the_node_offers_every_planner_of_the_core() -> None:
+    assert PLANNERS == AGENT_TYPES
+
+
+def test_trial_refuses_bad_arguments_with_one_line(tmp_path: Path) -> None:
+    for args, reason in ((["--samples", "0"], "--samples"),
+                         (["--model", str(tmp_path / "none.pt")], "no such file"),
+                         (["--ros", "--seeds", "1", "2"], "one seed at a time")):
+        done = subprocess.run([sys.executable, "-m", "efe_glean_ros.cli", "trial", *args],
+                              capture_output=True, text=True, timeout=120)
+        assert done.returncode == 2 and reason in done.stderr, (args, done.stderr)
+        assert "Traceback" not in done.stderr
