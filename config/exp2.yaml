@@ -17,5 +17,5 @@ controller:
     max_step: 0.5
 agent:
   ros__parameters:
-    policy: teacher
+    policy: efe-glean
     pattern: cs-goal

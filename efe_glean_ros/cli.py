@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -96,7 +97,12 @@ def cmd_bag_info(args: argparse.Namespace) -> int:
               + ("  (TRUNCATED: " + summary["error"] + ")" if summary["truncated"] else ""))
         for topic, info in summary["topics"].items():
             print(f"  {topic:22s} {info['type']:38s} {info['count']:6d}")
+        started = set()
         for event in summary["trial_events"]:
+            if event.get("event") == "start":  # the simulator re-sends it with a re-sent step
+                if event.get("trial") in started:
+                    continue
+                started.add(event.get("trial"))
             print(f"  trial {event.get('trial')}: {event.get('event')} "
                   f"(step {event.get('step')}, cs_seen {event.get('cs_seen')}, "
                   f"success {event.get('success')})")
@@ -162,8 +168,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def default_ament_prefix() -> None:
+    """Pip-installed ROS packages live in this interpreter's prefix, and ament_index (message
+    definitions, package shares) finds them only through AMENT_PREFIX_PATH: env.sh sets it,
+    a bare `efe-glean` from the venv gets it here."""
+    if not os.environ.get("AMENT_PREFIX_PATH") and \
+            (Path(sys.prefix) / "share" / "ament_index").is_dir():
+        os.environ["AMENT_PREFIX_PATH"] = sys.prefix
+
+
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
+    default_ament_prefix()
     if argv and argv[0] in DELEGATED:
         module, function = DELEGATED[argv[0]]
         sys.exit(getattr(importlib.import_module(module), function)(argv[1:]))

@@ -39,14 +39,15 @@ def _finite(x: float) -> float | None:
 
 def run_trial(exp: int, agent_type: str, seed: int, trial_index: int = 0,
               model_path: str | None = None, policy=None, world: WorldParams | None = None,
-              **overrides) -> dict:
+              recorder=None, **overrides) -> dict:
     """Run one seeded trial; returns a JSON-able dict.
 
     The world (settings `world`, default the experiment's) is seeded with
     `trial_seed(seed, trial_index)` and a planner with `agent_seed(seed, trial_index)`, as
     the simulator and agent nodes do; `overrides` are AgentConfig fields (samples,
     er_iterations, …). `policy` may be a ready agent (re-used across trials: it is reset
-    here). Keys: exp, agent, seed, goal_side,
+    here). `recorder` (an `inprocess_bag.TrialRecorder`) writes the trial to a bag as the
+    stack would have published it; it is closed in any case. Keys: exp, agent, seed, goal_side,
     cs_seen, success, steps, waypoints (list of [x, y]), positions (true, per step from 0),
     colours, selected, efe, extrinsic, epistemic, preference_variance, step_ms, timings_ms
     (per step: phase → ms), wall_s.
@@ -75,18 +76,33 @@ def run_trial(exp: int, agent_type: str, seed: int, trial_index: int = 0,
                  "colours": [], "selected": [], "efe": [], "extrinsic": [], "epistemic": [],
                  "preference_variance": [], "step_ms": [], "timings_ms": []}
     t0 = time.perf_counter()
-    while not world.done:
-        out["positions"].append(obs.true_position.tolist())
-        out["colours"].append(obs.colour)
-        t = time.perf_counter()
-        decision = policy.step(percept_of(obs))
-        out["step_ms"].append((time.perf_counter() - t) * 1e3)
-        out["waypoints"].append(np.asarray(decision.waypoint, float).tolist())
-        out["selected"].append(int(decision.selected))
-        for key in ("efe", "extrinsic", "epistemic", "preference_variance"):
-            out[key].append(_finite(getattr(decision, key)))
-        out["timings_ms"].append({k: round(v, 3) for k, v in decision.timings_ms.items()})
-        obs = world.step(law.velocity(obs.position, decision.waypoint))
+    try:
+        if recorder is not None:
+            recorder.start(world, trial_seed(seed, trial_index), trial_index)
+            recorder.observation(world, obs)
+        while not world.done:
+            out["positions"].append(obs.true_position.tolist())
+            out["colours"].append(obs.colour)
+            t = time.perf_counter()
+            decision = policy.step(percept_of(obs))
+            out["step_ms"].append((time.perf_counter() - t) * 1e3)
+            out["waypoints"].append(np.asarray(decision.waypoint, float).tolist())
+            out["selected"].append(int(decision.selected))
+            for key in ("efe", "extrinsic", "epistemic", "preference_variance"):
+                out[key].append(_finite(getattr(decision, key)))
+            out["timings_ms"].append({k: round(v, 3) for k, v in decision.timings_ms.items()})
+            velocity = law.velocity(obs.position, decision.waypoint)
+            if recorder is not None:
+                recorder.decision(obs, decision)
+                recorder.command(obs, velocity)
+            obs = world.step(velocity)
+            if recorder is not None:
+                recorder.observation(world, obs)
+        if recorder is not None:
+            recorder.end(world)
+    finally:
+        if recorder is not None:
+            recorder.close()
     out["positions"].append(obs.true_position.tolist())
     out["colours"].append(obs.colour)
     out.update(cs_seen=bool(world.cs_seen), success=bool(world.success),

@@ -7,7 +7,8 @@
 Both paths run the same world (seeded `trial_seed(seed, 0)`), controller law and agent
 (seeded `agent_seed(seed, 0)`), so for the same arguments they send the same waypoints: the
 in-process loop is the stack's lockstep without DDS. `--seeds A B ...` runs several seeds
-in-process and ends with the CS and success counts (the tables' command).
+in-process and ends with the CS and success counts (the tables' command); `--record` also
+writes an in-process trial to a bag, as the stack's recorder would have.
 """
 
 from __future__ import annotations
@@ -33,16 +34,20 @@ def build_parser() -> argparse.ArgumentParser:
     seeds.add_argument("--seeds", type=int, nargs="+", help="several seeds, in-process only")
     p.add_argument("--ros", action="store_true", help="through the ROS stack (records a bag)")
     p.add_argument("--json", action="store_true", help="print one JSON object per trial")
-    planner = p.add_argument_group("planner (defaults: the paper's)")
+    p.add_argument("--record", action="store_true",
+                   help="in-process: also write the trial to a bag in --bag-dir")
+    planner = p.add_argument_group("planner (defaults: the paper's but for EFE-GLean's "
+                                   "selection, softmax β 100)")
     planner.add_argument("--model", default=None, help="checkpoint (default: shipped model)")
     planner.add_argument("--samples", type=int, default=100, help="N (default 100)")
     planner.add_argument("--iterations", type=int, default=100,
                          help="Adam iterations of error regression and of plan generation")
     planner.add_argument("--past-window", type=int, default=0, help="τ_p (0: whole trial)")
     planner.add_argument("--horizon", type=int, default=0, help="future steps (0: to T)")
-    planner.add_argument("--selection", choices=("argmin", "softmax", "sticky"),
-                         default="argmin")
-    planner.add_argument("--beta", type=float, default=1.0, help="softmax β (default 1)")
+    planner.add_argument("--selection", choices=("auto", "softmax", "argmin", "sticky"),
+                         default="auto", help="auto (default): EFE-GLean softmax, T-GLean "
+                         "argmin (the paper's rule)")
+    planner.add_argument("--beta", type=float, default=100.0, help="softmax β (default 100)")
     planner.add_argument("--device", default="cpu", help="torch device (default cpu)")
     planner.add_argument("--pattern", default="cs-goal", help="teacher: trajectory pattern")
     world = p.add_argument_group("world")
@@ -50,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
     world.add_argument("--obstacle", choices=("default", "present", "absent", "random"),
                        default="default")
     world.add_argument("--trial-steps", type=int, default=0, help="0: the experiment's")
-    ros = p.add_argument_group("--ros")
+    ros = p.add_argument_group("bags (--ros, --record)")
     ros.add_argument("--bag-dir", default="runs", help="where the bag goes (default runs/)")
     ros.add_argument("--bag-name", default=None, help="default: date-exp-agent-seed")
     ros.add_argument("--timeout", type=float, default=1800.0, help="wall seconds (1800)")
@@ -78,12 +83,22 @@ def agent_overrides(args: argparse.Namespace) -> dict:
             "device": args.device}
 
 
+RESEND_PERIOD_S = 5.0  # a planner at N = 100 takes about a second per step: the default 1 s
+# re-send would repeat every step while it plans (harmless, but it fills the bag)
+
+
 def sim_params(args: argparse.Namespace) -> dict:
     return {"exp": args.exp, "seed": args.seed, "goal_side": args.goal_side,
-            "obstacle": args.obstacle, "trial_steps": args.trial_steps}
+            "obstacle": args.obstacle, "trial_steps": args.trial_steps,
+            "resend_period": RESEND_PERIOD_S}
 
 
-def run_inprocess(args: argparse.Namespace, seed: int, policy=None) -> dict:
+def default_bag_name(args: argparse.Namespace, seed: int) -> str:
+    return f"{datetime.now():%Y%m%d-%H%M%S}-exp{args.exp}-{args.agent}-seed{seed}"
+
+
+def run_inprocess(args: argparse.Namespace, seed: int, policy=None,
+                  argv: Sequence[str] = ()) -> dict:
     from efe_glean_ros.inprocess_trial import run_trial
     from maze_sim.sim_node import OBSTACLE_WORDS
     from maze_sim.world import WorldParams
@@ -94,17 +109,25 @@ def run_inprocess(args: argparse.Namespace, seed: int, policy=None) -> dict:
         from efe_glean_ros.teacher_policy import TeacherPolicy
 
         policy = TeacherPolicy(args.exp, args.pattern)
+    recorder = bag = None
+    if args.record:
+        from efe_glean_ros.inprocess_bag import TrialRecorder
+
+        name = args.bag_name if args.bag_name and not args.seeds else default_bag_name(args, seed)
+        bag = Path(args.bag_dir).resolve() / name
+        recorder = TrialRecorder(bag, "efe-glean trial " + " ".join(map(shlex.quote, argv)),
+                                 args.agent)
     result = run_trial(args.exp, args.agent, seed, model_path=args.model, policy=policy,
-                       world=world, **({} if args.agent == "teacher" else agent_overrides(args)))
-    result["bag"] = None
+                       world=world, recorder=recorder,
+                       **({} if args.agent == "teacher" else agent_overrides(args)))
+    result["bag"] = None if bag is None else str(bag)
     return result
 
 
 def run_ros(args: argparse.Namespace, argv: Sequence[str]) -> dict:
     from efe_glean_ros.ros_trial import StackSettings, run_ros_trial
 
-    name = args.bag_name or (f"{datetime.now():%Y%m%d-%H%M%S}-exp{args.exp}-{args.agent}"
-                             f"-seed{args.seed}")
+    name = args.bag_name or default_bag_name(args, args.seed)
     settings = StackSettings(
         bag_dir=Path(args.bag_dir).resolve(), bag_name=name, sim=sim_params(args),
         controller={"exp": args.exp}, agent=agent_params(args),
@@ -122,14 +145,18 @@ def run_ros(args: argparse.Namespace, argv: Sequence[str]) -> dict:
 
 def summary_line(r: dict) -> str:
     yes = {True: "yes", False: "no"}
+    planned = r.get("step_ms", [])[1:]  # the first step also pays for warm-up
+    speed = f", median {sorted(planned)[len(planned) // 2]:.0f} ms/step" if planned else ""
     return (f"trial: Exp. {r['exp']} {r['agent']} seed {r['seed']}, goal {r['goal_side']}: "
             f"CS seen {yes[r['cs_seen']]}, success {yes[r['success']]}, {r['steps']} steps, "
-            f"{r['wall_s']:.1f} s, bag {r['bag'] or 'none (in-process)'}")
+            f"{r['wall_s']:.1f} s{speed}, bag {r['bag'] or 'none (in-process)'}")
 
 
 def check_args(args: argparse.Namespace) -> None:
     if args.seeds and args.ros:
         raise ValueError("--seeds runs in-process; run --ros trials one seed at a time")
+    if args.record and args.ros:
+        raise ValueError("--ros always records; --record is for in-process trials")
     for name in ("samples",):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name} must be >= 1, got {getattr(args, name)}")
@@ -157,7 +184,7 @@ def trial_main(argv: Sequence[str] | None = None) -> int:
             results = []
             for seed in args.seeds or [args.seed]:
                 args.seed = seed
-                results.append(run_inprocess(args, seed, policy))
+                results.append(run_inprocess(args, seed, policy, argv))
                 if not args.json:
                     print(summary_line(results[-1]), flush=True)
                 else:

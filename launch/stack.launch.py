@@ -14,7 +14,7 @@ from launch import LaunchDescription
 
 ARGUMENTS = {
     "exp": ("2", "experiment: 2 or 3"),
-    "policy": ("teacher", "agent type"),
+    "policy": ("efe-glean", "agent type: efe-glean, habituation, t-glean or teacher"),
     "pattern": ("cs-goal", "teacher pattern"),
     "seed": ("0", "run seed"),
     "step_mode": ("lockstep", "lockstep or realtime"),

@@ -19,7 +19,7 @@ parse_launch_args "$all" "$@"
 trials="${LAUNCH_VALUES[trials]:-0}"
 record="${LAUNCH_VALUES[record]:-true}"
 exp="${LAUNCH_VALUES[exp]:-2}"
-policy="${LAUNCH_VALUES[policy]:-teacher}"
+policy="${LAUNCH_VALUES[policy]:-efe-glean}"
 seed="${LAUNCH_VALUES[seed]:-0}"
 if [ "$record" = true ]; then listeners=1; else listeners=0; fi
 : "${LAUNCH_VALUES[bag_dir]:=$EFE_ROOT/runs}"

@@ -34,7 +34,7 @@ from visualization_msgs.msg import MarkerArray
 
 from efe_glean_ros.nodes.node_params import Param, declare_params
 from efe_glean_ros.nodes.spin import StopNode, run_node
-from maze_sim.geometry import COLOUR_RGB
+from maze_sim.sim_messages import start_extra, trial_event, world_markers
 from maze_sim.world import Observation, TMazeWorld, WorldParams, trial_seed
 from msg_defs import contract as c
 from msg_defs import conversions as conv
@@ -129,10 +129,9 @@ class MazeSimNode(Node):
         seed = trial_seed(self.p["seed"], self.trial_index)
         self.obs = self.world.reset(seed=seed)
         self.trial_start_ns = self.sim_ns
-        self._publish(self.pub_world, c.WORLD, self._world_markers())
+        self._publish(self.pub_world, c.WORLD, world_markers(self.world, self.sim_ns))
         rect = self.world.obstacle_rect
-        self.start_extra = {"seed": seed,
-                            "obstacle": None if rect is None else list(rect.as_tuple())}
+        self.start_extra = start_extra(self.world, seed)
         self._event("start", **self.start_extra)
         self.state = "gated"
         self.get_logger().info(
@@ -144,29 +143,8 @@ class MazeSimNode(Node):
         return int(round(self.world.params.interval_s * 1e9))
 
     def _event(self, event: str, **extra) -> None:
-        values = {
-            "event": event, "trial": self.trial_index, "exp": self.p["exp"],
-            "goal_side": self.world.goal_side, "step": self.world.step_index,
-            "start_time_ns": self.trial_start_ns, "interval": self.world.params.interval_s,
-            "trial_steps": self.world.params.steps,
-            "stop_after_red": self.world.params.stop_after_red, "cs_seen": self.world.cs_seen,
-            "success": self.world.success, **extra,
-        }
-        msg = conv.status_msg("maze/trial", event, values, hardware_id="maze_sim")
+        msg = trial_event(self.world, event, self.trial_index, self.trial_start_ns, **extra)
         self._publish(self.pub_trial, c.TRIAL, msg)
-
-    def _world_markers(self) -> MarkerArray:
-        markers = [conv.delete_all_marker(self.sim_ns)]
-        for i, rect in enumerate(self.world.wall_rects()):
-            markers.append(conv.box_marker("walls", i, rect.as_tuple(), (0.3, 0.3, 0.3, 1.0),
-                                           0.3, self.sim_ns))
-        for i, (rect, colour) in enumerate(self.world.floor_regions()):
-            markers.append(conv.box_marker("floors", i, rect.as_tuple(),
-                                           (*COLOUR_RGB[colour], 0.8), 0.01, self.sim_ns))
-        if self.world.obstacle_rect is not None:
-            markers.append(conv.box_marker("obstacle", 0, self.world.obstacle_rect.as_tuple(),
-                                           (0.1, 0.1, 0.1, 1.0), 0.3, self.sim_ns))
-        return conv.marker_array(markers)
 
     # ----------------------------------------------------------------- publishing
     def _publish(self, pub, topic: c.Topic, msg) -> None:

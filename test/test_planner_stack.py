@@ -59,6 +59,28 @@ def test_inprocess_and_ros_trials_send_the_same_waypoints(ros_trial: dict) -> No
         assert ros_trial[key] == local[key], key
 
 
+def test_an_inprocess_trial_records_the_stacks_bag(ros_trial: dict, tmp_path: Path) -> None:
+    from rosbags.highlevel import AnyReader
+
+    from efe_glean_ros.recording.bag_reader import topics
+    from efe_glean_ros.ros_trial import trial_from_bag
+
+    done = efe_glean(["trial", *SHORT, "--json", "--record", "--bag-dir", str(tmp_path),
+                      "--bag-name", "local"])
+    assert done.returncode in (0, 1), done.stderr[-3000:]
+    local = json.loads(done.stdout.strip().splitlines()[-1])
+    assert local["bag"] == str(tmp_path / "local")
+    recorded = trial_from_bag(Path(local["bag"]))
+    np.testing.assert_allclose(recorded["waypoints"], ros_trial["waypoints"], atol=1e-9)
+    assert recorded["success"] == ros_trial["success"]
+    mine, stack = topics(Path(local["bag"])), topics(Path(ros_trial["bag"]))
+    assert {k: v[0] for k, v in mine.items()} == {k: v[0] for k, v in stack.items()}
+    with AnyReader([Path(local["bag"])]) as reader:  # an independent reader decodes it all
+        assert sum(1 for con, _, raw in reader.messages()
+                   if reader.deserialize(raw, con.msgtype) is not None) == sum(
+            n for _, n in mine.values())
+
+
 def test_report_draws_the_run_from_its_bag(ros_trial: dict, tmp_path: Path) -> None:
     out = tmp_path / "run.png"
     done = efe_glean(["report", ros_trial["bag"], "--out", str(out)])
@@ -145,7 +167,8 @@ def test_the_node_offers_every_planner_of_the_core() -> None:
 def test_trial_refuses_bad_arguments_with_one_line(tmp_path: Path) -> None:
     for args, reason in ((["--samples", "0"], "--samples"),
                          (["--model", str(tmp_path / "none.pt")], "no such file"),
-                         (["--ros", "--seeds", "1", "2"], "one seed at a time")):
+                         (["--ros", "--seeds", "1", "2"], "one seed at a time"),
+                         (["--ros", "--record"], "always records")):
         done = subprocess.run([sys.executable, "-m", "efe_glean_ros.cli", "trial", *args],
                               capture_output=True, text=True, timeout=120)
         assert done.returncode == 2 and reason in done.stderr, (args, done.stderr)

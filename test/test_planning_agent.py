@@ -212,7 +212,7 @@ def test_rollout_prior_matches_the_models_generator():
 
 # ----------------------------------------------------------------------------- baselines
 def test_t_glean_scores_the_extrinsic_term_alone_with_unit_variance():
-    agent = tiny_agent(agent="t-glean")
+    agent = tiny_agent(agent="t-glean")  # selection 'auto': T-GLean's argmin
     for percept in percepts(3):
         decision = agent.step(percept)
         np.testing.assert_array_equal(agent.terms.efe, agent.terms.extrinsic)
@@ -221,6 +221,15 @@ def test_t_glean_scores_the_extrinsic_term_alone_with_unit_variance():
     for percept in percepts(3):
         efe_agent.step(percept)
     assert not np.array_equal(efe_agent.terms.efe, efe_agent.terms.extrinsic)
+
+
+def test_auto_selection_is_softmax_for_efe_glean_and_argmin_for_t_glean():
+    assert AgentConfig().selection_rule == "softmax" and AgentConfig().beta == 100.0
+    assert AgentConfig(agent="t-glean").selection_rule == "argmin"
+    assert AgentConfig(agent="t-glean", selection="sticky").selection_rule == "sticky"
+    agent = tiny_agent(beta=1e9)  # softmax with a huge β is argmin, drawn from the generator
+    for percept in percepts(3):
+        assert agent.step(percept).selected == int(np.argmin(agent.terms.efe))
 
 
 def test_habituation_follows_the_best_fitting_sample_and_keeps_its_own_a():

@@ -21,7 +21,7 @@ def test_teacher_trial_in_realtime_mode(stack) -> None:
     stack.start("maze_sim", exp=2, step_mode="realtime", realtime_factor=5.0, seed=3,
                 goal_side="right", wait_for_subscribers=1)
     stack.start("controller", exp=2, step_mode="realtime")
-    stack.start("agent", exp=2, pattern="goal", wait_for_subscribers=1)
+    stack.start("agent", exp=2, policy="teacher", pattern="goal", wait_for_subscribers=1)
     stack.spin_until(lambda: any(e["event"] == "end" for e in events), 60.0, "the trial end")
     end = next(e for e in events if e["event"] == "end")
     assert end["success"] == "true", stack.logs()

@@ -28,6 +28,7 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import MarkerArray
 
 from efe_glean_ros.decision import Decision, Percept, TrialInfo, agent_seed, ends_trial
+from efe_glean_ros.nodes.agent_views import decision_views
 from efe_glean_ros.nodes.node_params import Param, declare_params
 from efe_glean_ros.nodes.percept_assembler import PerceptAssembler
 from efe_glean_ros.nodes.spin import run_node
@@ -40,7 +41,8 @@ PLANNERS = ("efe-glean", "habituation", "t-glean")  # = planning.agent.AGENT_TYP
 # checks), spelled out so that a teacher-only node does not import torch
 PARAMS = (
     Param("exp", 2, "experiment the policy plays", low=2, high=3, read_only=True),
-    Param("policy", "teacher", "agent type", choices=("teacher", *PLANNERS), read_only=True),
+    Param("policy", "efe-glean", "agent type: a planner on the world model, or the scripted "
+          "teacher", choices=(*PLANNERS, "teacher"), read_only=True),
     Param("pattern", "cs-goal", "teacher: trajectory pattern (goal/cs-goal use the trial's "
           "goal side)", choices=TEACHER_PATTERNS),
     Param("model", "", "planner: checkpoint file (empty: the shipped model of exp)",
@@ -53,9 +55,10 @@ PARAMS = (
           low=0, high=100000, read_only=True),
     Param("horizon", 0, "planner: future steps planned (0: to the trial's end)", low=0,
           high=100000, read_only=True),
-    Param("selection", "argmin", "planner: argmin (paper), softmax or sticky",
-          choices=("argmin", "softmax", "sticky"), read_only=True),
-    Param("beta", 1.0, "planner: softmax inverse temperature", low=1e-9, high=1e9,
+    Param("selection", "auto", "planner: auto (EFE-GLean softmax, T-GLean argmin), softmax "
+          "(P ~ exp(-beta G)), argmin (paper's Appendix A) or sticky",
+          choices=("auto", "softmax", "argmin", "sticky"), read_only=True),
+    Param("beta", 100.0, "planner: softmax inverse temperature", low=1e-9, high=1e9,
           read_only=True),
     Param("seed", 0, "planner: noise seed; trial i uses agent_seed(seed, i)", low=0,
           high=2**31 - 1, read_only=True),
@@ -76,7 +79,7 @@ class AgentNode(Node):
             self.get_logger().info(
                 f"{cfg.agent} on {self.p['model'] or 'the shipped Exp. ' + str(cfg.exp)} "
                 f"model: N {cfg.samples}, {cfg.er_iterations} iterations, selection "
-                f"{cfg.selection}, device {cfg.device}")
+                f"{cfg.selection_rule}, device {cfg.device}")
         self.assembler = PerceptAssembler()
         self.trial: TrialInfo | None = None
         self.answered_stamp = -1  # newest stamp answered (or skipped as terminal)
@@ -181,24 +184,11 @@ class AgentNode(Node):
         self.pub_waypoint.publish(conv.point_msg(stamp, decision.waypoint))
 
     def _publish_views(self, stamp: int, step: int, xy: np.ndarray, decision: Decision) -> None:
-        self.pub_plan.publish(conv.path_msg(stamp, decision.plan))
-        markers = [conv.delete_all_marker(stamp)]
-        if decision.candidates is not None:
-            for i, plan in enumerate(decision.candidates):
-                markers.append(conv.line_marker("candidates", i, np.vstack([xy, plan]),
-                                                (0.6, 0.6, 0.6, 0.5), 0.01, stamp))
-        markers.append(conv.line_marker("selected", 0, np.vstack([xy, decision.plan]),
-                                        (0.0, 0.0, 0.0, 1.0), 0.03, stamp))
-        self.pub_candidates.publish(conv.marker_array(markers))
-        values = {
-            "step": step, "selected": decision.selected, "efe": decision.efe,
-            "extrinsic": decision.extrinsic, "epistemic": decision.epistemic,
-            "preference_variance": decision.preference_variance,
-            "planning_ms": decision.planning_ms, "policy": self.p["policy"],
-            "trial": self.trial.trial if self.trial else -1,
-        }
-        self.pub_status.publish(conv.status_msg("agent/status", self.p["policy"], values,
-                                                hardware_id="agent"))
+        plan, candidates, status = decision_views(stamp, step, xy, decision, self.p["policy"],
+                                                  self.trial.trial if self.trial else -1)
+        self.pub_plan.publish(plan)
+        self.pub_candidates.publish(candidates)
+        self.pub_status.publish(status)
 
 
 def make_policy(p: dict):

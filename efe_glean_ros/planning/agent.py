@@ -35,7 +35,8 @@ Agent types (Table 3):
   evidence free energy after error regression — VFE minimisation, no EFE); its A are not
   averaged, and its future columns take the rollout's prior (what it believes before seeing).
 
-Selection (config.selection): 'argmin' (the paper's), 'softmax' (P ∝ exp(−β G)), or
+Selection (config.selection, 'auto' = DEFAULT_SELECTION per agent): 'argmin' (the paper's),
+'softmax' (P ∝ exp(−β G)), or
 'sticky': slot 0 of the N samples carries the plan selected at the previous step (its A,
 and as future targets its own remaining predictions), so it is re-fitted to the new
 observation and re-scored with the others; the agent keeps it (Decision.selected = 0)
@@ -82,6 +83,15 @@ from efe_glean_ros.pvrnn.checkpoint import load_model
 from efe_glean_ros.pvrnn.model import PVRNN
 
 AGENT_TYPES = ("efe-glean", "habituation", "t-glean")
+# Selection with `selection='auto'`. EFE-GLean: softmax with β = 100 (one of Table A1's
+# settings), because it checked the CS more often than the paper's argmin (shipped Exp. 2
+# model, N = 100, 100 iterations, seeds 0–19: 19/20 against 15/20, README): after the first
+# step the candidates' G differ by ~1e-3, where argmin follows the one candidate with the
+# most future KL — often one that turns back — while P ∝ exp(−βG) picks about as the
+# candidates' majority lies, and at the start, where G spreads by ~0.1, is nearly argmin.
+# T-GLean: argmin, the authors' earlier model's rule (its best plan by the extrinsic term);
+# habituation does not select by G.
+DEFAULT_SELECTION = {"efe-glean": "softmax", "t-glean": "argmin", "habituation": "argmin"}
 TRIAL_STEPS = {2: 25, 3: 60}  # model steps per trial: the training sequences' length (SPEC §4)
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"  # shipped expN.pt
 
@@ -106,8 +116,9 @@ class AgentConfig:
     past_window: int | None = None  # τ_p in model steps; None: the whole trial (Table 4's 60)
     horizon: int | None = None  # F in steps; None: to the trial's end T (the paper's choice)
     trial_steps: int | None = None  # T; None: the training length, 25 (Exp. 2) / 60 (Exp. 3)
-    selection: str = "argmin"  # 'argmin' (paper, Appendix A) | 'softmax' | 'sticky'
-    beta: float = 1.0  # softmax inverse temperature (Table A1 tries 0.1 … 100)
+    selection: str = "auto"  # 'softmax' | 'argmin' (paper, Appendix A) | 'sticky' | 'auto':
+    # each agent's own default (DEFAULT_SELECTION): EFE-GLean softmax, T-GLean argmin.
+    beta: float = 100.0  # softmax inverse temperature (Table A1 tries 0.1 … 100)
     epistemic_weight: float = 1.0  # EFE-GLean's weight on the epistemic term (SPEC §3.4's
     # G); 2 ranks candidates as the paper's eq. 7 does, whose extrinsic term has 1/(2σ²)
     seed: int = 0  # seeds the agent's noise generator when reset() gets none
@@ -130,8 +141,8 @@ class AgentConfig:
             raise ValueError(f"exp must be 2 or 3, got {self.exp!r}")
         if self.agent not in AGENT_TYPES:
             raise ValueError(f"agent must be one of {AGENT_TYPES}, got {self.agent!r}")
-        if self.selection not in SELECTION_RULES:
-            raise ValueError(f"selection must be one of {SELECTION_RULES}, got "
+        if self.selection not in (*SELECTION_RULES, "auto"):
+            raise ValueError(f"selection must be one of {(*SELECTION_RULES, 'auto')}, got "
                              f"{self.selection!r}")
         for name in ("samples",):
             if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
@@ -156,6 +167,11 @@ class AgentConfig:
                              f"{self.plan_source!r}")
         if not self.mad_floor > 0:
             raise ValueError(f"mad_floor must be > 0, got {self.mad_floor}")
+
+    @property
+    def selection_rule(self) -> str:
+        """The rule in force: `selection`, or the agent's default for 'auto'."""
+        return DEFAULT_SELECTION[self.agent] if self.selection == "auto" else self.selection
 
     @property
     def steps(self) -> int:
@@ -293,7 +309,8 @@ class EfeGleanAgent:
         if cfg.agent == "habituation":
             return self._habituate(er, past.shape[0], n_future, clock, timings)
 
-        sticky = cfg.selection == "sticky"
+        rule = cfg.selection_rule
+        sticky = rule == "sticky"
         held = None if self.held_target is None else self.held_target[1:]  # one step on
         plan = generate_plans(model, self.window, past, er, n_future, self.goal_pref,
                               n_itr=cfg.plan_iterations, lr=cfg.lr, generator=self.generator,
@@ -305,7 +322,7 @@ class EfeGleanAgent:
                               plan_source=cfg.plan_source)
         clock.lap("plan_generation")
         kept = sticky and held is not None and held.shape[0] > 0
-        index = select(plan.efe, cfg.selection, cfg.beta, self.generator,
+        index = select(plan.efe, rule, cfg.beta, self.generator,
                        previous_index=0 if kept else None,
                        previous_efe=float(plan.efe[0]) if kept else None)
         if sticky:

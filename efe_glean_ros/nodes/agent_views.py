@@ -1,0 +1,40 @@
+"""The agent's view messages of one decision: `/agent/plan`, `/agent/candidates`,
+`/agent/status`. Shared by the agent node and the in-process trial recorder."""
+
+from __future__ import annotations
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
+from nav_msgs.msg import Path
+from visualization_msgs.msg import MarkerArray
+
+from efe_glean_ros.decision import Decision
+from msg_defs import conversions as conv
+
+CANDIDATE_RGBA = (0.6, 0.6, 0.6, 0.5)
+SELECTED_RGBA = (0.0, 0.0, 0.0, 1.0)
+
+
+def decision_views(stamp: int, step: int, xy: np.ndarray, decision: Decision, policy: str,
+                   trial: int) -> tuple[Path, MarkerArray, DiagnosticStatus]:
+    """(plan, candidates, status) answering the observation stamped `stamp` at `xy`.
+
+    The plan starts at the waypoint (plan[0]); each candidate line and the selected one
+    start at the disc's position so that a viewer shows where they lead from.
+    """
+    plan = conv.path_msg(stamp, decision.plan)
+    markers = [conv.delete_all_marker(stamp)]
+    if decision.candidates is not None:
+        for i, candidate in enumerate(decision.candidates):
+            markers.append(conv.line_marker("candidates", i, np.vstack([xy, candidate]),
+                                            CANDIDATE_RGBA, 0.01, stamp))
+    markers.append(conv.line_marker("selected", 0, np.vstack([xy, decision.plan]),
+                                    SELECTED_RGBA, 0.03, stamp))
+    values = {
+        "step": step, "selected": decision.selected, "efe": decision.efe,
+        "extrinsic": decision.extrinsic, "epistemic": decision.epistemic,
+        "preference_variance": decision.preference_variance,
+        "planning_ms": decision.planning_ms, "policy": policy, "trial": trial,
+    }
+    status = conv.status_msg("agent/status", policy, values, hardware_id="agent")
+    return plan, conv.marker_array(markers), status
