@@ -1,4 +1,4 @@
-"""`ros2 launch efe_glean_ros stack.launch.py exp:=3 policy:=teacher seed:=7 ...`
+"""`ros2 launch efe_glean_ros stack.launch.py exp:=2 policy:=efe-glean seed:=7 samples:=100 ...`
 
 The same stack as launch_scripts/start_stack.sh, for users of a ROS 2 Jazzy install: recorder,
 simulator, controller and agent, with the same launch arguments. Shutting down the launch
@@ -19,7 +19,11 @@ ARGUMENTS = {
     "seed": ("0", "run seed"),
     "step_mode": ("lockstep", "lockstep or realtime"),
     "goal_side": ("random", "random, left or right"),
-    "obstacle": ("default", "default, on, off or random"),
+    "obstacle": ("default", "default, present, absent or random"),
+    "samples": ("100", "planner: N samples"),
+    "iterations": ("100", "planner: Adam iterations of error regression and plan generation"),
+    "selection": ("auto", "planner: auto, softmax, argmin or sticky"),
+    "beta": ("100.0", "planner: softmax inverse temperature"),
     "bag_dir": ("runs", "where bags go, one directory per run"),
     "record": ("true", "start the recorder"),
 }
@@ -41,5 +45,7 @@ def generate_launch_description() -> LaunchDescription:
              parameters=[{"exp": arg["exp"], "step_mode": arg["step_mode"]}]),
         Node(package="efe_glean_ros", executable="agent", name="agent",
              parameters=[{"exp": arg["exp"], "policy": arg["policy"],
-                          "pattern": arg["pattern"]}]),
+                          "pattern": arg["pattern"], "seed": arg["seed"],
+                          **{k: arg[k] for k in ("samples", "iterations", "selection",
+                                                 "beta")}}]),
     ])
