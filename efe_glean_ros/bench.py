@@ -1,10 +1,13 @@
 """`efe-glean bench ...`: benchmarks that print their figures (never timed unit tests).
 
     efe-glean bench train --exp {1,2,3} [--epochs N] [--threads T] [--autograd] [--json]
+    efe-glean bench plan --exp {2,3} [--samples N] [--iterations K] [--threads T] [--json]
 
-Times full-batch training epochs of the shipped configuration at the paper's data size and
-prints ms per epoch (median of 5 blocks), epochs per second and the projected wall time of
-the reference's 200,000 epochs.
+`train` times full-batch training epochs of the shipped configuration at the paper's data
+size and prints ms per epoch (median of 5 blocks), epochs per second and the projected wall
+time of the reference's 200,000 epochs. `plan` times complete EFE-GLean steps on the shipped
+model (see `efe_glean_ros.bench_plan`): median and p90 step time, iterations per second,
+achieved GFLOP/s and the ratio to a matmul roofline measured in the same run.
 """
 
 from __future__ import annotations
@@ -30,6 +33,15 @@ def bench_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def bench_plan(args: argparse.Namespace) -> int:
+    from efe_glean_ros.bench_plan import bench_plan, format_bench
+
+    result = bench_plan(args.exp, samples=args.samples, iterations=args.iterations,
+                        repeats=args.repeats, threads=args.threads, device=args.device)
+    print(json.dumps(result) if args.json else format_bench(result))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="efe-glean bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -41,6 +53,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--autograd", action="store_true", help="time the plain autograd reference")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=bench_train)
+    p = what.add_parser("plan", help="EFE-GLean agent steps: time, GFLOP/s, roofline share")
+    p.add_argument("--exp", type=int, choices=(2, 3), required=True)
+    p.add_argument("--samples", type=int, default=100, help="N (default: the paper's 100)")
+    p.add_argument("--iterations", type=int, default=100,
+                   help="ER and plan iterations each (default: the paper's 100)")
+    p.add_argument("--repeats", type=int, default=3, help="timed steps per point (3)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=bench_plan)
     return parser
 
 

@@ -1,0 +1,143 @@
+"""`efe-glean bench plan`: complete agent steps timed on the shipped model, with their FLOPs.
+
+A teacher trial (pattern cs-goal, run to the full trial length) gives the observations. The
+agent steps through it; at three points — early (step 2), mid-trial and the full window
+(the last step) — the step is timed `repeats` times on copies of the agent's state after a
+warm-up, so every timed step plans from the belief a real trial would have there. Steps in
+between are fast-forwarded with one iteration each (they only build that belief).
+
+FLOPs are counted from the model's shapes: per sample and model step, the forward matmuls
+of every layer (recurrent, latent, top-down and prior weights) and of the read-out; the
+backward with frozen weights needs only input gradients, the same count again. One step
+costs `er_iterations` × (past steps) + `plan_iterations` × (past + future steps) of those,
+times N. The roofline is a float32 matmul of the recurrent layer's own size (N × d × d),
+measured in the same run with the same threads: what a step could reach if it were only
+such matmuls.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import replace
+
+import numpy as np
+import torch
+
+from efe_glean_ros.decision import Percept
+from efe_glean_ros.planning.agent import EfeGleanAgent, load_agent
+from efe_glean_ros.pvrnn.config import ModelConfig
+
+
+def flops_per_sample_step(config: ModelConfig) -> float:
+    """Forward + input-gradient FLOPs of one sample at one model step (multiply-add = 2)."""
+    forward = 0.0
+    layers = config.layers
+    for i, lay in enumerate(layers):
+        above = layers[i + 1].d if i + 1 < len(layers) else 0
+        forward += 2 * (lay.d * lay.d + lay.d * lay.z + lay.d * above + 2 * lay.z * lay.d)
+    forward += 2 * config.obs_dim * layers[0].d
+    return 2 * forward
+
+
+def matmul_roofline(n: int, d: int, seconds: float = 0.5) -> float:
+    """GFLOP/s of (n × d) @ (d × d) float32 matmuls on the current threads."""
+    a, w = torch.randn(n, d), torch.randn(d, d)
+    for _ in range(20):
+        a @ w
+    count, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        for _ in range(50):
+            a @ w
+        count += 50
+    return 2 * n * d * d * count / (time.perf_counter() - t0) / 1e9
+
+
+class _PerceptLog:
+    """Collects a trial's percepts; the observer interface of `run_trial`'s recorder."""
+
+    def __init__(self) -> None:
+        self.percepts: list[Percept] = []
+
+    def observation(self, world, obs) -> None:
+        from efe_glean_ros.inprocess_trial import percept_of
+
+        self.percepts.append(percept_of(obs))
+
+    def start(self, *_args) -> None: ...
+
+    def decision(self, *_args) -> None: ...
+
+    def command(self, *_args) -> None: ...
+
+    def end(self, *_args) -> None: ...
+
+    def close(self) -> None: ...
+
+
+def teacher_percepts(exp: int, seed: int) -> list[Percept]:
+    """The observations of a seeded cs-goal teacher trial run to its full length."""
+    from efe_glean_ros.inprocess_trial import run_trial
+    from efe_glean_ros.teacher_policy import TeacherPolicy
+    from maze_sim.world import WorldParams
+
+    log = _PerceptLog()
+    run_trial(exp, "teacher", seed, policy=TeacherPolicy(exp, "cs-goal"),
+              world=WorldParams(exp=exp, stop_after_red=0), recorder=log)
+    return log.percepts
+
+
+def _timed_step(agent: EfeGleanAgent, percept: Percept) -> float:
+    t0 = time.perf_counter()
+    agent.step(percept)
+    return (time.perf_counter() - t0) * 1e3
+
+
+def bench_plan(exp: int, samples: int = 100, iterations: int = 100, repeats: int = 3,
+               threads: int = 1, device: str = "cpu", seed: int = 0) -> dict:
+    """Time agent steps at three points of a trial; see the module docstring."""
+    agent = load_agent(exp, "efe-glean", samples=samples, er_iterations=iterations,
+                       plan_iterations=iterations, threads=threads, device=device, seed=seed)
+    full = agent.config
+    quick = replace(full, er_iterations=1, plan_iterations=1)
+    percepts = teacher_percepts(exp, seed)[:full.steps]
+    points = {"early": 2, "mid": len(percepts) // 2, "full": len(percepts) - 1}
+    per_point: dict[str, list[float]] = {}
+    agent.config = quick
+    for k, percept in enumerate(percepts):
+        names = [name for name, at in points.items() if at == k]
+        if names:
+            trial = copy.deepcopy(agent)
+            trial.config = full
+            _timed_step(copy.deepcopy(trial), percept)  # warm-up at this window size
+            per_point[names[0]] = [_timed_step(copy.deepcopy(trial), percept)
+                                   for _ in range(repeats)]
+        agent.step(percept)
+    model = agent.model.config
+    per_step = flops_per_sample_step(model) * samples
+    work = {"early": points["early"] + 1, "mid": points["mid"] + 1, "full": points["full"] + 1}
+    times = np.array([t for ts in per_point.values() for t in ts])
+    flops = np.array([per_step * iterations * (work[p] + full.steps)
+                      for p, ts in per_point.items() for _ in ts])
+    roofline = matmul_roofline(samples, model.layers[0].d)
+    gflops = float(np.median(flops / (times / 1e3)) / 1e9)
+    return {
+        "exp": exp, "samples": samples, "iterations": iterations, "threads": threads,
+        "device": device, "repeats": repeats, "points": points,
+        "step_ms": {p: float(np.median(ts)) for p, ts in per_point.items()},
+        "step_ms_median": float(np.median(times)), "step_ms_p90": float(np.quantile(times, 0.9)),
+        "iterations_per_s": float(2 * iterations / (np.median(times) / 1e3)),
+        "gflop_per_step_full": float(per_step * iterations * (work["full"] + full.steps) / 1e9),
+        "gflops": gflops, "roofline_gflops": roofline, "roofline_share": gflops / roofline,
+    }
+
+
+def format_bench(r: dict) -> str:
+    points = ", ".join(f"{p} (step {r['points'][p]}) {ms:.0f} ms" for p, ms in r["step_ms"].items())
+    return (f"Exp. {r['exp']} EFE-GLean step, N {r['samples']}, {r['iterations']} + "
+            f"{r['iterations']} iterations, {r['threads']} thread(s), {r['device']}: median "
+            f"{r['step_ms_median']:.0f} ms, p90 {r['step_ms_p90']:.0f} ms ({points}); "
+            f"{r['iterations_per_s']:.0f} iterations/s; {r['gflops']:.1f} GFLOP/s achieved "
+            f"against a {r['roofline_gflops']:.1f} GFLOP/s matmul roofline "
+            f"({100 * r['roofline_share']:.0f} %); full-window step "
+            f"{r['gflop_per_step_full']:.2f} GFLOP")
