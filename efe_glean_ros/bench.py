@@ -37,7 +37,8 @@ def bench_plan(args: argparse.Namespace) -> int:
     from efe_glean_ros.bench_plan import bench_plan, format_bench
 
     result = bench_plan(args.exp, samples=args.samples, iterations=args.iterations,
-                        repeats=args.repeats, threads=args.threads, device=args.device)
+                        repeats=args.repeats, threads=args.threads, device=args.device,
+                        tol=args.tol)
     print(json.dumps(result) if args.json else format_bench(result))
     return 0
 
@@ -59,6 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--iterations", type=int, default=100,
                    help="ER and plan iterations each (default: the paper's 100)")
     p.add_argument("--repeats", type=int, default=3, help="timed steps per point (3)")
+    p.add_argument("--tol", type=float, default=0.0, help="convergence tolerance (0: fixed)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--json", action="store_true")

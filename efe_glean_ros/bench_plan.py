@@ -87,22 +87,25 @@ def teacher_percepts(exp: int, seed: int) -> list[Percept]:
     return log.percepts
 
 
-def _timed_step(agent: EfeGleanAgent, percept: Percept) -> float:
+def _timed_step(agent: EfeGleanAgent, percept: Percept) -> tuple[float, int, int]:
+    """(ms, error-regression iterations, plan-generation iterations) of one step."""
     t0 = time.perf_counter()
     agent.step(percept)
-    return (time.perf_counter() - t0) * 1e3
+    ms = (time.perf_counter() - t0) * 1e3
+    return ms, len(agent.terms.er_losses), len(agent.terms.plan_losses)
 
 
 def bench_plan(exp: int, samples: int = 100, iterations: int = 100, repeats: int = 3,
-               threads: int = 1, device: str = "cpu", seed: int = 0) -> dict:
+               threads: int = 1, device: str = "cpu", seed: int = 0, tol: float = 0.0) -> dict:
     """Time agent steps at three points of a trial; see the module docstring."""
     agent = load_agent(exp, "efe-glean", samples=samples, er_iterations=iterations,
-                       plan_iterations=iterations, threads=threads, device=device, seed=seed)
+                       plan_iterations=iterations, threads=threads, device=device, seed=seed,
+                       convergence_tol=tol)
     full = agent.config
     quick = replace(full, er_iterations=1, plan_iterations=1)
     percepts = teacher_percepts(exp, seed)[:full.steps]
     points = {"early": 2, "mid": len(percepts) // 2, "full": len(percepts) - 1}
-    per_point: dict[str, list[float]] = {}
+    per_point: dict[str, list[tuple[float, int, int]]] = {}
     agent.config = quick
     for k, percept in enumerate(percepts):
         names = [name for name, at in points.items() if at == k]
@@ -115,19 +118,22 @@ def bench_plan(exp: int, samples: int = 100, iterations: int = 100, repeats: int
         agent.step(percept)
     model = agent.model.config
     per_step = flops_per_sample_step(model) * samples
-    work = {"early": points["early"] + 1, "mid": points["mid"] + 1, "full": points["full"] + 1}
-    times = np.array([t for ts in per_point.values() for t in ts])
-    flops = np.array([per_step * iterations * (work[p] + full.steps)
-                      for p, ts in per_point.items() for _ in ts])
+    width = full.steps  # plan generation covers past + future = the trial length
+    times = np.array([ms for runs in per_point.values() for ms, _, _ in runs])
+    flops = np.array([per_step * (er * (points[p] + 1) + plan * width)
+                      for p, runs in per_point.items() for _, er, plan in runs])
     roofline = matmul_roofline(samples, model.layers[0].d)
     gflops = float(np.median(flops / (times / 1e3)) / 1e9)
+    ran = np.array([er + plan for runs in per_point.values() for _, er, plan in runs])
     return {
         "exp": exp, "samples": samples, "iterations": iterations, "threads": threads,
         "device": device, "repeats": repeats, "points": points,
-        "step_ms": {p: float(np.median(ts)) for p, ts in per_point.items()},
+        "tol": tol, "step_ms": {p: float(np.median([r[0] for r in runs]))
+                                for p, runs in per_point.items()},
         "step_ms_median": float(np.median(times)), "step_ms_p90": float(np.quantile(times, 0.9)),
-        "iterations_per_s": float(2 * iterations / (np.median(times) / 1e3)),
-        "gflop_per_step_full": float(per_step * iterations * (work["full"] + full.steps) / 1e9),
+        "iterations_run_median": float(np.median(ran)),
+        "iterations_per_s": float(np.median(ran / (times / 1e3))),
+        "gflop_per_step_full": float(per_step * iterations * (len(percepts) + width) / 1e9),
         "gflops": gflops, "roofline_gflops": roofline, "roofline_share": gflops / roofline,
     }
 
@@ -137,7 +143,8 @@ def format_bench(r: dict) -> str:
     return (f"Exp. {r['exp']} EFE-GLean step, N {r['samples']}, {r['iterations']} + "
             f"{r['iterations']} iterations, {r['threads']} thread(s), {r['device']}: median "
             f"{r['step_ms_median']:.0f} ms, p90 {r['step_ms_p90']:.0f} ms ({points}); "
-            f"{r['iterations_per_s']:.0f} iterations/s; {r['gflops']:.1f} GFLOP/s achieved "
+            f"{r['iterations_run_median']:.0f} iterations run, {r['iterations_per_s']:.0f}/s; "
+            f"{r['gflops']:.1f} GFLOP/s achieved "
             f"against a {r['roofline_gflops']:.1f} GFLOP/s matmul roofline "
             f"({100 * r['roofline_share']:.0f} %); full-window step "
             f"{r['gflop_per_step_full']:.2f} GFLOP")

@@ -50,7 +50,8 @@ def run_trial(exp: int, agent_type: str, seed: int, trial_index: int = 0,
     stack would have published it; it is closed in any case. Keys: exp, agent, seed, goal_side,
     cs_seen, success, steps, waypoints (list of [x, y]), positions (true, per step from 0),
     colours, selected, efe, extrinsic, epistemic, preference_variance, step_ms, timings_ms
-    (per step: phase → ms), wall_s.
+    (per step: phase → ms), iterations (per step: [error regression, plan generation]
+    iterations run), wall_s.
     """
     if agent_type not in POLICIES:
         raise ValueError(f"agent must be one of {POLICIES}, got {agent_type!r}")
@@ -74,7 +75,8 @@ def run_trial(exp: int, agent_type: str, seed: int, trial_index: int = 0,
     out: dict = {"exp": exp, "agent": agent_type, "seed": seed, "trial_index": trial_index,
                  "goal_side": world.goal_side, "waypoints": [], "positions": [],
                  "colours": [], "selected": [], "efe": [], "extrinsic": [], "epistemic": [],
-                 "preference_variance": [], "step_ms": [], "timings_ms": []}
+                 "preference_variance": [], "step_ms": [], "timings_ms": [],
+                 "iterations": []}
     t0 = time.perf_counter()
     try:
         if recorder is not None:
@@ -91,6 +93,10 @@ def run_trial(exp: int, agent_type: str, seed: int, trial_index: int = 0,
             for key in ("efe", "extrinsic", "epistemic", "preference_variance"):
                 out[key].append(_finite(getattr(decision, key)))
             out["timings_ms"].append({k: round(v, 3) for k, v in decision.timings_ms.items()})
+            terms = getattr(policy, "terms", None)  # planners: iterations actually run
+            out["iterations"].append([len(x) if x is not None else 0 for x in
+                                      (getattr(terms, "er_losses", None),
+                                       getattr(terms, "plan_losses", None))])
             velocity = law.velocity(obs.position, decision.waypoint)
             if recorder is not None:
                 recorder.decision(obs, decision)

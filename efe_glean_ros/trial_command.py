@@ -48,6 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
                          default="auto", help="auto (default): EFE-GLean softmax, T-GLean "
                          "argmin (the paper's rule)")
     planner.add_argument("--beta", type=float, default=100.0, help="softmax β (default 100)")
+    planner.add_argument("--tol", type=float, default=0.0, help="stop each optimisation once "
+                         "the free energy changes by at most this fraction (0: fixed counts)")
     planner.add_argument("--device", default="cpu", help="torch device (default cpu)")
     planner.add_argument("--pattern", default="cs-goal", help="teacher: trajectory pattern")
     world = p.add_argument_group("world")
@@ -71,6 +73,7 @@ def agent_params(args: argparse.Namespace) -> dict:
         out.update(samples=args.samples, iterations=args.iterations,
                    past_window=args.past_window, horizon=args.horizon,
                    selection=args.selection, beta=args.beta, device=args.device,
+                   convergence_tol=args.tol,
                    model=str(Path(args.model).resolve()) if args.model else "")
     return out
 
@@ -80,7 +83,7 @@ def agent_overrides(args: argparse.Namespace) -> dict:
     return {"samples": args.samples, "er_iterations": args.iterations,
             "plan_iterations": args.iterations, "past_window": args.past_window or None,
             "horizon": args.horizon or None, "selection": args.selection, "beta": args.beta,
-            "device": args.device}
+            "device": args.device, "convergence_tol": args.tol}
 
 
 RESEND_PERIOD_S = 5.0  # a planner at N = 100 takes about a second per step: the default 1 s
@@ -160,7 +163,7 @@ def check_args(args: argparse.Namespace) -> None:
     for name in ("samples",):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name} must be >= 1, got {getattr(args, name)}")
-    for name in ("iterations", "past_window", "horizon", "trial_steps", "seed"):
+    for name in ("iterations", "past_window", "horizon", "trial_steps", "seed", "tol"):
         if getattr(args, name) < 0:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got "
                              f"{getattr(args, name)}")

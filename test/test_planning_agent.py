@@ -334,3 +334,24 @@ def test_one_exp3_step_with_the_shipped_model():
     decision = agent.step(start)
     assert decision.candidates.shape == (4, 59, 2)  # Exp. 3: model steps 1 … 59
     assert np.all(np.abs(decision.waypoint - 1.5) < 0.5)  # one stride of 0.2 m, give or take
+
+
+# ----------------------------------------------------------------------------- convergence
+def test_converged_compares_the_means_of_two_windows():
+    from efe_glean_ros.planning.error_regression import converged
+
+    flat = torch.tensor([5.0] * 10 + [4.99] * 10, dtype=torch.float64)
+    assert converged(flat, 0.01) and not converged(flat, 0.001)
+    assert not converged(flat[:19], 1.0)  # fewer than two windows: never
+
+
+def test_a_tolerance_stops_the_optimisation_early_and_zero_runs_every_iteration():
+    fixed = tiny_agent(er_iterations=60, plan_iterations=60)
+    loose = tiny_agent(er_iterations=60, plan_iterations=60, convergence_tol=0.5)
+    for percept in percepts(3):
+        fixed.step(percept)
+        loose.step(percept)
+        assert len(fixed.terms.er_losses) == len(fixed.terms.plan_losses) == 60
+        assert 20 <= len(loose.terms.er_losses) < 60 and 20 <= len(loose.terms.plan_losses) < 60
+    with pytest.raises(ValueError, match="convergence_tol"):
+        AgentConfig(convergence_tol=-1.0)

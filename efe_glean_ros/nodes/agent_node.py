@@ -60,6 +60,9 @@ PARAMS = (
           choices=("auto", "softmax", "argmin", "sticky"), read_only=True),
     Param("beta", 100.0, "planner: softmax inverse temperature", low=1e-9, high=1e9,
           read_only=True),
+    Param("convergence_tol", 0.0, "planner: stop each optimisation once the free energy "
+          "changes by at most this fraction (0: the full iteration counts)", low=0.0,
+          high=1.0, read_only=True),
     Param("seed", 0, "planner: noise seed; trial i uses agent_seed(seed, i)", low=0,
           high=2**31 - 1, read_only=True),
     Param("device", "cpu", "planner: torch device (cpu, cuda, cuda:1, ...)", read_only=True),
@@ -201,7 +204,7 @@ def make_policy(p: dict):
                       er_iterations=p["iterations"], plan_iterations=p["iterations"],
                       past_window=p["past_window"] or None, horizon=p["horizon"] or None,
                       selection=p["selection"], beta=p["beta"], seed=p["seed"],
-                      device=p["device"])
+                      device=p["device"], convergence_tol=p["convergence_tol"])
 
 
 def main(args: list[str] | None = None) -> None:

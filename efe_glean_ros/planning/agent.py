@@ -131,6 +131,9 @@ class AgentConfig:
     resample_eps: bool = True  # fresh ε per Adam iteration (stochastic VI); see
     # error_regression's docstring: a fixed ε lets the plan copy the rollout's noise
     mad_floor: float = MAD_FLOOR  # σ² floor (model units): keeps 1/σ² finite
+    convergence_tol: float = 0.0  # > 0: error regression and plan generation stop once the
+    # mean free energy changes by at most this fraction between 10-iteration windows (at
+    # most the iteration counts above); 0: always the full counts (the paper's)
     start_is_step_zero: bool = True  # START is model step 0: the trained model's own first
     # prediction (module docstring, measured); False: world step k ↔ model step k − 1
     plan_source: str = "posterior"  # plan and ḡ from the optimised posterior; 'rollout':
@@ -165,6 +168,8 @@ class AgentConfig:
         if self.plan_source not in PLAN_SOURCES:
             raise ValueError(f"plan_source must be one of {PLAN_SOURCES}, got "
                              f"{self.plan_source!r}")
+        if not (math.isfinite(self.convergence_tol) and self.convergence_tol >= 0):
+            raise ValueError(f"convergence_tol must be >= 0, got {self.convergence_tol}")
         if not self.mad_floor > 0:
             raise ValueError(f"mad_floor must be > 0, got {self.mad_floor}")
 
@@ -303,7 +308,7 @@ class EfeGleanAgent:
 
         er = error_regression(model, self.window, past, n_itr=cfg.er_iterations, lr=cfg.lr,
                               generator=self.generator, resample=cfg.resample_eps,
-                              fused=self.fused)
+                              fused=self.fused, tol=cfg.convergence_tol)
         clock.lap("error_regression")
         self.terms = StepTerms(past_fe=er.fe.cpu().numpy(), er_losses=er.losses.numpy())
         if cfg.agent == "habituation":
@@ -319,7 +324,7 @@ class EfeGleanAgent:
                               use_mad=cfg.agent == "efe-glean", resample=cfg.resample_eps,
                               fused=self.fused, mad_floor=cfg.mad_floor,
                               held_target=held if sticky else None,
-                              plan_source=cfg.plan_source)
+                              plan_source=cfg.plan_source, tol=cfg.convergence_tol)
         clock.lap("plan_generation")
         kept = sticky and held is not None and held.shape[0] > 0
         index = select(plan.efe, rule, cfg.beta, self.generator,

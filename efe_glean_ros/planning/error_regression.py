@@ -84,7 +84,8 @@ def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Te
                       target: Tensor, state: Sequence[LayerState], first_step: bool, *,
                       n_itr: int, lr: float, generator: torch.Generator,
                       eps: Sequence[Tensor] | None = None, resample: bool = True,
-                      fused: bool = True) -> tuple[list[Tensor], list[Tensor], Tensor]:
+                      fused: bool = True, tol: float = 0.0
+                      ) -> tuple[list[Tensor], list[Tensor], Tensor]:
     """`n_itr` Adam steps on A minimising Σ_n F_e,n over a window; returns (A^μ, A^σ, losses).
 
     a_mu, a_sigma: per layer (B, T, z) initial values (not modified); target (B, T, D);
@@ -92,7 +93,11 @@ def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Te
     `resample` is False (drawn once from `generator` if None); with `resample` True a fresh
     ε is drawn from `generator` each iteration. The loss is the *sum* over samples, so each
     sample's gradient is that of its own F_e, whatever N. losses: (n_itr,) mean F_e per
-    sample at each iteration (before its update).
+    sample at each iteration (before its update), only as many as were run.
+
+    tol > 0 stops early once converged: when the mean F_e of the last `CONVERGENCE_WINDOW`
+    iterations differs from that of the window before by at most tol × its size (means over
+    windows, because a fresh ε per iteration makes single values noisy); at most `n_itr`.
     """
     batch, steps = a_mu[0].shape[:2]
     device = a_mu[0].device
@@ -112,7 +117,21 @@ def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Te
         (fe.total * batch).backward()
         optimiser.step()
         losses[it] = float(fe.total.detach())
+        if tol > 0 and converged(losses[:it + 1], tol):
+            losses = losses[:it + 1]
+            break
     return [p.detach() for p in params[:n]], [p.detach() for p in params[n:]], losses
+
+
+CONVERGENCE_WINDOW = 10  # iterations per mean in `converged`
+
+
+def converged(losses: Tensor, tol: float, window: int = CONVERGENCE_WINDOW) -> bool:
+    """|mean(last window) − mean(window before)| ≤ tol · |mean(window before)|."""
+    if losses.numel() < 2 * window:
+        return False
+    last, before = losses[-window:].mean(), losses[-2 * window:-window].mean()
+    return bool((last - before).abs() <= tol * before.abs())
 
 
 # --------------------------------------------------------------------------- the belief
@@ -207,7 +226,7 @@ def past_free_energy(model: PVRNN, window: AdaptiveWindow, target: Tensor,
 
 def error_regression(model: PVRNN, window: AdaptiveWindow, target: Tensor, *, n_itr: int,
                      lr: float, generator: torch.Generator, resample: bool = True,
-                     fused: bool = True) -> ErrorRegressionResult:
+                     fused: bool = True, tol: float = 0.0) -> ErrorRegressionResult:
     """Fit the past columns [0, P) of `window` to the observations; updates `window` in place.
 
     target (P, D) or (N, P, D): the normalised observations of model steps
@@ -228,7 +247,7 @@ def error_regression(model: PVRNN, window: AdaptiveWindow, target: Tensor, *, n_
     a_mu, a_sigma, losses = optimise_adaptive(
         model, [a[:, :steps] for a in window.a_mu], [a[:, :steps] for a in window.a_sigma],
         target, window.held, first, n_itr=n_itr, lr=lr, generator=generator,
-        resample=resample, fused=fused)
+        resample=resample, fused=fused, tol=tol)
     for i in range(model.config.n_layers):
         window.a_mu[i] = torch.cat([a_mu[i], window.a_mu[i][:, steps:]], 1)
         window.a_sigma[i] = torch.cat([a_sigma[i], window.a_sigma[i][:, steps:]], 1)
