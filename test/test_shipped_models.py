@@ -1,13 +1,12 @@
 """The trained models that ship with the package (`efe_glean_ros/models/exp{1,2,3}.pt`) meet
-issue 3's bars: they load as weights-only checkpoints of the paper's architecture, they
-were trained on exactly the data that `collect` makes from their recorded seed, and
+issue 3's bars: they load as weights-only checkpoints of the paper's architecture (Exp. 3
+with the quarter meta-prior of `training.RECOMMENDED`), they were trained on exactly the
+data that `collect` makes from their recorded seed, and
 - Exp. 2 / 3: driven by their training posterior they reconstruct position within 0.05 m
   (MAE) and colour on >= 95 % of steps; free-running from the prior they generate every
   pattern (4 in Exp. 2, 8 in Exp. 3) with CS-visit and red-ending shares in 0.5 ± 0.15;
+  driven by online error regression on new teacher trajectories they do the same;
 - Exp. 1: reconstructs position and colour on every step; the prior generates every policy.
-Exp. 2 is also checked by online error regression on new teacher trajectories (issue 3's
-wording); Exp. 3 is not here: one posterior per sequence occasionally locks onto the wrong
-arm (see the model README figures), which the agent's N samples are there to handle.
 A model that is not there (not trained yet) is skipped, not failed."""
 
 from __future__ import annotations
@@ -16,12 +15,12 @@ import pytest
 
 from efe_glean_ros.data_collection import collect
 from efe_glean_ros.pvrnn.checkpoint import data_sha256, load_model
-from efe_glean_ros.pvrnn.config import preset
 from efe_glean_ros.pvrnn.inspect_model import (
     error_regression_check,
     inspect_checkpoint,
     shipped_model_path,
 )
+from efe_glean_ros.pvrnn.training import recommended_config
 
 
 @pytest.fixture(scope="module", params=[1, 2, 3])
@@ -37,7 +36,7 @@ def shipped(request):
 
 def test_shipped_model_is_the_preset_trained_on_collected_data(shipped):
     exp, path, model, meta, data = shipped
-    assert model.config == preset(exp)
+    assert model.config == recommended_config(exp)
     assert meta["data_sha256"] == data_sha256(data), "collect() no longer makes its data"
     assert path.stat().st_size < 1_000_000
     assert "optimizer" not in meta  # the small copy: no resume state
@@ -57,13 +56,14 @@ def test_shipped_model_meets_the_bars(shipped):
     assert r["patterns_seen"] == sorted(r["patterns_expected"])
 
 
-def test_shipped_exp2_model_tracks_new_trajectories_by_error_regression():
+@pytest.mark.parametrize("exp", [2, 3])
+def test_shipped_model_tracks_new_trajectories_by_error_regression(exp):
     """Issue 3's bar as stated there: driven by its own posterior (online error regression,
     100 iterations at lr 0.1 per step) on teacher trajectories it never saw."""
-    path = shipped_model_path(2)
+    path = shipped_model_path(exp)
     if not path.exists():
         pytest.skip(f"no shipped model at {path}")
     model, _ = load_model(path)
-    heldout = collect(2, seed=1).data[::2]  # 40 new sequences
-    r = error_regression_check(model, heldout, 2)
+    heldout = collect(exp, seed=1).data[::2]  # 40 (Exp. 2) / 32 (Exp. 3) new sequences
+    r = error_regression_check(model, heldout, exp)
     assert r["er_position_mae"] <= 0.05 and r["er_colour_accuracy"] >= 0.95

@@ -311,8 +311,19 @@ def benchmark(exp: int, epochs: int = 300, warmup: int = 30, threads: int = 1,
 # --------------------------------------------------------------------------- entry point
 # The settings that produce the shipped models: the reference's epochs and Adam lr (SPEC §2);
 # with the fused backward they fit the 60-minute budget (see the README for time and figures).
+# Exp. 3 departs from Table 1 in its meta-prior, a quarter of the paper's (0.005, 0.01): with
+# the paper's, online error regression on new teacher runs read three "right" runs under an
+# obstacle at x ≈ 1.8 as the left arm (position MAE 0.062 m; 4× the paper's: 0.144 m); with
+# a quarter it tracks them all (0.018 m) and the prior still makes every pattern (README).
 RECOMMENDED = {1: {"epochs": 500_000, "lr": 1e-3}, 2: {"epochs": 200_000, "lr": 1e-3},
-               3: {"epochs": 200_000, "lr": 1e-3}}
+               3: {"epochs": 200_000, "lr": 1e-3, "meta_prior": (0.00125, 0.0025)}}
+
+
+def recommended_config(exp: int) -> ModelConfig:
+    """The architecture the shipped model of `exp` was trained with (Table 1, but for the
+    meta-prior of RECOMMENDED)."""
+    weights = RECOMMENDED[exp].get("meta_prior")
+    return preset(exp) if weights is None else preset(exp).with_meta_prior(weights)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -328,7 +339,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lr", type=float, default=None, help="Adam lr (default: recommended)")
     p.add_argument("--weight-decay", type=float, default=5e-4)
     p.add_argument("--meta-prior", default=None, metavar="W1,W2",
-                   help="meta-prior w per layer, bottom-up (default: Table 1 of the paper)")
+                   help="meta-prior w per layer, bottom-up (default: the shipped model's: "
+                   "Table 1 of the paper; Exp. 3 a quarter of it, 0.00125,0.0025)")
     p.add_argument("--checkpoint-every", type=int, default=5000)
     p.add_argument("--log-every", type=int, default=100)
     p.add_argument("--threads", type=int, default=1)
@@ -348,9 +360,10 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         data, meta = load_training_array(args.data)
         if meta.get("exp", args.exp) != args.exp:
             raise ValueError(f"{args.data} holds Exp. {meta['exp']} data, not Exp. {args.exp}")
-        config = preset(args.exp)
+        config = recommended_config(args.exp)
         if args.meta_prior:
-            config = config.with_meta_prior(tuple(float(w) for w in args.meta_prior.split(",")))
+            config = preset(args.exp).with_meta_prior(
+                tuple(float(w) for w in args.meta_prior.split(",")))
         result = train(data, config, epochs, args.seed, args.out, lr=lr,
                        weight_decay=args.weight_decay, checkpoint_every=args.checkpoint_every,
                        resume=args.resume, progress=not args.quiet, log_every=args.log_every,
