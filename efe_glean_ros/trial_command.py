@@ -160,9 +160,8 @@ def check_args(args: argparse.Namespace) -> None:
         raise ValueError("--seeds runs in-process; run --ros trials one seed at a time")
     if args.record and args.ros:
         raise ValueError("--ros always records; --record is for in-process trials")
-    for name in ("samples",):
-        if getattr(args, name) < 1:
-            raise ValueError(f"--{name} must be >= 1, got {getattr(args, name)}")
+    if args.samples < 1:
+        raise ValueError(f"--samples must be >= 1, got {args.samples}")
     for name in ("iterations", "past_window", "horizon", "trial_steps", "seed", "tol"):
         if getattr(args, name) < 0:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got "
