@@ -214,6 +214,15 @@ class PVRNN(nn.Module):
         return batch, steps
 
     # ------------------------------------------------------------------ posterior run
+    def _noise_and_state(self, batch: int, steps: int, eps, generator, state):
+        """(ε, state) with the defaults: ε drawn from `generator` if not given (one of the
+        two is required; zero_eps gives the mean), state zeros (a trial start) if None."""
+        if eps is None:
+            if generator is None:
+                raise ValueError("pass eps or a torch.Generator (zero_eps for the mean)")
+            eps = self.sample_eps(batch, steps, generator)
+        return eps, self.initial_state(batch) if state is None else state
+
     def forward(self, a_mu: Sequence[Tensor], a_sigma: Sequence[Tensor],
                 eps: Sequence[Tensor] | None = None, *,
                 generator: torch.Generator | None = None,
@@ -228,12 +237,7 @@ class PVRNN(nn.Module):
         is N(0, I) (the meta-prior w_first is applied by the free energy, not here).
         """
         batch, steps = self._check(a_mu, a_sigma)
-        if eps is None:
-            if generator is None:
-                raise ValueError("pass eps or a torch.Generator (zero_eps for the mean)")
-            eps = self.sample_eps(batch, steps, generator)
-        if state is None:
-            state = self.initial_state(batch)
+        eps, state = self._noise_and_state(batch, steps, eps, generator, state)
         n = self.config.n_layers
         d_seq: list[Tensor] = [torch.empty(0)] * n
         new_state: list[LayerState] = [state[i] for i in range(n)]
@@ -279,12 +283,7 @@ class PVRNN(nn.Module):
         eps: per layer (batch, steps, z), or None to draw from `generator` (zeros give the
         prior-mean trajectory). state: (h, d) per layer before the first generated step.
         """
-        if eps is None:
-            if generator is None:
-                raise ValueError("pass eps or a torch.Generator")
-            eps = self.sample_eps(batch, steps, generator)
-        if state is None:
-            state = self.initial_state(batch)
+        eps, state = self._noise_and_state(batch, steps, eps, generator, state)
         n = self.config.n_layers
         hs = [state[i].h for i in range(n)]
         ds = [state[i].d for i in range(n)]
