@@ -164,15 +164,22 @@ class MazeSimNode(Node):
 
     def _subscribers_ready(self) -> bool:
         """Each observation publisher has matched `wait_for_subscribers` subscriptions, and
-        every publisher of a step's burst (/clock too) every subscription the graph shows on
-        its topic, so the listeners of the whole step (agent, recorder) get step 0. (A
-        controller that matches later still gets the position: the lockstep re-send.)"""
+        every publisher of a step's burst (/clock too), of the world and of the trial events
+        every subscription the graph shows on its topic, so the listeners of the whole step
+        (agent, recorder) get step 0 and this trial's world. (A controller that matches
+        later still gets the position: the lockstep re-send.)"""
         need = self.p["wait_for_subscribers"]
         burst = ((self.pub_clock, c.CLOCK), (self.pub_range, c.RANGE),
-                 (self.pub_position, c.POSITION), (self.pub_colour, c.COLOUR))
+                 (self.pub_position, c.POSITION), (self.pub_colour, c.COLOUR),
+                 (self.pub_world, c.WORLD), (self.pub_trial, c.TRIAL))
+        # /clock, /maze/world and /maze/trial: no minimum, but every listener the graph
+        # shows must have matched first. The world and the start event are latched with a
+        # short history: a recorder whose subscription matched only after the trial had run
+        # would get the next trial's world instead of this one's.
+        unforced = (c.CLOCK, c.WORLD, c.TRIAL)
         return all(
             pub.get_subscription_count()
-            >= max(0 if t is c.CLOCK else need, self.count_subscribers(t.name))
+            >= max(0 if t in unforced else need, self.count_subscribers(t.name))
             for pub, t in burst
         )
 

@@ -62,7 +62,10 @@ class Qos:
 # Sensor and command streams: reliable, and a history deep enough that a reader which lags
 # (a recorder on a loaded machine) gets every message rather than the newest 10; still bounded.
 STREAM = Qos(depth=100)
-LATCHED = Qos(depth=1, transient_local=True)  # static world description
+LATCHED = Qos(depth=10, transient_local=True)  # the world description, one per trial: a
+# history of 10, not 1, so that a listener (the recorder) whose subscription matches late
+# still gets every trial's world — each array starts with DELETEALL, so a viewer ends on
+# the newest
 EVENTS = Qos(depth=10, transient_local=True)  # trial events: a late joiner learns the trial
 VIEW = Qos(depth=10)  # visualisation; deep enough that a recorder that lags a little keeps all
 
