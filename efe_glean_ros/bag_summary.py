@@ -5,15 +5,20 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from efe_glean_ros.recording.bag_reader import deserialize, read_bag
+from efe_glean_ros.recording.bag_reader import BagContents, deserialize, read_bag
 from msg_defs import contract as c
 from msg_defs.conversions import status_values
+
+
+def trial_events(contents: BagContents) -> list[dict[str, str]]:
+    """The `/maze/trial` events of a bag in recorded order, as key → value strings."""
+    return [status_values(deserialize(m)) for m in contents.on_topic(c.TRIAL.name)]
 
 
 def summarise_bag(path: Path) -> dict[str, Any]:
     """JSON-ready summary of the bag at `path`; raises BagError if nothing can be read."""
     contents = read_bag(path, recover=True)
-    events = [status_values(deserialize(m)) for m in contents.on_topic(c.TRIAL.name)]
+    events = trial_events(contents)
     start, end = contents.start_ns, contents.end_ns
     return {
         "path": str(contents.path),

@@ -53,38 +53,31 @@ def matmul_roofline(n: int, d: int, seconds: float = 0.5) -> float:
     return 2 * n * d * d * count / (time.perf_counter() - t0) / 1e9
 
 
-class _PerceptLog:
-    """Collects a trial's percepts; the observer interface of `run_trial`'s recorder."""
+class _PerceptTap:
+    """A policy that passes every percept to `policy` and keeps a copy of it."""
 
-    def __init__(self) -> None:
+    def __init__(self, policy) -> None:
+        self.policy = policy
         self.percepts: list[Percept] = []
 
-    def observation(self, world, obs) -> None:
-        from efe_glean_ros.inprocess_trial import percept_of
+    def reset(self, *args) -> None:
+        self.policy.reset(*args)
 
-        self.percepts.append(percept_of(obs))
-
-    def start(self, *_args) -> None: ...
-
-    def decision(self, *_args) -> None: ...
-
-    def command(self, *_args) -> None: ...
-
-    def end(self, *_args) -> None: ...
-
-    def close(self) -> None: ...
+    def step(self, percept: Percept):
+        self.percepts.append(percept)
+        return self.policy.step(percept)
 
 
 def teacher_percepts(exp: int, seed: int) -> list[Percept]:
-    """The observations of a seeded cs-goal teacher trial run to its full length."""
+    """The observations of a seeded cs-goal teacher trial run to its full length (every
+    step a policy answers: 0 … T − 1)."""
     from efe_glean_ros.inprocess_trial import run_trial
     from efe_glean_ros.teacher_policy import TeacherPolicy
     from maze_sim.world import WorldParams
 
-    log = _PerceptLog()
-    run_trial(exp, "teacher", seed, policy=TeacherPolicy(exp, "cs-goal"),
-              world=WorldParams(exp=exp, stop_after_red=0), recorder=log)
-    return log.percepts
+    tap = _PerceptTap(TeacherPolicy(exp, "cs-goal"))
+    run_trial(exp, "teacher", seed, policy=tap, world=WorldParams(exp=exp, stop_after_red=0))
+    return tap.percepts
 
 
 def _timed_step(agent: EfeGleanAgent, percept: Percept) -> tuple[float, int, int]:

@@ -55,12 +55,9 @@ class TrialRecorder:
         self.interval_ns = int(round(world.params.interval_s * 1e9))
         self.trial = trial
         self._write(c.WORLD, world_markers(world, 0), 0)
-        extra = start_extra(world, seed)
-        self._write(c.TRIAL, trial_event(world, "start", trial, 0, **extra), 0)
-        self.bag.update_custom_data({f"trial_{trial}": {
-            "seed": seed, "exp": world.params.exp, "goal_side": world.goal_side,
-            "obstacle": extra["obstacle"], "interval": world.params.interval_s,
-            "trial_steps": world.params.steps}})
+        event = trial_event(world, "start", trial, 0, **start_extra(world, seed))
+        self._write(c.TRIAL, event, 0)
+        self.bag.update_custom_data(conv.trial_setup(conv.status_values(event)))
 
     def observation(self, world: TMazeWorld, obs: Observation) -> None:
         """The simulator's burst of one step (same order), and any events it raised."""

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from efe_glean_ros.bag_summary import trial_events
 from efe_glean_ros.recording.bag_reader import BagError, deserialize, read_bag
 from msg_defs import contract as c
 from msg_defs.conversions import point_xy, stamp_ns, status_values
@@ -46,7 +47,7 @@ def read_run(bag: Path, trial: int = 0) -> RunRecord:
     """The messages of trial `trial` in `bag`; BagError if it holds no such trial."""
     contents = read_bag(bag, recover=True)
     run = RunRecord()
-    events = [status_values(deserialize(m)) for m in contents.on_topic(c.TRIAL.name)]
+    events = trial_events(contents)
     starts = [e for e in events if e.get("event") == "start" and e.get("trial") == str(trial)]
     if not starts:
         raise BagError(f"{bag}: no start event of trial {trial} on {c.TRIAL.name}")

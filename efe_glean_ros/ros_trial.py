@@ -67,9 +67,8 @@ def node_executable(name: str) -> str:
 def node_environment() -> dict[str, str]:
     """The caller's environment with the project's ROS defaults filled in (as env.sh)."""
     env = dict(os.environ)
-    prefix = str(Path(sys.executable).parents[1])
-    env["AMENT_PREFIX_PATH"] = prefix + (":" + env["AMENT_PREFIX_PATH"]
-                                         if env.get("AMENT_PREFIX_PATH") else "")
+    env["AMENT_PREFIX_PATH"] = sys.prefix + (":" + env["AMENT_PREFIX_PATH"]
+                                             if env.get("AMENT_PREFIX_PATH") else "")
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.setdefault("ROS_DOMAIN_ID", "0")
@@ -153,7 +152,7 @@ def run_ros_trial(settings: StackSettings, progress: Callable[[str], None] | Non
     if settings.bag_path.exists():
         raise StackError(f"{settings.bag_path} exists already: choose another bag name")
     log_path = settings.bag_dir / f"{settings.bag_name}.log"
-    listeners = 3  # controller or agent, and the recorder, on every hop: gate at 2
+    gate = 2  # listeners on every hop: the controller or the agent, and the recorder
     rclpy.init(args=None)
     watcher = StatusWatcher(progress)
     with open(log_path, "a", encoding="utf-8") as log:
@@ -166,7 +165,6 @@ def run_ros_trial(settings: StackSettings, progress: Callable[[str], None] | Non
                                                 alive=lambda: not nodes.dead()):
                 raise StackError(f"the recorder did not subscribe within 30 s:\n"
                                  f"{_log_tail(log_path)}")
-            gate = listeners - 1
             nodes.start("maze_sim", {**settings.sim, "max_trials": 1,
                                      "wait_for_subscribers": gate})
             nodes.start("controller", {**settings.controller, "wait_for_subscribers": gate})
@@ -195,13 +193,13 @@ def run_ros_trial(settings: StackSettings, progress: Callable[[str], None] | Non
 
 def trial_from_bag(bag: Path) -> dict:
     """The outcome and the waypoints of the (first) trial recorded in `bag`."""
+    from efe_glean_ros.bag_summary import trial_events
     from efe_glean_ros.recording.bag_reader import deserialize, read_bag
     from msg_defs import contract as c
-    from msg_defs.conversions import point_xy, stamp_ns, status_values
+    from msg_defs.conversions import point_xy, stamp_ns
 
     contents = read_bag(bag, recover=False)
-    ends = [v for v in (status_values(deserialize(m)) for m in contents.on_topic(c.TRIAL.name))
-            if v.get("event") == "end"]
+    ends = [v for v in trial_events(contents) if v.get("event") == "end"]
     if not ends:
         raise StackError(f"{bag}: records no finished trial")
     end = ends[0]

@@ -65,7 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def agent_params(args: argparse.Namespace) -> dict:
-    """The agent node's parameters (also the in-process AgentConfig, via `agent_overrides`)."""
+    """The agent node's parameters; `agent_overrides` turns the same settings into the
+    in-process AgentConfig."""
     out = {"exp": args.exp, "policy": args.agent, "seed": args.seed}
     if args.agent == "teacher":
         out["pattern"] = args.pattern
@@ -79,11 +80,13 @@ def agent_params(args: argparse.Namespace) -> dict:
 
 
 def agent_overrides(args: argparse.Namespace) -> dict:
-    """AgentConfig fields for the in-process planner, equal to what the node is given."""
-    return {"samples": args.samples, "er_iterations": args.iterations,
-            "plan_iterations": args.iterations, "past_window": args.past_window or None,
-            "horizon": args.horizon or None, "selection": args.selection, "beta": args.beta,
-            "device": args.device, "convergence_tol": args.tol}
+    """AgentConfig fields for the in-process planner: those the node derives from its
+    parameters (`overrides_from_settings`), without the seed, which run_trial sets."""
+    from efe_glean_ros.planning.agent import overrides_from_settings
+
+    overrides = overrides_from_settings(agent_params(args))
+    del overrides["seed"]  # run_trial seeds the agent per trial (agent_seed)
+    return overrides
 
 
 RESEND_PERIOD_S = 5.0  # a planner at N = 100 takes about a second per step: the default 1 s
@@ -103,8 +106,7 @@ def default_bag_name(args: argparse.Namespace, seed: int) -> str:
 def run_inprocess(args: argparse.Namespace, seed: int, policy=None,
                   argv: Sequence[str] = ()) -> dict:
     from efe_glean_ros.inprocess_trial import run_trial
-    from maze_sim.sim_node import OBSTACLE_WORDS
-    from maze_sim.world import WorldParams
+    from maze_sim.world import OBSTACLE_WORDS, WorldParams
 
     world = WorldParams(exp=args.exp, trial_steps=args.trial_steps or None,
                         goal_side=args.goal_side, obstacle=OBSTACLE_WORDS[args.obstacle])

@@ -35,13 +35,10 @@ from visualization_msgs.msg import MarkerArray
 from efe_glean_ros.nodes.node_params import Param, declare_params
 from efe_glean_ros.nodes.spin import StopNode, run_node
 from maze_sim.sim_messages import start_extra, trial_event, world_markers
-from maze_sim.world import Observation, TMazeWorld, WorldParams, trial_seed
+from maze_sim.world import OBSTACLE_WORDS, Observation, TMazeWorld, WorldParams, trial_seed
 from msg_defs import contract as c
 from msg_defs import conversions as conv
 
-# Parameter words for the obstacle. (Not on/off: ROS parameter values are parsed as YAML, in
-# which on/off/yes/no are booleans, so `obstacle:=off` would arrive as false.)
-OBSTACLE_WORDS = {"default": None, "present": "on", "absent": "off", "random": "random"}
 PARAMS = (
     Param("exp", 2, "experiment: 2 (one-hot colour) or 3 (RGB, range sensors, obstacle)",
           low=2, high=3, read_only=True),

@@ -43,6 +43,10 @@ COLLISION_BIAS = 0.0  # fraction of overlap left after 1 s: 0 = push out fully e
 DISC_MASS = 1.0  # kg; irrelevant to the kinematics (velocity is commanded) but must be > 0
 GOAL_CHOICES = ("left", "right", "random")
 OBSTACLE_CHOICES = ("on", "off", "random")
+# The words the simulator node and `efe-glean trial` take for the obstacle. (Not on/off: ROS
+# parameter values are parsed as YAML, in which on/off/yes/no are booleans, so
+# `obstacle:=off` would arrive as false.)
+OBSTACLE_WORDS = {"default": None, "present": "on", "absent": "off", "random": "random"}
 WALL_CATEGORY = 0b01  # pymunk shape-filter bit of the walls and the obstacle
 DISC_CATEGORY = 0b10  # ... and of the disc, which the range beams must not see
 

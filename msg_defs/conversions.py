@@ -117,6 +117,15 @@ def status_values(msg: DiagnosticStatus) -> dict[str, str]:
     return {kv.key: kv.value for kv in msg.values}
 
 
+TRIAL_SETUP_KEYS = ("seed", "exp", "goal_side", "obstacle", "interval", "trial_steps")
+
+
+def trial_setup(start: Mapping[str, str]) -> dict[str, dict[str, str | None]]:
+    """{'trial_<i>': set-up} from a `/maze/trial` start event's values: what a recorder
+    keeps in metadata.yaml's custom_data to say how each recorded trial was seeded."""
+    return {f"trial_{start['trial']}": {k: start.get(k) for k in TRIAL_SETUP_KEYS}}
+
+
 def _text(value: Any) -> str:
     if isinstance(value, bool) or value is None:
         return json.dumps(value)

@@ -88,7 +88,7 @@ def test_report_draws_the_run_from_its_bag(ros_trial: dict, tmp_path: Path) -> N
     assert out.read_bytes()[:4] == b"\x89PNG" and "6 steps" in done.stdout
 
 
-def test_report_of_a_bag_without_a_planner_says_so(tmp_path: Path) -> None:
+def test_report_of_a_missing_bag_says_so_in_one_line(tmp_path: Path) -> None:
     done = efe_glean(["report", str(tmp_path / "nothing"), "--out", str(tmp_path / "x.png")])
     assert done.returncode == 2 and "efe-glean report:" in done.stderr
     assert "Traceback" not in done.stderr

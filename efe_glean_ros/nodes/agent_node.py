@@ -198,13 +198,12 @@ def make_policy(p: dict):
     """The node's policy from its parameters; ValueError (one line) for a bad model file."""
     if p["policy"] == "teacher":
         return TeacherPolicy(p["exp"], p["pattern"])
-    from efe_glean_ros.planning.agent import load_agent  # torch: only for planners
+    from efe_glean_ros.planning.agent import (  # torch: only for planners
+        load_agent,
+        overrides_from_settings,
+    )
 
-    return load_agent(p["exp"], p["policy"], p["model"] or None, samples=p["samples"],
-                      er_iterations=p["iterations"], plan_iterations=p["iterations"],
-                      past_window=p["past_window"] or None, horizon=p["horizon"] or None,
-                      selection=p["selection"], beta=p["beta"], seed=p["seed"],
-                      device=p["device"], convergence_tol=p["convergence_tol"])
+    return load_agent(p["exp"], p["policy"], p["model"] or None, **overrides_from_settings(p))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -22,7 +22,7 @@ from efe_glean_ros.nodes.node_params import Param, declare_params
 from efe_glean_ros.nodes.spin import run_node
 from efe_glean_ros.recording.bag_writer import BagWriter
 from msg_defs import contract as c
-from msg_defs.conversions import status_values
+from msg_defs.conversions import status_values, trial_setup
 
 QUEUE_DEPTH = 1000  # messages per topic the recorder may lag behind without losing any
 
@@ -72,9 +72,7 @@ class RecorderNode(Node):
         """Keep each trial's seed and set-up in metadata.yaml's custom_data."""
         values = status_values(deserialize_message(data, c.TRIAL.msg_class))
         if values.get("event") == "start":
-            keys = ("seed", "exp", "goal_side", "obstacle", "interval", "trial_steps")
-            self.bag.update_custom_data(
-                {f"trial_{values['trial']}": {k: values.get(k) for k in keys}})
+            self.bag.update_custom_data(trial_setup(values))
 
     def close(self) -> None:
         """Finalise the bag (called once spinning has stopped and the queue is drained)."""

@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -404,6 +405,17 @@ def _dummy_percept() -> Percept:
 def default_model_path(exp: int) -> Path:
     """The shipped model of an experiment: efe_glean_ros/models/exp{exp}.pt."""
     return MODELS_DIR / f"exp{exp}.pt"
+
+
+def overrides_from_settings(p: Mapping[str, object]) -> dict:
+    """AgentConfig fields from the flat planner settings of the agent node and of
+    `efe-glean trial` (samples, iterations for both optimisations, past_window and horizon
+    with 0 = the default, selection, beta, seed, device, convergence_tol): one mapping, so
+    that both paths configure the same agent."""
+    return {"samples": p["samples"], "er_iterations": p["iterations"],
+            "plan_iterations": p["iterations"], "past_window": p["past_window"] or None,
+            "horizon": p["horizon"] or None, "selection": p["selection"], "beta": p["beta"],
+            "seed": p["seed"], "device": p["device"], "convergence_tol": p["convergence_tol"]}
 
 
 def load_agent(exp: int, agent_type: str = "efe-glean", model_path: str | Path | None = None,
