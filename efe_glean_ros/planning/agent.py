@@ -123,12 +123,12 @@ class AgentConfig:
     epistemic_weight: float = 1.0  # EFE-GLean's weight on the epistemic term (SPEC §3.4's
     # G); 2 ranks candidates as the paper's eq. 7 does, whose extrinsic term has 1/(2σ²)
     seed: int = 0  # seeds the agent's noise generator when reset() gets none
-    device: str = "cpu"  # torch device; 'cuda' runs the autograd path (fused is CPU-only)
+    device: str = "cpu"  # torch device ('cuda' when present: the same kernel runs there)
     dtype: str = "float32"  # the model was trained in float32; 'float64' for checks
-    threads: int | None = 1  # torch intra-op threads (process-wide; None: leave it). 1: on
-    # 2 cores a second thread gave 4 % (831 vs 865 ms/step, paper settings) and contends
-    fused: bool = True  # hand-written backward of pvrnn.fused: same values, 2.4× faster plan
-    # generation (592 vs 1415 ms per 100 iterations, N = 100, 25 steps)
+    threads: int | None = 1  # torch intra-op threads (process-wide; None: leave it). 1: a
+    # second thread speeds the step by ~15 % on 2 cores but contends with the other nodes
+    fused: bool = True  # the tick kernel of pvrnn.tick_kernel (hand-written backward, all
+    # layers per matmul): same values as autograd, ~4× faster (README, planning speed)
     resample_eps: bool = True  # fresh ε per Adam iteration (stochastic VI); see
     # error_regression's docstring: a fixed ε lets the plan copy the rollout's noise
     mad_floor: float = MAD_FLOOR  # σ² floor (model units): keeps 1/σ² finite
@@ -262,7 +262,7 @@ class EfeGleanAgent:
         self.device = torch_device(config.device)
         self.model = model.to(device=self.device, dtype=config.torch_dtype).eval()
         self.model.requires_grad_(False)
-        self.fused = config.fused and self.device.type == "cpu"
+        self.fused = config.fused
         goal = torch.as_tensor(preferred_goal(config.exp), dtype=config.torch_dtype)
         full = torch.zeros(model.config.obs_dim, dtype=config.torch_dtype)
         full[model.config.head("goal").channels] = goal

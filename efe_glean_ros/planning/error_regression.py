@@ -37,9 +37,9 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from efe_glean_ros.pvrnn.free_energy import FreeEnergy, evidence_free_energy
-from efe_glean_ros.pvrnn.fused import fused_free_energy
+from efe_glean_ros.pvrnn.free_energy import evidence_free_energy
 from efe_glean_ros.pvrnn.model import PVRNN, LayerState
+from efe_glean_ros.pvrnn.tick_kernel import WindowKernel
 
 
 # --------------------------------------------------------------------------- helpers
@@ -64,22 +64,6 @@ def zero_state(model: PVRNN, batch: int, device: torch.device | str = "cpu") -> 
             for lay in model.config.layers]
 
 
-def window_free_energy(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Tensor],
-                       eps: Sequence[Tensor], target: Tensor, state: Sequence[LayerState],
-                       first_step: bool, fused: bool = True) -> FreeEnergy:
-    """Eq. 6 over a window from held states; `per_sequence` is (B,) one F_e per sample.
-
-    a_mu, a_sigma, eps: per layer (B, T, z); target (B, T, D) normalised; state per layer
-    (B, d) before the window. fused=True uses the hand-written backward of
-    `pvrnn.fused` (CPU; same numbers as autograd), False the plain autograd path.
-    """
-    if fused:
-        return fused_free_energy(model, a_mu, a_sigma, eps, target, state=state,
-                                 first_step=first_step)
-    out = model(a_mu, a_sigma, eps, state=state, first_step=first_step)
-    return evidence_free_energy(out.raw, target, out.kl, model.config, first_step=first_step)
-
-
 def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Tensor],
                       target: Tensor, state: Sequence[LayerState], first_step: bool, *,
                       n_itr: int, lr: float, generator: torch.Generator,
@@ -93,7 +77,8 @@ def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Te
     `resample` is False (drawn once from `generator` if None); with `resample` True a fresh
     ε is drawn from `generator` each iteration. The loss is the *sum* over samples, so each
     sample's gradient is that of its own F_e, whatever N. losses: (n_itr,) mean F_e per
-    sample at each iteration (before its update), only as many as were run.
+    sample at each iteration (before its update), only as many as were run. fused=True
+    runs the tick kernel (`_optimise_packed`), False plain autograd (the reference).
 
     tol > 0 stops early once converged: when the mean F_e of the last `CONVERGENCE_WINDOW`
     iterations differs from that of the window before by at most tol × its size (means over
@@ -101,19 +86,25 @@ def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Te
     """
     batch, steps = a_mu[0].shape[:2]
     device = a_mu[0].device
-    params = [a.detach().clone().requires_grad_(True) for a in (*a_mu, *a_sigma)]
     n = model.config.n_layers
     losses = torch.zeros(n_itr, dtype=torch.float64)
     if n_itr <= 0 or steps == 0:
-        return params[:n], params[n:], losses
+        return [a.detach().clone() for a in a_mu], [a.detach().clone() for a in a_sigma], losses
     fixed = None if resample else (list(eps) if eps is not None
                                    else draw_eps(model, batch, steps, generator, device))
+
+    def noise() -> list[Tensor]:
+        return fixed if fixed is not None else draw_eps(model, batch, steps, generator, device)
+
+    if fused:
+        return _optimise_packed(model, a_mu, a_sigma, target, state, first_step, n_itr, lr,
+                                noise, tol, losses)
+    params = [a.detach().clone().requires_grad_(True) for a in (*a_mu, *a_sigma)]
     optimiser = torch.optim.Adam(params, lr=lr)
     for it in range(n_itr):
-        noise = fixed if fixed is not None else draw_eps(model, batch, steps, generator, device)
         optimiser.zero_grad(set_to_none=True)
-        fe = window_free_energy(model, params[:n], params[n:], noise, target, state,
-                                first_step, fused)
+        out = model(params[:n], params[n:], noise(), state=state, first_step=first_step)
+        fe = evidence_free_energy(out.raw, target, out.kl, model.config, first_step=first_step)
         (fe.total * batch).backward()
         optimiser.step()
         losses[it] = float(fe.total.detach())
@@ -121,6 +112,48 @@ def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Te
             losses = losses[:it + 1]
             break
     return [p.detach() for p in params[:n]], [p.detach() for p in params[n:]], losses
+
+
+def _optimise_packed(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Tensor],
+                     target: Tensor, state: Sequence[LayerState], first_step: bool,
+                     n_itr: int, lr: float, noise, tol: float, losses: Tensor
+                     ) -> tuple[list[Tensor], list[Tensor], Tensor]:
+    """`optimise_adaptive` on the packed tick layout of `pvrnn.tick_kernel`: A, ε and the
+    Adam moments are each one tensor, the gradient comes from the kernel's own backward
+    (no autograd graph), and Adam is one fused update of that tensor (`PackedAdam`): the
+    two paths agree to float rounding."""
+    batch, steps = a_mu[0].shape[:2]
+    kernel = WindowKernel(model, target.permute(1, 2, 0).contiguous(), first_step)
+    layout = kernel.layout
+    p = layout.pack_adaptive(a_mu, a_sigma)
+    eps = p.new_zeros((layout.ticks, layout.z, batch))
+    h0, d0 = layout.pack_state(state)
+    adam = PackedAdam(p, lr)
+    for it in range(n_itr):
+        f = kernel.forward(p, layout.pack(noise(), eps), h0, d0)
+        adam.step(kernel.backward(f, 1.0)[0])
+        losses[it] = float(f.per_seq.sum()) / batch
+        if tol > 0 and converged(losses[:it + 1], tol):
+            losses = losses[:it + 1]
+            break
+    return layout.unpack(p[0]), layout.unpack(p[1]), losses
+
+
+class PackedAdam:
+    """Adam (β 0.9 / 0.999, ε 1e-8, no weight decay) on one tensor, in place: the update of
+    `torch.optim.Adam(fused=True)` called directly. Why not the optimiser object: its
+    Python wrapper costs ~30 µs a step, more than the update itself at small windows."""
+
+    def __init__(self, param: Tensor, lr: float) -> None:
+        self.param, self.lr = param, lr
+        self.exp_avg, self.exp_avg_sq = torch.zeros_like(param), torch.zeros_like(param)
+        self.steps = torch.zeros((), dtype=torch.float32, device=param.device)
+
+    def step(self, grad: Tensor) -> None:
+        self.steps += 1
+        torch._fused_adam_([self.param], [grad], [self.exp_avg], [self.exp_avg_sq], [],
+                           [self.steps], amsgrad=False, lr=self.lr, beta1=0.9, beta2=0.999,
+                           weight_decay=0.0, eps=1e-8, maximize=False)
 
 
 CONVERGENCE_WINDOW = 10  # iterations per mean in `converged`

@@ -1,0 +1,397 @@
+r"""The free energy of a window and its gradient, with all layers stepped together.
+
+Why: error regression and plan generation spend nearly all their time in one call, the
+evidence free energy of a window (eq. 6) and its gradient with respect to A, repeated 100 +
+100 times per agent step. At the planner's sizes (N = 100 samples, 80 + 20 units) the cost
+is the number of small sequential calls, not arithmetic: a layer-by-layer loop makes six
+calls per layer and step. Here every layer advances in the *same* call, so a step of the
+whole network is one (N × D) @ (D × D) matmul, one leak and one tanh, D = Σ d_l (issue 5).
+
+Ticks. Layer l reads the layer above at the *same* step t (top-down input d^{l+1}_t), so
+all layers cannot run step t at once. Instead layer l runs step t at tick k = t + s_l with
+the skew s_l = L − 1 − l (the top layer first): then every input a layer needs at tick k —
+its own d and h at the step before and the upper layer's d at this step — was produced at
+tick k − 1. Over the window of T steps there are K = T + L − 1 ticks; a layer outside its
+steps at a tick is padding: before its first step it is held at the state before the window
+(`held_cols`), after its last step it computes values nothing reads.
+
+Everything per layer lives in this skewed time, packed along the feature axis, bottom layer
+first, feature-major (the batch is the last, contiguous axis, so that every block of a tick's
+rows is one contiguous slab and the elementwise calls run vectorised): A as (2, K, Z, B) =
+(A^μ, A^σ) of all layers, ε and z as (K, Z, B), the state as (K + 1, D, B) with index 0 the
+held state. Padding entries of A and ε are 0 and carry no
+weight in the free energy, so their gradient is exactly 0 and Adam leaves them at 0. The
+weights are packed once per kernel (`PackedWeights`): R (D × D) holds W_ddᵀ on the diagonal
+blocks and W_topᵀ above them; Wz (Z × D) and the prior's W_μᵀ, W_σᵀ (D × Z) are block
+diagonal. The working tensors are allocated once per kernel and reused by every call
+(`_Buffers`): fresh multi-megabyte tensors each iteration cost page faults that were a
+third of the step.
+
+The step (row vectors, c = 1/τ per unit, a = 1 − c; j = k + 1 indexes the state):
+    H_j = a ⊙ H_{j−1} + c ⊙ (S_{j−1} R + z_k Wz + b_h),   S_j = tanh H_j
+and its backward with δ'_j = c ⊙ ∂F/∂H_j (G_j = ∂F/∂S_j through the read-out and priors):
+    δ'_j = a ⊙ δ'_{j+1} + c (1 − S_j²) ⊙ (G_j + δ'_{j+1} Rᵀ)
+so ∂R = Σ S_{j−1}ᵀ δ'_j, ∂Wz = Σ z_kᵀ δ'_j, ∂z_k = δ'_j Wzᵀ. The Gaussian KL gives
+∂/∂μq = (μq − μp)/σp², ∂/∂log σq = σq²/σp² − 1, ∂/∂μp = −∂/∂μq and
+∂/∂log σp = 1 − (σq² + (μq − μp)²)/σp². No gradient reaches the held state (SPEC §3).
+
+It computes exactly `PVRNN.forward` + `free_energy.evidence_free_energy` (tests compare
+values and gradients with autograd), on any device.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from efe_glean_ros.pvrnn.config import ModelConfig
+from efe_glean_ros.pvrnn.free_energy import meta_prior_weights
+from efe_glean_ros.pvrnn.model import PVRNN, LayerState
+
+
+class TickLayout:
+    """Where each layer sits in packed features and skewed time, for a window of T steps.
+
+    d_off[l], z_off[l]: first column of layer l in the state (D) and latent (Z) axes;
+    skew[l]: the tick of its step 0; held_cols[k]: columns [0, held_cols[k]) are held at the
+    pre-window state after tick k (the lower layers not started yet; 0 once all run);
+    kl_w (K, Z, 1): the meta-prior of each latent at each tick, 0 on padding; prior_mask
+    (K, Z, 1) or None: 0 where the prior is N(0, I) (each layer's step 0 of a trial).
+    """
+
+    def __init__(self, config: ModelConfig, steps: int, first_step: bool,
+                 dtype: torch.dtype, device: torch.device) -> None:
+        layers = config.layers
+        n = len(layers)
+        self.n_layers, self.steps, self.ticks = n, steps, steps + n - 1
+        self.d_off = [sum(lay.d for lay in layers[:i]) for i in range(n + 1)]
+        self.z_off = [sum(lay.z for lay in layers[:i]) for i in range(n + 1)]
+        self.d, self.z = self.d_off[n], self.z_off[n]
+        self.d_low = layers[0].d
+        self.skew = [n - 1 - i for i in range(n)]
+        self.held_cols = [self.d_off[n - 1 - k] if k < n - 1 else 0 for k in range(self.ticks)]
+        w_meta = meta_prior_weights(config, steps, first_step, dtype, device)  # (L, T)
+        self.kl_w = torch.zeros((self.ticks, self.z, 1), dtype=dtype, device=device)
+        for i in range(n):
+            self.kl_w[self.span(i), self.zcols(i), 0] = w_meta[i][:, None]
+        self.prior_mask = None
+        if first_step and steps > 0:
+            self.prior_mask = torch.ones((self.ticks, self.z, 1), dtype=dtype, device=device)
+            for i in range(n):
+                self.prior_mask[self.skew[i], self.zcols(i), 0] = 0.0
+
+    def span(self, i: int) -> slice:
+        """Layer i's ticks: those of its steps 0 … T − 1."""
+        return slice(self.skew[i], self.skew[i] + self.steps)
+
+    def zcols(self, i: int) -> slice:
+        return slice(self.z_off[i], self.z_off[i + 1])
+
+    def dcols(self, i: int) -> slice:
+        return slice(self.d_off[i], self.d_off[i + 1])
+
+    def pack(self, per_layer: Sequence[Tensor], out: Tensor) -> Tensor:
+        """Write per-layer (B, T, z) tensors into `out` (K, Z, B); padding is left as is."""
+        for i, x in enumerate(per_layer):
+            out[self.span(i), self.zcols(i)] = x.permute(1, 2, 0)
+        return out
+
+    def unpack(self, packed: Tensor) -> list[Tensor]:
+        """Per-layer (B, T, z) copies of `packed` (K, Z, B)."""
+        return [packed[self.span(i), self.zcols(i)].permute(2, 0, 1).contiguous()
+                for i in range(self.n_layers)]
+
+    def pack_adaptive(self, a_mu: Sequence[Tensor], a_sigma: Sequence[Tensor]) -> Tensor:
+        """A^μ, A^σ per layer (B, T, z) → (2, K, Z, B), padding 0."""
+        out = a_mu[0].new_zeros((2, self.ticks, self.z, a_mu[0].shape[0]))
+        self.pack(a_mu, out[0])
+        self.pack(a_sigma, out[1])
+        return out
+
+    def pack_state(self, state: Sequence[LayerState]) -> tuple[Tensor, Tensor]:
+        """Per-layer (h, d), each (B, d_l) → (h, d), each (D, B)."""
+        return (torch.cat([s.h for s in state], -1).detach().T.contiguous(),
+                torch.cat([s.d for s in state], -1).detach().T.contiguous())
+
+
+@dataclass
+class PackedWeights:
+    """The model's weights as the two matrices of a tick (see the module docstring).
+
+    forward (D + 2Z + O, D + Z + 1): a tick's input column [S_k; z_k; 1] to its output
+    column [H_{k+1} before the leak; prior W_μ d + b_μ; prior log σ; read-out of S_k], O the
+    observation size: the recurrence, both prior heads and the read-out in one matmul.
+    backward (D + Z, D + 2Z + O): the gradients of an output column [δ'_{k+1}; ∂/∂prior μ
+    pre-tanh; ∂/∂prior log σ; ∂/∂read-out] to [c ⊙ ∂F/∂S_k; ∂F/∂z_k] (R, Wz unscaled:
+    δ' carries the c of the step after; the c of S_k's own step is folded into its rows).
+    """
+
+    forward: Tensor
+    backward: Tensor
+    keep: Tensor  # (D, 1) a = 1 − 1/τ per unit
+
+    @classmethod
+    def of(cls, model: PVRNN, layout: TickLayout) -> PackedWeights:
+        """Pack `model`'s current weights (detached: the backward gives weight grads itself)."""
+        ref = model.w_out.detach()
+        d, z, obs = layout.d, layout.z, model.config.obs_dim
+        fwd = ref.new_zeros((d + z + 1, d + 2 * z + obs))
+        bwd = ref.new_zeros((d + 2 * z + obs, d + z))
+        gain = ref.new_empty(d)
+        one, mu, sig, out = d + z, slice(d, d + z), slice(d + z, d + 2 * z), slice(d + 2 * z, None)
+        for i, (lay, p) in enumerate(zip(model.config.layers, model.layers, strict=True)):
+            rows, zc = layout.dcols(i), layout.zcols(i)
+            zi = slice(d + zc.start, d + zc.stop)
+            gain[rows] = 1.0 / lay.tau
+            fwd[rows, rows] = p.w_dd.detach().T / lay.tau
+            bwd[rows, rows] = p.w_dd.detach()
+            if p.w_top is not None:
+                above = layout.dcols(i + 1)
+                fwd[above, rows] = p.w_top.detach().T / lay.tau
+                bwd[rows, above] = p.w_top.detach()
+            fwd[zi, rows] = p.w_dz.detach().T / lay.tau
+            bwd[rows, zi] = p.w_dz.detach()
+            fwd[one, rows] = p.b_h.detach() / lay.tau
+            for block, w, b in ((mu, p.w_mu, p.b_mu), (sig, p.w_sigma, p.b_sigma)):
+                cols = slice(block.start + zc.start, block.start + zc.stop)
+                fwd[rows, cols], fwd[one, cols] = w.detach().T, b.detach()
+                bwd[cols, rows] = w.detach()
+        fwd[:layout.d_low, out], fwd[one, out] = ref.T, model.b_out.detach()
+        bwd[out, :layout.d_low] = ref
+        bwd[:, :d] *= gain
+        return cls(forward=fwd.T.contiguous(), backward=bwd.T.contiguous(),
+                   keep=(1.0 - gain)[:, None])
+
+
+class _Buffers:
+    """The kernel's working tensors, allocated once (index j of the state S_j):
+
+    inputs (K + 1, D + Z + 1, B): [k] = [S_k; z_k; 1], the input of tick k;
+    outputs (K + 2, D + 2Z + O, B): [k + 1] = what tick k produced ([0] holds h0);
+    grads (K + 2, D + 2Z + O, B): [k + 1] = ∂F/∂ that output, with δ' in the H block;
+    back (K + 1, D + Z, B): [k] = [c ⊙ ∂F/∂S_k; ∂F/∂z_k] from the backward matmul.
+    Tick K is one extra matmul that only reads out the bottom layer's last state.
+    """
+
+    LATENT = ("mu_q", "log_q", "sig_q", "mu_p", "log_p", "inv_var_p", "diff", "var_q",
+              "ratio", "kl", "g_mu_q")
+
+    def __init__(self, layout: TickLayout, batch: int, obs_dim: int, dtype: torch.dtype,
+                 device: torch.device) -> None:
+        k, d, z = layout.ticks, layout.d, layout.z
+        for name in self.LATENT:
+            setattr(self, name, torch.empty((k, z, batch), dtype=dtype, device=device))
+        self.inputs = torch.zeros((k + 1, d + z + 1, batch), dtype=dtype, device=device)
+        self.inputs[:, d + z] = 1.0
+        self.outputs = torch.empty((k + 2, d + 2 * z + obs_dim, batch), dtype=dtype,
+                                   device=device)
+        self.grads = torch.zeros_like(self.outputs)
+        self.back = torch.empty((k + 1, d + z, batch), dtype=dtype, device=device)
+        self.dtanh = torch.empty((k + 1, d, batch), dtype=dtype, device=device)
+        self.grad = torch.empty((2, k, z, batch), dtype=dtype, device=device)
+        self.batch = batch
+        # per-tick views, made once: building them is a third of a tick's Python time
+        self.xs, self.outs, self.grs = self.inputs.unbind(0), self.outputs.unbind(0), \
+            self.grads.unbind(0)
+        self.s_rows = [x[:d] for x in self.xs]  # S_j
+        self.h_rows = [o[:d] for o in self.outs]  # H_j
+        self.delta_rows = [g[:d] for g in self.grs]  # δ'_j
+        self.backs = self.back.unbind(0)
+        self.back_rows = [b[:d] for b in self.backs]
+        self.dts = self.dtanh.unbind(0)
+
+
+@dataclass
+class WindowPass:
+    """What a forward leaves for the backward besides the kernel's buffers (valid until
+    the kernel's next forward)."""
+
+    per_seq: Tensor  # (B,) F_e of each sequence / sample
+    rec: Tensor  # (T, B) −log p(x_t | d_t), weighted if a rec_weight was given
+    p: Tensor  # (2, K, Z, B) the A it ran
+    eps: Tensor  # (K, Z, B)
+    g_raw: Tensor  # (T, O, B) ∂rec/∂read-out
+
+
+class WindowKernel:
+    """Eq. 6 over a window for one model, weight set and set of targets.
+
+    target (T, O, B): the normalised observations, time-major with the batch last;
+    rec_weight: optional (T, B) factor on the accuracy term. `forward(p, eps, h0, d0)` →
+    WindowPass; `backward(pass, scale)` → ∂/∂p (and the weight gradients with
+    `weight_grads=True`) of scale · Σ_b per_seq_b. The gradient is a buffer of the kernel,
+    overwritten by the next backward.
+    """
+
+    def __init__(self, model: PVRNN, target: Tensor, first_step: bool,
+                 rec_weight: Tensor | None = None) -> None:
+        self.config = model.config
+        ref = model.w_out
+        steps, batch = target.shape[0], target.shape[2]
+        self.likelihood = _Likelihood(target, model.config, rec_weight)
+        self.layout = TickLayout(model.config, steps, first_step, ref.dtype, ref.device)
+        self.weights = PackedWeights.of(model, self.layout)
+        self.buf = _Buffers(self.layout, batch, model.config.obs_dim, ref.dtype, ref.device)
+        self.log_lo = math.log(model.config.sigma_min)
+        self.log_hi = math.log(model.config.sigma_max)
+        self._one = ref.new_ones(())
+
+    def _blocks(self, rows: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """The (H or δ', prior μ, prior log σ, read-out) blocks of outputs (…, rows, B)."""
+        d, z = self.layout.d, self.layout.z
+        return (rows[..., :d, :], rows[..., d:d + z, :], rows[..., d + z:d + 2 * z, :],
+                rows[..., d + 2 * z:, :])
+
+    def forward(self, p: Tensor, eps: Tensor, h0: Tensor, d0: Tensor) -> WindowPass:
+        """p (2, K, Z, B) packed A; eps (K, Z, B); h0, d0 (D, B) the held state."""
+        lay, w, b = self.layout, self.weights, self.buf
+        n_t, n_k, nd, nz = lay.steps, lay.ticks, lay.d, lay.z
+        torch.tanh(p[0], out=b.mu_q)
+        torch.clamp(p[1], self.log_lo, self.log_hi, out=b.log_q)
+        torch.exp(b.log_q, out=b.sig_q)
+        x, out = b.inputs, b.outputs
+        torch.addcmul(b.mu_q, b.sig_q, eps, out=x[:n_k, nd:nd + nz])
+        x[0, :nd], out[0, :nd] = d0, h0
+        xs, outs, hs, ss = b.xs, b.outs, b.h_rows, b.s_rows
+        for k in range(n_k):  # the only sequential part: 3 calls per tick, all layers
+            torch.mm(w.forward, xs[k], out=outs[k + 1])
+            hs[k + 1].addcmul_(hs[k], w.keep)
+            torch.tanh(hs[k + 1], out=ss[k + 1])
+            held = lay.held_cols[k]
+            if held:  # lower layers not started: keep the state before the window
+                hs[k + 1][:held] = h0[:held]
+                ss[k + 1][:held] = d0[:held]
+        torch.mm(w.forward, xs[n_k], out=outs[n_k + 1])  # the last step's read-out
+        _, mu_raw, log_p, raw = self._blocks(out[1:n_k + 1])
+        torch.tanh(mu_raw, out=b.mu_p)
+        b.log_p.copy_(log_p)
+        if lay.prior_mask is not None:
+            b.mu_p.mul_(lay.prior_mask)
+            b.log_p.mul_(lay.prior_mask)
+        torch.mul(b.log_p, -2.0, out=b.inv_var_p).exp_()
+        torch.sub(b.mu_q, b.mu_p, out=b.diff)
+        torch.mul(b.sig_q, b.sig_q, out=b.var_q)
+        torch.addcmul(b.var_q, b.diff, b.diff, out=b.ratio).mul_(b.inv_var_p)
+        torch.sub(b.log_p, b.log_q, out=b.kl).add_(b.ratio, alpha=0.5).sub_(0.5)
+        per_seq = (b.kl * lay.kl_w).sum((0, 1))
+        raw = self._blocks(out[n_k + 2 - n_t:])[3]  # (T, O, B)
+        rec, g_raw = self.likelihood(raw)  # (T, B), (T, O, B)
+        return WindowPass(per_seq=per_seq + rec.sum(0), rec=rec, p=p, eps=eps, g_raw=g_raw)
+
+    def backward(self, f: WindowPass, scale: float | Tensor, weight_grads: bool = False
+                 ) -> tuple[Tensor, dict[str, Tensor] | None]:
+        """(∂/∂p (2, K, Z, B), weight grads by name or None) of scale · Σ_b per_seq_b, for
+        the pass of the kernel's latest forward."""
+        lay, w, b = self.layout, self.weights, self.buf
+        n_t, n_k, nd = lay.steps, lay.ticks, lay.d
+        k_w = lay.kl_w * scale  # (K, Z, 1)
+        gr = b.grads
+        _, g_pre_mu, g_log_p, _ = self._blocks(gr[1:n_k + 1])
+        torch.mul(b.diff, b.inv_var_p, out=b.g_mu_q).mul_(k_w)
+        torch.addcmul(self._one, b.mu_p, b.mu_p, value=-1.0, out=g_pre_mu)
+        g_pre_mu.mul_(b.g_mu_q).neg_()  # ∂/∂(W_μ d + b_μ) = −∂/∂μq (1 − μp²)
+        torch.sub(self._one, b.ratio, out=g_log_p).mul_(k_w)
+        if lay.prior_mask is not None:
+            g_pre_mu.mul_(lay.prior_mask)
+            g_log_p.mul_(lay.prior_mask)
+        g_raw = self._blocks(gr[n_k + 2 - n_t:])[3]
+        torch.mul(f.g_raw, scale, out=g_raw)
+        s = b.inputs[:, :nd]
+        torch.addcmul(self._one, s, s, value=-1.0, out=b.dtanh)  # 1 − S²
+        grs, backs, back_rows, deltas, dt = b.grs, b.backs, b.back_rows, b.delta_rows, b.dts
+        for j in range(n_k, -1, -1):  # back[j] = [c ∂F/∂S_j; ∂F/∂z_j] from tick j's outputs
+            torch.mm(w.backward, grs[j + 1], out=backs[j])
+            if j == 0:
+                break
+            torch.mul(back_rows[j], dt[j], out=deltas[j]).addcmul_(deltas[j + 1], w.keep)
+            held = lay.held_cols[j - 1]
+            if held:  # held cells are constants: no gradient flows through them
+                deltas[j][:held] = 0.0
+        g_z = b.back[:n_k, nd:]
+        grad = b.grad
+        torch.addcmul(self._one, b.mu_q, b.mu_q, value=-1.0, out=grad[0])
+        grad[0].mul_(b.g_mu_q.add_(g_z))  # (∂/∂μq) (1 − μq²)
+        torch.mul(b.var_q, b.inv_var_p, out=grad[1]).sub_(1.0).mul_(k_w)
+        grad[1].addcmul_(g_z * f.eps, b.sig_q)  # + ∂z/∂log σq
+        grad[1].mul_(torch.eq(b.log_q, f.p[1]))  # 0 where the clip is active
+        if not weight_grads:
+            return grad, None
+        return grad, self._weight_grads()
+
+    def _weight_grads(self) -> dict[str, Tensor]:
+        """Σ over ticks and batch of input rowᵀ × output-gradient row, per weight block."""
+        lay, b = self.layout, self.buf
+        n_t, n_k, nd, nz = lay.steps, lay.ticks, lay.d, lay.z
+        x = b.inputs[:n_k]  # [S_k; z_k; 1]
+        delta, g_mu, g_sig, _ = self._blocks(b.grads[1:n_k + 1])
+        low = b.inputs[n_k + 1 - n_t:, :lay.d_low]
+        g_raw = self._blocks(b.grads[n_k + 2 - n_t:])[3]
+        s_prev, z = x[:, :nd], x[:, nd:nd + nz]
+
+        def outer(a: Tensor, g: Tensor) -> Tensor:  # Σ_k a_k g_kᵀ over ticks and batch
+            return torch.einsum("kan,kbn->ab", a, g)
+
+        return {"r": outer(s_prev, delta), "wz": outer(z, delta), "b_h": delta.sum((0, 2)),
+                "w_mu": outer(s_prev, g_mu), "w_sigma": outer(s_prev, g_sig),
+                "b_mu": g_mu.sum((0, 2)), "b_sigma": g_sig.sum((0, 2)),
+                "w_out": outer(g_raw, low), "b_out": g_raw.sum((0, 2))}
+
+    def model_grads(self, grads: dict[str, Tensor]) -> list[Tensor | None]:
+        """The packed weight grads as per-parameter grads: per layer (w_dd, b_h, w_dz,
+        w_top or None, w_mu, b_mu, w_sigma, b_sigma), then (w_out, b_out)."""
+        lay = self.layout
+        out: list[Tensor | None] = []
+        for i in range(lay.n_layers):
+            rows, zc = lay.dcols(i), lay.zcols(i)
+            top = grads["r"][lay.dcols(i + 1), rows].T if i + 1 < lay.n_layers else None
+            out += [grads["r"][rows, rows].T, grads["b_h"][rows], grads["wz"][zc, rows].T, top,
+                    grads["w_mu"][rows, zc].T, grads["b_mu"][zc],
+                    grads["w_sigma"][rows, zc].T, grads["b_sigma"][zc]]
+        return out + [grads["w_out"], grads["b_out"]]
+
+    def kl_per_layer(self) -> Tensor:
+        """(L,) Σ over steps and units of each layer's KL in the latest forward, averaged
+        over the batch (unweighted)."""
+        lay, kl = self.layout, self.buf.kl
+        return torch.stack([kl[lay.span(i), lay.zcols(i)].sum() / self.buf.batch
+                            for i in range(lay.n_layers)])
+
+
+class _Likelihood:
+    """−log p(x_t | d_t) of read-outs against fixed targets, and its gradient (SPEC §1):
+    linear heads Gaussian with σ² = 1 (adjacent ones merged into one slice), softmax heads
+    categorical. What depends only on the targets is computed once."""
+
+    def __init__(self, target: Tensor, config: ModelConfig, rec_weight: Tensor | None) -> None:
+        self.target, self.rec_weight = target, rec_weight
+        self.linear: list[slice] = []
+        self.softmax: list[tuple[slice, Tensor, Tensor, Tensor]] = []
+        for head in config.heads:
+            sl = head.channels
+            if head.kind == "linear":
+                if self.linear and self.linear[-1].stop == sl.start:
+                    sl = slice(self.linear.pop().start, sl.stop)
+                self.linear.append(sl)
+            else:
+                want = target[:, sl]
+                self.softmax.append((sl, want, -want, want.sum(1, keepdim=True)))
+
+    def __call__(self, raw: Tensor) -> tuple[Tensor, Tensor]:
+        """raw (T, O, B) → (−log p (T, B), ∂/∂raw (T, O, B)), weighted by rec_weight."""
+        g_raw = raw - self.target  # the linear heads' gradient; softmax heads overwrite theirs
+        rec = raw.new_zeros((raw.shape[0], raw.shape[2]))
+        for sl in self.linear:
+            err = g_raw[:, sl]
+            rec.add_((err * err).sum(1), alpha=0.5)
+        for sl, want, neg_want, want_sum in self.softmax:
+            logp = torch.log_softmax(raw[:, sl], dim=1)
+            rec.sub_((want * logp).sum(1))
+            torch.addcmul(neg_want, logp.exp_(), want_sum, out=g_raw[:, sl])
+        if self.rec_weight is not None:
+            rec.mul_(self.rec_weight)
+            g_raw.mul_(self.rec_weight[:, None, :])
+        return rec, g_raw
