@@ -1,7 +1,8 @@
 """`efe-glean bench ...`: benchmarks that print their figures (never timed unit tests).
 
     efe-glean bench train --exp {1,2,3} [--epochs N] [--threads T] [--autograd] [--json]
-    efe-glean bench plan --exp {2,3} [--samples N] [--iterations K] [--threads T] [--json]
+    efe-glean bench plan --exp {2,3} [--profile paper|realtime] [--samples N] [--iterations K]
+                         [--tol X] [--threads T] [--device D] [--autograd] [--json]
 
 `train` times full-batch training epochs of the shipped configuration at the paper's data
 size and prints ms per epoch (median of 5 blocks), epochs per second and the projected wall
@@ -15,6 +16,8 @@ from __future__ import annotations
 import argparse
 import json
 from collections.abc import Sequence
+
+from efe_glean_ros.planning.profiles import PROFILE_NAMES
 
 
 def bench_train(args: argparse.Namespace) -> int:
@@ -35,10 +38,14 @@ def bench_train(args: argparse.Namespace) -> int:
 
 def bench_plan(args: argparse.Namespace) -> int:
     from efe_glean_ros.bench_plan import bench_plan, format_bench
+    from efe_glean_ros.planning.profiles import resolve_profile
 
-    result = bench_plan(args.exp, samples=args.samples, iterations=args.iterations,
+    s = resolve_profile({"profile": args.profile, "samples": args.samples,
+                         "iterations": args.iterations, "convergence_tol": args.tol}, args.exp)
+    result = bench_plan(args.exp, samples=s["samples"], iterations=s["iterations"],
                         repeats=args.repeats, threads=args.threads, device=args.device,
-                        tol=args.tol)
+                        tol=s["convergence_tol"], fused=not args.autograd)
+    result["profile"] = args.profile
     print(json.dumps(result) if args.json else format_bench(result))
     return 0
 
@@ -56,13 +63,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=bench_train)
     p = what.add_parser("plan", help="EFE-GLean agent steps: time, GFLOP/s, roofline share")
     p.add_argument("--exp", type=int, choices=(2, 3), required=True)
-    p.add_argument("--samples", type=int, default=100, help="N (default: the paper's 100)")
-    p.add_argument("--iterations", type=int, default=100,
-                   help="ER and plan iterations each (default: the paper's 100)")
+    p.add_argument("--profile", choices=PROFILE_NAMES, default="paper",
+                   help="planner settings where none are given (default paper: N 100, "
+                   "100 + 100 iterations)")
+    p.add_argument("--samples", type=int, default=0, help="N (0: the profile's)")
+    p.add_argument("--iterations", type=int, default=0,
+                   help="ER and plan iterations each (0: the profile's)")
     p.add_argument("--repeats", type=int, default=3, help="timed steps per point (3)")
-    p.add_argument("--tol", type=float, default=0.0, help="convergence tolerance (0: fixed)")
+    p.add_argument("--tol", type=float, default=-1.0,
+                   help="convergence tolerance (0: fixed counts; < 0: the profile's)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", help="torch device (cuda on a GPU machine)")
+    p.add_argument("--autograd", action="store_true",
+                   help="time the plain autograd reference instead of the tick kernel")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=bench_plan)
     return parser

@@ -89,11 +89,13 @@ def _timed_step(agent: EfeGleanAgent, percept: Percept) -> tuple[float, int, int
 
 
 def bench_plan(exp: int, samples: int = 100, iterations: int = 100, repeats: int = 3,
-               threads: int = 1, device: str = "cpu", seed: int = 0, tol: float = 0.0) -> dict:
-    """Time agent steps at three points of a trial; see the module docstring."""
+               threads: int = 1, device: str = "cpu", seed: int = 0, tol: float = 0.0,
+               fused: bool = True) -> dict:
+    """Time agent steps at three points of a trial; see the module docstring. fused=False
+    times the plain autograd reference."""
     agent = load_agent(exp, "efe-glean", samples=samples, er_iterations=iterations,
                        plan_iterations=iterations, threads=threads, device=device, seed=seed,
-                       convergence_tol=tol)
+                       convergence_tol=tol, fused=fused)
     full = agent.config
     quick = replace(full, er_iterations=1, plan_iterations=1)
     percepts = teacher_percepts(exp, seed)[:full.steps]
@@ -120,7 +122,7 @@ def bench_plan(exp: int, samples: int = 100, iterations: int = 100, repeats: int
     ran = np.array([er + plan for runs in per_point.values() for _, er, plan in runs])
     return {
         "exp": exp, "samples": samples, "iterations": iterations, "threads": threads,
-        "device": device, "repeats": repeats, "points": points,
+        "device": device, "repeats": repeats, "points": points, "fused": fused,
         "tol": tol, "step_ms": {p: float(np.median([r[0] for r in runs]))
                                 for p, runs in per_point.items()},
         "step_ms_median": float(np.median(times)), "step_ms_p90": float(np.quantile(times, 0.9)),
@@ -133,8 +135,12 @@ def bench_plan(exp: int, samples: int = 100, iterations: int = 100, repeats: int
 
 def format_bench(r: dict) -> str:
     points = ", ".join(f"{p} (step {r['points'][p]}) {ms:.0f} ms" for p, ms in r["step_ms"].items())
-    return (f"Exp. {r['exp']} EFE-GLean step, N {r['samples']}, {r['iterations']} + "
-            f"{r['iterations']} iterations, {r['threads']} thread(s), {r['device']}: median "
+    kind = "" if r.get("fused", True) else " (plain autograd)"
+    profile = f"{r['profile']} profile, " if "profile" in r else ""
+    tol = f", tol {r['tol']:g}" if r["tol"] > 0 else ""
+    return (f"Exp. {r['exp']} EFE-GLean step{kind}, {profile}N {r['samples']}, "
+            f"{r['iterations']} + {r['iterations']} iterations{tol}, {r['threads']} "
+            f"thread(s), {r['device']}: median "
             f"{r['step_ms_median']:.0f} ms, p90 {r['step_ms_p90']:.0f} ms ({points}); "
             f"{r['iterations_run_median']:.0f} iterations run, {r['iterations_per_s']:.0f}/s; "
             f"{r['gflops']:.1f} GFLOP/s achieved "

@@ -51,6 +51,8 @@ class TrialInfo:
     interval_s: float
     trial_steps: int
     stop_after_red: int
+    step_mode: str = "lockstep"  # realtime: the simulator steps on the wall clock
+    wall_period_s: float = 0.0  # realtime: wall seconds per step (the control period)
 
     def step_of(self, stamp_ns: int) -> int:
         """Step index of an observation stamped `stamp_ns` (sim time)."""

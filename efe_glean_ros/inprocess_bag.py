@@ -74,7 +74,7 @@ class TrialRecorder:
         stamp = self._stamp(int(obs.step))
         self._write(c.WAYPOINT, conv.point_msg(stamp, decision.waypoint), stamp)
         views = decision_views(stamp, int(obs.step), np.asarray(obs.position), decision,
-                               self.policy, self.trial)
+                               self.policy, self.trial, self.interval_ns / 1e6)
         for topic, msg in zip((c.PLAN, c.CANDIDATES, c.STATUS), views, strict=True):
             self._write(topic, msg, stamp)
 

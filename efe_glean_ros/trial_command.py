@@ -22,6 +22,8 @@ from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
 
+from efe_glean_ros.planning.profiles import PROFILE_NAMES
+
 POLICIES = ("efe-glean", "habituation", "t-glean", "teacher")
 
 
@@ -36,20 +38,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object per trial")
     p.add_argument("--record", action="store_true",
                    help="in-process: also write the trial to a bag in --bag-dir")
-    planner = p.add_argument_group("planner (defaults: the paper's but for EFE-GLean's "
+    planner = p.add_argument_group("planner (defaults: the profile's, but for EFE-GLean's "
                                    "selection, softmax β 100)")
     planner.add_argument("--model", default=None, help="checkpoint (default: shipped model)")
-    planner.add_argument("--samples", type=int, default=100, help="N (default 100)")
-    planner.add_argument("--iterations", type=int, default=100,
-                         help="Adam iterations of error regression and of plan generation")
+    planner.add_argument("--profile", choices=PROFILE_NAMES, default="paper",
+                         help="paper (default: N 100, 100 + 100 iterations) or realtime (a "
+                         "step inside the control period; README, planning speed)")
+    planner.add_argument("--samples", type=int, default=0, help="N (0: the profile's)")
+    planner.add_argument("--iterations", type=int, default=0,
+                         help="Adam iterations of error regression and of plan generation "
+                         "(0: the profile's)")
     planner.add_argument("--past-window", type=int, default=0, help="τ_p (0: whole trial)")
     planner.add_argument("--horizon", type=int, default=0, help="future steps (0: to T)")
     planner.add_argument("--selection", choices=("auto", "softmax", "argmin", "sticky"),
                          default="auto", help="auto (default): EFE-GLean softmax, T-GLean "
                          "argmin (the paper's rule)")
     planner.add_argument("--beta", type=float, default=100.0, help="softmax β (default 100)")
-    planner.add_argument("--tol", type=float, default=0.0, help="stop each optimisation once "
-                         "the free energy changes by at most this fraction (0: fixed counts)")
+    planner.add_argument("--tol", type=float, default=-1.0, help="stop each optimisation once "
+                         "the free energy changes by at most this fraction (0: fixed counts; "
+                         "< 0: the profile's)")
     planner.add_argument("--device", default="cpu", help="torch device (default cpu)")
     planner.add_argument("--pattern", default="cs-goal", help="teacher: trajectory pattern")
     world = p.add_argument_group("world")
@@ -60,6 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
     ros = p.add_argument_group("bags (--ros, --record)")
     ros.add_argument("--bag-dir", default="runs", help="where the bag goes (default runs/)")
     ros.add_argument("--bag-name", default=None, help="default: date-exp-agent-seed")
+    ros.add_argument("--step-mode", choices=("lockstep", "realtime"), default="lockstep",
+                     help="--ros: the simulator waits for each command (lockstep) or steps "
+                     "on the wall clock (realtime)")
     ros.add_argument("--timeout", type=float, default=1800.0, help="wall seconds (1800)")
     return p
 
@@ -71,7 +81,7 @@ def agent_params(args: argparse.Namespace) -> dict:
     if args.agent == "teacher":
         out["pattern"] = args.pattern
     else:
-        out.update(samples=args.samples, iterations=args.iterations,
+        out.update(profile=args.profile, samples=args.samples, iterations=args.iterations,
                    past_window=args.past_window, horizon=args.horizon,
                    selection=args.selection, beta=args.beta, device=args.device,
                    convergence_tol=args.tol,
@@ -96,7 +106,7 @@ RESEND_PERIOD_S = 5.0  # a planner at N = 100 takes about a second per step: the
 def sim_params(args: argparse.Namespace) -> dict:
     return {"exp": args.exp, "seed": args.seed, "goal_side": args.goal_side,
             "obstacle": args.obstacle, "trial_steps": args.trial_steps,
-            "resend_period": RESEND_PERIOD_S}
+            "resend_period": RESEND_PERIOD_S, "step_mode": args.step_mode}
 
 
 def default_bag_name(args: argparse.Namespace, seed: int) -> str:
@@ -135,7 +145,7 @@ def run_ros(args: argparse.Namespace, argv: Sequence[str]) -> dict:
     name = args.bag_name or default_bag_name(args, args.seed)
     settings = StackSettings(
         bag_dir=Path(args.bag_dir).resolve(), bag_name=name, sim=sim_params(args),
-        controller={"exp": args.exp}, agent=agent_params(args),
+        controller={"exp": args.exp, "step_mode": args.step_mode}, agent=agent_params(args),
         run_args="efe-glean trial " + " ".join(shlex.quote(a) for a in argv),
         timeout_s=args.timeout)
     print(f"[trial] Exp. {args.exp} {args.agent} seed {args.seed} through the ROS stack; "
@@ -162,9 +172,9 @@ def check_args(args: argparse.Namespace) -> None:
         raise ValueError("--seeds runs in-process; run --ros trials one seed at a time")
     if args.record and args.ros:
         raise ValueError("--ros always records; --record is for in-process trials")
-    if args.samples < 1:
-        raise ValueError(f"--samples must be >= 1, got {args.samples}")
-    for name in ("iterations", "past_window", "horizon", "trial_steps", "seed", "tol"):
+    if args.step_mode == "realtime" and not args.ros:
+        raise ValueError("--step-mode realtime needs --ros (in-process trials are lockstep)")
+    for name in ("samples", "iterations", "past_window", "horizon", "trial_steps", "seed"):
         if getattr(args, name) < 0:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got "
                              f"{getattr(args, name)}")

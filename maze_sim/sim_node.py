@@ -128,7 +128,8 @@ class MazeSimNode(Node):
         self.trial_start_ns = self.sim_ns
         self._publish(self.pub_world, c.WORLD, world_markers(self.world, self.sim_ns))
         rect = self.world.obstacle_rect
-        self.start_extra = start_extra(self.world, seed)
+        self.start_extra = start_extra(self.world, seed) | {
+            "step_mode": self.p["step_mode"], "wall_period": self._wall_interval()}
         self._event("start", **self.start_extra)
         self.state = "gated"
         self.get_logger().info(

@@ -160,6 +160,7 @@ SERVICES: tuple[Service, ...] = (RESET,)
 TRIAL_EVENTS = ("start", "cs_seen", "goal_reached", "end")
 STATUS_KEYS = (
     "step", "selected", "efe", "extrinsic", "epistemic", "preference_variance", "planning_ms",
+    "period_ms", "overrun",
 )
 
 # Node names (also the executables registered in setup.py).

@@ -29,7 +29,7 @@ from msg_defs.conversions import point_xy, stamp_ns, status_values
 SHORT = ["--exp", "2", "--agent", "efe-glean", "--seed", "3", "--samples", "4",
          "--iterations", "5", "--trial-steps", "6"]
 STATUS_KEYS = {"step", "selected", "efe", "extrinsic", "epistemic", "preference_variance",
-               "planning_ms", "policy", "trial"}
+               "planning_ms", "period_ms", "overrun", "policy", "trial"}
 
 
 def efe_glean(args: list[str], env: dict[str, str] | None = None,
@@ -165,7 +165,9 @@ def test_the_node_offers_every_planner_of_the_core() -> None:
 
 
 def test_trial_refuses_bad_arguments_with_one_line(tmp_path: Path) -> None:
-    for args, reason in ((["--samples", "0"], "--samples"),
+    for args, reason in ((["--samples", "-1"], "--samples"),
+                         (["--step-mode", "realtime"], "needs --ros"),
+                         (["--profile", "fast"], "invalid choice"),
                          (["--model", str(tmp_path / "none.pt")], "no such file"),
                          (["--ros", "--seeds", "1", "2"], "one seed at a time"),
                          (["--ros", "--record"], "always records")):

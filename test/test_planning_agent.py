@@ -355,3 +355,17 @@ def test_a_tolerance_stops_the_optimisation_early_and_zero_runs_every_iteration(
         assert 20 <= len(loose.terms.er_losses) < 60 and 20 <= len(loose.terms.plan_losses) < 60
     with pytest.raises(ValueError, match="convergence_tol"):
         AgentConfig(convergence_tol=-1.0)
+
+
+def test_profiles_fill_only_the_settings_left_unset():
+    from efe_glean_ros.planning.profiles import PROFILES, resolve_profile
+
+    assert resolve_profile({"samples": 0, "iterations": 0, "convergence_tol": -1.0}, 3) == {
+        "samples": 100, "iterations": 100, "convergence_tol": 0.0}
+    realtime = resolve_profile({"profile": "realtime", "samples": 7, "iterations": 0,
+                                "convergence_tol": 0.0}, 3)
+    assert realtime == {"profile": "realtime", "samples": 7,
+                        "iterations": PROFILES["realtime"][3]["iterations"],
+                        "convergence_tol": 0.0}
+    with pytest.raises(ValueError, match="profile must be one of"):
+        resolve_profile({"profile": "fast"}, 2)

@@ -38,3 +38,29 @@ def test_controller_stops_the_disc_when_waypoints_stop(stack) -> None:
     stack.spin_until(lambda: not np.any(commands[-1]), 5.0, "the stop command")
     assert "no waypoint for 0.3 s: stopping the disc" in controller.log()
     controller.stop(signal.SIGINT)
+
+
+def test_planner_overrunning_the_wall_period_is_flagged(stack) -> None:
+    """In realtime a step that plans for longer than the wall period (interval / factor) is
+    a WARN status with overrun true and a warning in the log; the trial still ends."""
+    events: list[dict[str, str]] = []
+    status: list[tuple[int, dict[str, str]]] = []
+    stack.probe.node.create_subscription(
+        DiagnosticStatus, c.TRIAL.name, lambda m: events.append(status_values(m)),
+        c.TRIAL.qos.profile())
+    stack.probe.node.create_subscription(
+        DiagnosticStatus, c.STATUS.name,
+        lambda m: status.append((m.level[0], status_values(m))), c.STATUS.qos.profile())
+    stack.start("maze_sim", exp=2, step_mode="realtime", realtime_factor=10.0, seed=1,
+                trial_steps=12, wait_for_subscribers=1)
+    stack.start("controller", exp=2, step_mode="realtime")
+    agent = stack.start("agent", exp=2, policy="efe-glean", samples=100, iterations=100,
+                        wait_for_subscribers=1)
+    stack.spin_until(lambda: any(e["event"] == "end" for e in events) and status, 120.0,
+                     "the trial end and a decision")
+    start = next(e for e in events if e["event"] == "start")
+    assert start["step_mode"] == "realtime" and float(start["wall_period"]) == 0.05
+    level, values = status[0]
+    assert float(values["period_ms"]) == 50.0 and float(values["planning_ms"]) > 50.0
+    assert values["overrun"] == "true" and level == DiagnosticStatus.WARN[0]
+    assert "longer than the 50 ms control period" in agent.log()

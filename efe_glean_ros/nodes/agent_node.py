@@ -32,6 +32,7 @@ from efe_glean_ros.nodes.agent_views import decision_views
 from efe_glean_ros.nodes.node_params import Param, declare_params
 from efe_glean_ros.nodes.percept_assembler import PerceptAssembler
 from efe_glean_ros.nodes.spin import run_node
+from efe_glean_ros.planning.profiles import PROFILE_NAMES
 from efe_glean_ros.teacher_policy import TEACHER_PATTERNS, TeacherPolicy
 from msg_defs import contract as c
 from msg_defs import conversions as conv
@@ -47,10 +48,14 @@ PARAMS = (
           "goal side)", choices=TEACHER_PATTERNS),
     Param("model", "", "planner: checkpoint file (empty: the shipped model of exp)",
           read_only=True),
-    Param("samples", 100, "planner: N parallel samples (paper: 100)", low=1, high=100000,
+    Param("profile", "paper", "planner: default samples / iterations / tolerance: paper "
+          "(N 100, 100 + 100 iterations) or realtime (a step inside the control period)",
+          choices=PROFILE_NAMES, read_only=True),
+    Param("samples", 0, "planner: N parallel samples (0: the profile's; paper 100)", low=0,
+          high=100000, read_only=True),
+    Param("iterations", 0, "planner: Adam iterations of error regression and of plan "
+          "generation, each (0: the profile's; paper 100)", low=0, high=1000000,
           read_only=True),
-    Param("iterations", 100, "planner: Adam iterations of error regression and of plan "
-          "generation, each (paper: 100)", low=0, high=1000000, read_only=True),
     Param("past_window", 0, "planner: past window tau_p in steps (0: the whole trial)",
           low=0, high=100000, read_only=True),
     Param("horizon", 0, "planner: future steps planned (0: to the trial's end)", low=0,
@@ -60,9 +65,9 @@ PARAMS = (
           choices=("auto", "softmax", "argmin", "sticky"), read_only=True),
     Param("beta", 100.0, "planner: softmax inverse temperature", low=1e-9, high=1e9,
           read_only=True),
-    Param("convergence_tol", 0.0, "planner: stop each optimisation once the free energy "
-          "changes by at most this fraction (0: the full iteration counts)", low=0.0,
-          high=1.0, read_only=True),
+    Param("convergence_tol", -1.0, "planner: stop each optimisation once the free energy "
+          "changes by at most this fraction (0: the full iteration counts; < 0: the "
+          "profile's, paper 0)", low=-1.0, high=1.0, read_only=True),
     Param("seed", 0, "planner: noise seed; trial i uses agent_seed(seed, i)", low=0,
           high=2**31 - 1, read_only=True),
     Param("device", "cpu", "planner: torch device (cpu, cuda, cuda:1, ...)", read_only=True),
@@ -120,6 +125,8 @@ class AgentNode(Node):
             start_time_ns=int(values["start_time_ns"]), interval_s=float(values["interval"]),
             trial_steps=int(values["trial_steps"]),
             stop_after_red=int(values.get("stop_after_red", 3)),
+            step_mode=values.get("step_mode", "lockstep"),
+            wall_period_s=float(values.get("wall_period", values["interval"])),
         )
         if self.trial is not None and info.trial == self.trial.trial:
             return  # the latched start event of the trial already running
@@ -187,8 +194,17 @@ class AgentNode(Node):
         self.pub_waypoint.publish(conv.point_msg(stamp, decision.waypoint))
 
     def _publish_views(self, stamp: int, step: int, xy: np.ndarray, decision: Decision) -> None:
+        realtime = self.trial is not None and self.trial.step_mode == "realtime"
+        period_ms = self.trial.wall_period_s * 1e3 if self.trial else 0.0
+        overrun = realtime and decision.planning_ms > period_ms
+        if overrun:
+            self.get_logger().warning(
+                f"step {step} planned for {decision.planning_ms:.0f} ms, longer than the "
+                f"{period_ms:.0f} ms control period (profile {self.p['profile']}); the "
+                "controller keeps driving to the last waypoint", throttle_duration_sec=5.0)
         plan, candidates, status = decision_views(stamp, step, xy, decision, self.p["policy"],
-                                                  self.trial.trial if self.trial else -1)
+                                                  self.trial.trial if self.trial else -1,
+                                                  period_ms, overrun)
         self.pub_plan.publish(plan)
         self.pub_candidates.publish(candidates)
         self.pub_status.publish(status)

@@ -16,8 +16,12 @@ SELECTED_RGBA = (0.0, 0.0, 0.0, 1.0)
 
 
 def decision_views(stamp: int, step: int, xy: np.ndarray, decision: Decision, policy: str,
-                   trial: int) -> tuple[Path, MarkerArray, DiagnosticStatus]:
+                   trial: int, period_ms: float, overrun: bool = False
+                   ) -> tuple[Path, MarkerArray, DiagnosticStatus]:
     """(plan, candidates, status) answering the observation stamped `stamp` at `xy`.
+
+    period_ms: the control period Δt; overrun: the step planned for longer than that while
+    the simulator runs in realtime (the status is then a WARN).
 
     The plan starts at the waypoint (plan[0]); each candidate line and the selected one
     start at the disc's position so that a viewer shows where they lead from.
@@ -34,7 +38,10 @@ def decision_views(stamp: int, step: int, xy: np.ndarray, decision: Decision, po
         "step": step, "selected": decision.selected, "efe": decision.efe,
         "extrinsic": decision.extrinsic, "epistemic": decision.epistemic,
         "preference_variance": decision.preference_variance,
-        "planning_ms": decision.planning_ms, "policy": policy, "trial": trial,
+        "planning_ms": decision.planning_ms, "period_ms": period_ms, "overrun": overrun,
+        "policy": policy, "trial": trial,
     }
-    status = conv.status_msg("agent/status", policy, values, hardware_id="agent")
+    level = DiagnosticStatus.WARN if overrun else DiagnosticStatus.OK
+    status = conv.status_msg("agent/status", policy, values, level=level[0],
+                             hardware_id="agent")
     return plan, conv.marker_array(markers), status

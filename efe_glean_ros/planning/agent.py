@@ -80,6 +80,7 @@ from efe_glean_ros.planning.plan_generation import (
     generate_plans,
     rollout_prior,
 )
+from efe_glean_ros.planning.profiles import resolve_profile
 from efe_glean_ros.pvrnn.checkpoint import load_model
 from efe_glean_ros.pvrnn.model import PVRNN
 
@@ -409,9 +410,11 @@ def default_model_path(exp: int) -> Path:
 
 def overrides_from_settings(p: Mapping[str, object]) -> dict:
     """AgentConfig fields from the flat planner settings of the agent node and of
-    `efe-glean trial` (samples, iterations for both optimisations, past_window and horizon
-    with 0 = the default, selection, beta, seed, device, convergence_tol): one mapping, so
-    that both paths configure the same agent."""
+    `efe-glean trial` (profile, samples, iterations for both optimisations, past_window and
+    horizon with 0 = the default, selection, beta, seed, device, convergence_tol; unset
+    samples / iterations / tolerance come from the profile, `profiles.resolve_profile`):
+    one mapping, so that both paths configure the same agent."""
+    p = resolve_profile(p, int(p["exp"]))
     return {"samples": p["samples"], "er_iterations": p["iterations"],
             "plan_iterations": p["iterations"], "past_window": p["past_window"] or None,
             "horizon": p["horizon"] or None, "selection": p["selection"], "beta": p["beta"],

@@ -191,9 +191,18 @@ class _Buffers:
                                    device=device)
         self.grads = torch.zeros_like(self.outputs)
         self.back = torch.empty((k + 1, d + z, batch), dtype=dtype, device=device)
-        self.dtanh = torch.empty((k + 1, d, batch), dtype=dtype, device=device)
         self.grad = torch.empty((2, k, z, batch), dtype=dtype, device=device)
         self.batch = batch
+        # named blocks: z in the inputs; prior μ, log σ and read-out in the outputs, and
+        # their gradients at the same places; the tick states; ∂z from the backward matmul
+        t, mu, sig, obs = layout.steps, slice(d, d + z), slice(d + z, d + 2 * z), \
+            slice(d + 2 * z, None)
+        self.z_in, self.states = self.inputs[:k, d:d + z], self.inputs[:, :d]
+        self.prior_mu, self.prior_log = self.outputs[1:k + 1, mu], self.outputs[1:k + 1, sig]
+        self.read_out = self.outputs[k + 2 - t:, obs]  # (T, O, B)
+        self.g_pre_mu, self.g_log_p = self.grads[1:k + 1, mu], self.grads[1:k + 1, sig]
+        self.g_delta, self.g_read_out = self.grads[1:k + 1, :d], self.grads[k + 2 - t:, obs]
+        self.g_z = self.back[:k, d:]
         # per-tick views, made once: building them is a third of a tick's Python time
         self.xs, self.outs, self.grs = self.inputs.unbind(0), self.outputs.unbind(0), \
             self.grads.unbind(0)
@@ -202,7 +211,6 @@ class _Buffers:
         self.delta_rows = [g[:d] for g in self.grs]  # δ'_j
         self.backs = self.back.unbind(0)
         self.back_rows = [b[:d] for b in self.backs]
-        self.dts = self.dtanh.unbind(0)
 
 
 @dataclass
@@ -240,23 +248,17 @@ class WindowKernel:
         self.log_hi = math.log(model.config.sigma_max)
         self._one = ref.new_ones(())
 
-    def _blocks(self, rows: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """The (H or δ', prior μ, prior log σ, read-out) blocks of outputs (…, rows, B)."""
-        d, z = self.layout.d, self.layout.z
-        return (rows[..., :d, :], rows[..., d:d + z, :], rows[..., d + z:d + 2 * z, :],
-                rows[..., d + 2 * z:, :])
-
     def forward(self, p: Tensor, eps: Tensor, h0: Tensor, d0: Tensor) -> WindowPass:
         """p (2, K, Z, B) packed A; eps (K, Z, B); h0, d0 (D, B) the held state."""
         lay, w, b = self.layout, self.weights, self.buf
-        n_t, n_k, nd, nz = lay.steps, lay.ticks, lay.d, lay.z
+        n_k = lay.ticks
         torch.tanh(p[0], out=b.mu_q)
         torch.clamp(p[1], self.log_lo, self.log_hi, out=b.log_q)
         torch.exp(b.log_q, out=b.sig_q)
-        x, out = b.inputs, b.outputs
-        torch.addcmul(b.mu_q, b.sig_q, eps, out=x[:n_k, nd:nd + nz])
-        x[0, :nd], out[0, :nd] = d0, h0
+        torch.addcmul(b.mu_q, b.sig_q, eps, out=b.z_in)
         xs, outs, hs, ss = b.xs, b.outs, b.h_rows, b.s_rows
+        ss[0].copy_(d0)
+        hs[0].copy_(h0)
         for k in range(n_k):  # the only sequential part: 3 calls per tick, all layers
             torch.mm(w.forward, xs[k], out=outs[k + 1])
             hs[k + 1].addcmul_(hs[k], w.keep)
@@ -266,9 +268,8 @@ class WindowKernel:
                 hs[k + 1][:held] = h0[:held]
                 ss[k + 1][:held] = d0[:held]
         torch.mm(w.forward, xs[n_k], out=outs[n_k + 1])  # the last step's read-out
-        _, mu_raw, log_p, raw = self._blocks(out[1:n_k + 1])
-        torch.tanh(mu_raw, out=b.mu_p)
-        b.log_p.copy_(log_p)
+        torch.tanh(b.prior_mu, out=b.mu_p)
+        b.log_p.copy_(b.prior_log)
         if lay.prior_mask is not None:
             b.mu_p.mul_(lay.prior_mask)
             b.log_p.mul_(lay.prior_mask)
@@ -278,8 +279,7 @@ class WindowKernel:
         torch.addcmul(b.var_q, b.diff, b.diff, out=b.ratio).mul_(b.inv_var_p)
         torch.sub(b.log_p, b.log_q, out=b.kl).add_(b.ratio, alpha=0.5).sub_(0.5)
         per_seq = (b.kl * lay.kl_w).sum((0, 1))
-        raw = self._blocks(out[n_k + 2 - n_t:])[3]  # (T, O, B)
-        rec, g_raw = self.likelihood(raw)  # (T, B), (T, O, B)
+        rec, g_raw = self.likelihood(b.read_out)  # (T, B), (T, O, B)
         return WindowPass(per_seq=per_seq + rec.sum(0), rec=rec, p=p, eps=eps, g_raw=g_raw)
 
     def backward(self, f: WindowPass, scale: float | Tensor, weight_grads: bool = False
@@ -287,37 +287,31 @@ class WindowKernel:
         """(∂/∂p (2, K, Z, B), weight grads by name or None) of scale · Σ_b per_seq_b, for
         the pass of the kernel's latest forward."""
         lay, w, b = self.layout, self.weights, self.buf
-        n_t, n_k, nd = lay.steps, lay.ticks, lay.d
-        k_w = lay.kl_w * scale  # (K, Z, 1)
-        gr = b.grads
-        _, g_pre_mu, g_log_p, _ = self._blocks(gr[1:n_k + 1])
+        n_k = lay.ticks
+        k_w = lay.kl_w if isinstance(scale, float) and scale == 1.0 else lay.kl_w * scale
+        g_pre_mu, g_log_p = b.g_pre_mu, b.g_log_p  # (K, Z, B)
         torch.mul(b.diff, b.inv_var_p, out=b.g_mu_q).mul_(k_w)
-        torch.addcmul(self._one, b.mu_p, b.mu_p, value=-1.0, out=g_pre_mu)
-        g_pre_mu.mul_(b.g_mu_q).neg_()  # ∂/∂(W_μ d + b_μ) = −∂/∂μq (1 − μp²)
+        _tanh_grad(b.g_mu_q, b.mu_p, out=g_pre_mu).neg_()  # −∂/∂μq (1 − μp²)
         torch.sub(self._one, b.ratio, out=g_log_p).mul_(k_w)
         if lay.prior_mask is not None:
             g_pre_mu.mul_(lay.prior_mask)
             g_log_p.mul_(lay.prior_mask)
-        g_raw = self._blocks(gr[n_k + 2 - n_t:])[3]
-        torch.mul(f.g_raw, scale, out=g_raw)
-        s = b.inputs[:, :nd]
-        torch.addcmul(self._one, s, s, value=-1.0, out=b.dtanh)  # 1 − S²
-        grs, backs, back_rows, deltas, dt = b.grs, b.backs, b.back_rows, b.delta_rows, b.dts
+        torch.mul(f.g_raw, scale, out=b.g_read_out)
+        grs, backs, back_rows, deltas, ss = b.grs, b.backs, b.back_rows, b.delta_rows, b.s_rows
         for j in range(n_k, -1, -1):  # back[j] = [c ∂F/∂S_j; ∂F/∂z_j] from tick j's outputs
             torch.mm(w.backward, grs[j + 1], out=backs[j])
             if j == 0:
                 break
-            torch.mul(back_rows[j], dt[j], out=deltas[j]).addcmul_(deltas[j + 1], w.keep)
+            _tanh_grad(back_rows[j], ss[j], out=deltas[j]).addcmul_(deltas[j + 1], w.keep)
             held = lay.held_cols[j - 1]
             if held:  # held cells are constants: no gradient flows through them
                 deltas[j][:held] = 0.0
-        g_z = b.back[:n_k, nd:]
+        g_z = b.g_z
         grad = b.grad
-        torch.addcmul(self._one, b.mu_q, b.mu_q, value=-1.0, out=grad[0])
-        grad[0].mul_(b.g_mu_q.add_(g_z))  # (∂/∂μq) (1 − μq²)
+        _tanh_grad(b.g_mu_q.add_(g_z), b.mu_q, out=grad[0])  # (∂/∂μq) (1 − μq²)
         torch.mul(b.var_q, b.inv_var_p, out=grad[1]).sub_(1.0).mul_(k_w)
-        grad[1].addcmul_(g_z * f.eps, b.sig_q)  # + ∂z/∂log σq
-        grad[1].mul_(torch.eq(b.log_q, f.p[1]))  # 0 where the clip is active
+        grad[1].addcmul_(g_z.mul_(f.eps), b.sig_q)  # + ∂z/∂log σq
+        grad[1].masked_fill_(b.log_q != f.p[1], 0.0)  # 0 where the clip is active
         if not weight_grads:
             return grad, None
         return grad, self._weight_grads()
@@ -325,12 +319,10 @@ class WindowKernel:
     def _weight_grads(self) -> dict[str, Tensor]:
         """Σ over ticks and batch of input rowᵀ × output-gradient row, per weight block."""
         lay, b = self.layout, self.buf
-        n_t, n_k, nd, nz = lay.steps, lay.ticks, lay.d, lay.z
-        x = b.inputs[:n_k]  # [S_k; z_k; 1]
-        delta, g_mu, g_sig, _ = self._blocks(b.grads[1:n_k + 1])
+        n_t, n_k = lay.steps, lay.ticks
+        delta, g_mu, g_sig, g_raw = b.g_delta, b.g_pre_mu, b.g_log_p, b.g_read_out
         low = b.inputs[n_k + 1 - n_t:, :lay.d_low]
-        g_raw = self._blocks(b.grads[n_k + 2 - n_t:])[3]
-        s_prev, z = x[:, :nd], x[:, nd:nd + nz]
+        s_prev, z = b.states[:n_k], b.z_in
 
         def outer(a: Tensor, g: Tensor) -> Tensor:  # Σ_k a_k g_kᵀ over ticks and batch
             return torch.einsum("kan,kbn->ab", a, g)
@@ -361,24 +353,38 @@ class WindowKernel:
                             for i in range(lay.n_layers)])
 
 
+def _tanh_grad(grad: Tensor, y: Tensor, out: Tensor) -> Tensor:
+    """out = grad ⊙ (1 − y²), y = tanh(x): the derivative through a tanh, in one call."""
+    return torch.ops.aten.tanh_backward.grad_input(grad, y, grad_input=out)
+
+
 class _Likelihood:
     """−log p(x_t | d_t) of read-outs against fixed targets, and its gradient (SPEC §1):
-    linear heads Gaussian with σ² = 1 (adjacent ones merged into one slice), softmax heads
-    categorical. What depends only on the targets is computed once."""
+    linear heads Gaussian with σ² = 1, softmax heads categorical. Adjacent linear heads are
+    one slice and adjacent softmax heads of one size one (n, size) block, so that Exp. 2's
+    colour and goal share their calls; what depends only on the targets is computed once."""
 
     def __init__(self, target: Tensor, config: ModelConfig, rec_weight: Tensor | None) -> None:
         self.target, self.rec_weight = target, rec_weight
         self.linear: list[slice] = []
-        self.softmax: list[tuple[slice, Tensor, Tensor, Tensor]] = []
+        groups: list[list[int]] = []  # [start, heads, size] of adjacent softmax heads
         for head in config.heads:
             sl = head.channels
             if head.kind == "linear":
                 if self.linear and self.linear[-1].stop == sl.start:
                     sl = slice(self.linear.pop().start, sl.stop)
                 self.linear.append(sl)
+            elif groups and groups[-1][2] == head.size and \
+                    groups[-1][0] + groups[-1][1] * head.size == sl.start:
+                groups[-1][1] += 1
             else:
-                want = target[:, sl]
-                self.softmax.append((sl, want, -want, want.sum(1, keepdim=True)))
+                groups.append([sl.start, 1, head.size])
+        steps, batch = target.shape[0], target.shape[2]
+        self.softmax: list[tuple[slice, tuple[int, ...], Tensor, Tensor, Tensor]] = []
+        for start, n, size in groups:
+            sl, shape = slice(start, start + n * size), (steps, n, size, batch)
+            want = target[:, sl].reshape(shape)
+            self.softmax.append((sl, shape, want, -want, want.sum(2, keepdim=True)))
 
     def __call__(self, raw: Tensor) -> tuple[Tensor, Tensor]:
         """raw (T, O, B) → (−log p (T, B), ∂/∂raw (T, O, B)), weighted by rec_weight."""
@@ -387,10 +393,10 @@ class _Likelihood:
         for sl in self.linear:
             err = g_raw[:, sl]
             rec.add_((err * err).sum(1), alpha=0.5)
-        for sl, want, neg_want, want_sum in self.softmax:
-            logp = torch.log_softmax(raw[:, sl], dim=1)
-            rec.sub_((want * logp).sum(1))
-            torch.addcmul(neg_want, logp.exp_(), want_sum, out=g_raw[:, sl])
+        for sl, shape, want, neg_want, want_sum in self.softmax:
+            logp = torch.log_softmax(raw[:, sl].view(shape), dim=2)
+            rec.sub_((want * logp).sum((1, 2)))
+            torch.addcmul(neg_want, logp.exp_(), want_sum, out=g_raw[:, sl].view(shape))
         if self.rec_weight is not None:
             rec.mul_(self.rec_weight)
             g_raw.mul_(self.rec_weight[:, None, :])

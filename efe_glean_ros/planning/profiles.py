@@ -1,0 +1,49 @@
+"""Named planner profiles: the sample count, iteration counts and convergence tolerance a
+planner gets where the user sets none (agent node `profile:=…`, `efe-glean trial
+--profile …`, `efe-glean bench plan --profile …`).
+
+- `paper`: the paper's settings, N = 100 samples, 100 Adam iterations of error regression and
+  100 of plan generation, fixed counts.
+- `realtime`: a step that fits the control period Δt (Exp. 2: 0.5 s, Exp. 3: 0.2 s) on the
+  2-core CPU the README's figures come from, with EFE-GLean's success kept near the paper
+  profile's (the README's planning-speed section gives both, with the commands). Fewer
+  iterations at most, and each optimisation stops early once its free energy settles
+  (`error_regression.converged`, tolerance 0.01); Exp. 3 also uses fewer samples, because
+  its window is 2.4× longer and its period 2.5× shorter.
+
+"Not set" is spelled 0 for samples and iterations and a negative tolerance, so that a ROS
+parameter (which always has a value) can still mean "the profile's".
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+PROFILES: dict[str, dict[int, dict[str, int | float]]] = {
+    "paper": {exp: {"samples": 100, "iterations": 100, "convergence_tol": 0.0}
+              for exp in (1, 2, 3)},
+    "realtime": {1: {"samples": 100, "iterations": 100, "convergence_tol": 0.0},
+                 2: {"samples": 100, "iterations": 60, "convergence_tol": 0.01},
+                 3: {"samples": 20, "iterations": 40, "convergence_tol": 0.01}},
+}
+PROFILE_NAMES = tuple(PROFILES)
+
+
+def is_unset(key: str, value: object) -> bool:
+    """None, 0 samples or iterations, a negative tolerance: take the profile's."""
+    if value is None:
+        return True
+    return float(value) < 0 if key == "convergence_tol" else value == 0
+
+
+def resolve_profile(settings: Mapping[str, object], exp: int) -> dict[str, object]:
+    """`settings` with samples / iterations / convergence_tol filled in from
+    settings['profile'] (default 'paper') where they are not set (`is_unset`)."""
+    name = str(settings.get("profile") or "paper")
+    if name not in PROFILES:
+        raise ValueError(f"profile must be one of {PROFILE_NAMES}, got {name!r}")
+    out = dict(settings)
+    for key, value in PROFILES[name][exp].items():
+        if is_unset(key, out.get(key)):
+            out[key] = value
+    return out
