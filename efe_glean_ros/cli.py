@@ -7,6 +7,8 @@
     efe-glean bench train --exp N      epochs per second, projected time for 200,000 epochs
     efe-glean trial --exp N --agent A --seed S [--ros] [--json]
                                       one trial in-process, or through the whole ROS stack
+    efe-glean experiment --exp N --agent A --trials 100 --out DIR [--workers W]
+                                      a table's worth of seeded trials, resumable, summarised
     efe-glean report BAG --out FILE.png
                                       figure of a recorded run: path, plans, EFE, variance
     efe-glean node-params NODE        parameter names a node declares (used by the scripts)
@@ -36,6 +38,7 @@ DELEGATED = {
     "inspect-model": ("efe_glean_ros.pvrnn.inspect_model", "inspect_main"),
     "bench": ("efe_glean_ros.bench", "bench_main"),
     "trial": ("efe_glean_ros.trial_command", "trial_main"),
+    "experiment": ("efe_glean_ros.experiment", "experiment_main"),
     "report": ("efe_glean_ros.report", "report_main"),
 }
 

@@ -1,0 +1,246 @@
+"""`efe-glean experiment`: a table's worth of seeded trials, in parallel, resumable.
+
+    efe-glean experiment --exp 2 --agent efe-glean --trials 100 --out results/table3-efe-glean
+    efe-glean experiment --exp 3 --past-window 30 --workers 2 --out runs/tau30
+
+Trial i of run seed S is the in-process trial of `efe-glean trial` with world seed
+`trial_seed(S, i)` and planner seed `agent_seed(S, i)`, so a trial does not depend on which
+worker ran it or on what ran before it. `--out` receives
+
+    config.json    the run's settings, the model's sha256 and the git revision
+    trials.jsonl   one JSON line per finished trial: seeds, goal side, CS seen, success, steps,
+                   trajectory, waypoints, per-step EFE terms, iterations and timings
+    summary.json   rates with 95 % Wilson intervals, steps, timings (`experiment_summary`)
+    summary.md     the same for people
+
+Re-running with the same `--out` skips the trials already in trials.jsonl (a torn last line
+from a killed run is dropped and that trial redone); a different configuration in the same
+folder is refused, `--trials` may grow. Ctrl-C stops the workers and writes the summary of
+what finished. One progress line per trial on stderr: a bar, trials done, running success
+and CS counts, time per trial and the ETA.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import shlex
+import sys
+import time
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+
+from efe_glean_ros.experiment_summary import summarise, write_summary
+from efe_glean_ros.planning.profiles import PROFILE_NAMES, resolve_profile
+
+AGENTS = ("efe-glean", "habituation", "t-glean")
+RESULT_KEYS = ("trial_index", "goal_side", "cs_seen", "success", "steps", "positions",
+               "waypoints", "selected", "efe", "extrinsic", "epistemic",
+               "preference_variance", "step_ms", "iterations", "wall_s")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="efe-glean experiment",
+                                description=__doc__.splitlines()[0])
+    p.add_argument("--exp", type=int, choices=(2, 3), required=True)
+    p.add_argument("--agent", choices=AGENTS, default="efe-glean")
+    p.add_argument("--trials", type=int, default=100, help="trials 0 … n − 1 (default 100)")
+    p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
+    p.add_argument("--out", required=True, help="result folder (created; resumed if present)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                   help="parallel trial processes (default: all cores)")
+    planner = p.add_argument_group("planner (defaults: the profile's; EFE-GLean selects by "
+                                   "softmax β 100, the baselines by argmin)")
+    planner.add_argument("--profile", choices=PROFILE_NAMES, default="paper")
+    planner.add_argument("--samples", type=int, default=0, help="N (0: the profile's, 100)")
+    planner.add_argument("--iterations", type=int, default=0,
+                         help="Adam iterations of error regression and of plan generation "
+                         "(0: the profile's, 100)")
+    planner.add_argument("--past-window", type=int, default=0,
+                         help="τ_p in steps (0: the whole trial; Exp. 3 ablation 60, 30, 1)")
+    planner.add_argument("--selection", choices=("auto", "argmin", "softmax", "sticky"),
+                         default="auto")
+    planner.add_argument("--beta", type=float, default=100.0, help="softmax β (100)")
+    planner.add_argument("--tol", type=float, default=-1.0,
+                         help="convergence tolerance (0: fixed counts; < 0: the profile's)")
+    planner.add_argument("--model", default=None, help="checkpoint (default: shipped model)")
+    return p
+
+
+def check_args(args: argparse.Namespace) -> None:
+    for name in ("trials", "workers"):
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name} must be >= 1, got {getattr(args, name)}")
+    for name in ("samples", "iterations", "past_window", "seed"):
+        if getattr(args, name) < 0:
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got "
+                             f"{getattr(args, name)}")
+    if args.model and not Path(args.model).is_file():
+        raise ValueError(f"--model {args.model}: no such file")
+
+
+def model_path(args: argparse.Namespace) -> Path:
+    from efe_glean_ros.planning.agent import default_model_path
+
+    return Path(args.model).resolve() if args.model else default_model_path(args.exp)
+
+
+def run_config(args: argparse.Namespace) -> dict:
+    """What makes two runs the same run (not the trial count, workers or --out)."""
+    from efe_glean_ros.pvrnn.checkpoint import git_revision
+
+    settings = resolve_profile({"profile": args.profile, "samples": args.samples,
+                                "iterations": args.iterations, "convergence_tol": args.tol},
+                               args.exp)
+    path = model_path(args)
+    return {"exp": args.exp, "agent": args.agent, "seed": args.seed, **settings,
+            "past_window": args.past_window, "selection": args.selection, "beta": args.beta,
+            "model": str(path), "model_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+            "git_revision": git_revision()}
+
+
+IDENTITY_EXEMPT = ("git_revision", "model")  # a run may resume on a newer checkout / moved file
+
+
+def open_run(out: Path, config: dict) -> None:
+    """Create `out` with config.json, or check that the run there has this configuration."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "config.json"
+    if path.exists():
+        old = json.loads(path.read_text())
+        diff = sorted(k for k in set(old) | set(config) if k not in IDENTITY_EXEMPT
+                      and old.get(k) != config.get(k))
+        if diff:
+            raise ValueError(f"{out} holds a run with other settings ("
+                             + ", ".join(f"{k}: {old.get(k)!r} there, {config.get(k)!r} now"
+                                         for k in diff) + "); use another --out")
+        return
+    path.write_text(json.dumps(config, indent=1) + "\n")
+
+
+def finished_trials(path: Path) -> dict[int, dict]:
+    """Trials in trials.jsonl by index; a torn (unparsable) last line is dropped."""
+    done: dict[int, dict] = {}
+    if not path.exists():
+        return done
+    lines = path.read_text().splitlines()
+    for number, line in enumerate(lines):
+        try:
+            trial = json.loads(line)
+        except json.JSONDecodeError:
+            if number == len(lines) - 1:
+                break  # the line a killed run was writing: that trial is redone
+            raise ValueError(f"{path}:{number + 1}: not a JSON line") from None
+        done[int(trial["trial_index"])] = trial
+    if lines and path.read_bytes()[-1:] != b"\n":  # rewrite without the torn tail
+        path.write_text("".join(json.dumps(t) + "\n" for t in done.values()))
+    return done
+
+
+# ----------------------------------------------------------------------------- workers
+_WORKER: dict = {}
+
+
+def _worker_init(exp: int, agent: str, path: str, overrides: dict) -> None:
+    """Each worker loads the model once and plans with one torch thread."""
+    from efe_glean_ros.planning.agent import load_agent
+
+    _WORKER.update(exp=exp, agent=agent,
+                   policy=load_agent(exp, agent, path, threads=1, **overrides))
+
+
+def _run_trial(seed: int, index: int) -> dict:
+    from efe_glean_ros.decision import agent_seed
+    from efe_glean_ros.inprocess_trial import run_trial
+    from maze_sim.world import trial_seed
+
+    result = run_trial(_WORKER["exp"], _WORKER["agent"], seed, index, policy=_WORKER["policy"])
+    out = {k: result[k] for k in RESULT_KEYS}
+    out.update(run_seed=seed, world_seed=trial_seed(seed, index),
+               agent_seed=agent_seed(seed, index))
+    return out
+
+
+def run_trials(config: dict, todo: Sequence[int], workers: int) -> Iterator[dict]:
+    """Finished trials in completion order, from `workers` processes (1: this process)."""
+    overrides = {"samples": config["samples"], "er_iterations": config["iterations"],
+                 "plan_iterations": config["iterations"],
+                 "past_window": config["past_window"] or None,
+                 "selection": config["selection"], "beta": config["beta"],
+                 "convergence_tol": config["convergence_tol"]}
+    init = (config["exp"], config["agent"], config["model"], overrides)
+    if workers == 1:
+        _worker_init(*init)
+        for index in todo:
+            yield _run_trial(config["seed"], index)
+        return
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                             initializer=_worker_init, initargs=init) as pool:
+        futures = [pool.submit(_run_trial, config["seed"], index) for index in todo]
+        try:
+            for future in as_completed(futures):
+                yield future.result()
+        finally:
+            for future in futures:
+                future.cancel()
+
+
+def progress_line(done: dict, planned: int, started: float, new: int) -> str:
+    n = len(done)
+    success = sum(t["success"] for t in done.values())
+    cs = sum(t["cs_seen"] for t in done.values())
+    width = 20
+    bar = "#" * (width * n // planned) + "-" * (width - width * n // planned)
+    rate = (time.monotonic() - started) / new if new else float("nan")
+    eta = rate * (planned - n)
+    return (f"[experiment] [{bar}] {n}/{planned} trials, success {success}/{n} "
+            f"({100 * success / n:.0f} %), CS {cs}/{n}, {rate:.1f} s/trial, "
+            f"ETA {eta / 60:.1f} min")
+
+
+def experiment_main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    try:
+        check_args(args)
+        out = Path(args.out)
+        config = run_config(args)
+        open_run(out, config)
+        done = finished_trials(out / "trials.jsonl")
+    except (ValueError, OSError) as exc:
+        print(f"efe-glean experiment: {exc}", file=sys.stderr)
+        return 2
+    command = "efe-glean experiment " + " ".join(shlex.quote(a) for a in argv)
+    todo = [i for i in range(args.trials) if i not in done]
+    print(f"[experiment] Exp. {args.exp} {args.agent}, {args.trials} trials of seed "
+          f"{args.seed} into {out}: {len(done)} done, {len(todo)} to run on "
+          f"{min(args.workers, max(1, len(todo)))} worker(s)", file=sys.stderr, flush=True)
+    started, status = time.monotonic(), 0
+    try:
+        with (out / "trials.jsonl").open("a") as log:
+            for count, trial in enumerate(run_trials(config, todo, min(args.workers,
+                                                                       max(1, len(todo)))), 1):
+                log.write(json.dumps(trial) + "\n")
+                log.flush()
+                os.fsync(log.fileno())
+                done[trial["trial_index"]] = trial
+                print(progress_line(done, args.trials, started, count), file=sys.stderr,
+                      flush=True)
+    except KeyboardInterrupt:
+        print("[experiment] interrupted: the finished trials are kept; run the same command "
+              "to go on", file=sys.stderr)
+        status = 130
+    summary = summarise([t for i, t in done.items() if i < args.trials], config, args.trials,
+                        {"command": command, "workers": args.workers,
+                         "elapsed_s": time.monotonic() - started})
+    write_summary(out, summary)
+    r = summary["results"]
+    if r["trials"]:
+        print(f"Exp. {args.exp} {args.agent}: CS {r['cs']}/{r['trials']} "
+              f"({100 * r['cs_rate']:.0f} %), success {r['success']}/{r['trials']} "
+              f"({100 * r['success_rate']:.0f} %); {out / 'summary.md'}", flush=True)
+    return status

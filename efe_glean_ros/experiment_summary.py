@@ -1,0 +1,98 @@
+"""The summary of an experiment run: rates with 95 % Wilson intervals, step counts, timings,
+as `summary.json` and `summary.md` (SPEC.md §5: every rate with its interval and seeds).
+
+Everything but the `run` block depends only on the settings and the trials: the same
+settings and seed give the same summary whatever the worker count or machine. `run` is this
+invocation: its command line, worker count and what this machine took. Trials are summarised
+in trial-index order.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import statistics
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile
+
+
+def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion (95 % by default); (0, 1) if n = 0."""
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def _mean_sd(values: Sequence[float]) -> tuple[float, float]:
+    if not values:
+        return math.nan, math.nan
+    return statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else 0.0
+
+
+def summarise(trials: Sequence[Mapping], config: Mapping, planned: int, run: Mapping) -> dict:
+    """summary.json's content from the finished trials (any order), the run's config and
+    `run` (command, workers, elapsed_s of this invocation)."""
+    done = sorted(trials, key=lambda t: t["trial_index"])
+    n = len(done)
+    cs, success = sum(t["cs_seen"] for t in done), sum(t["success"] for t in done)
+    steps_mean, steps_sd = _mean_sd([float(t["steps"]) for t in done])
+    step_ms = sorted(ms for t in done for ms in t["step_ms"][1:])  # step 0 pays the warm-up
+    results = {
+        "trials": n, "trials_planned": planned, "complete": n >= planned,
+        "cs": cs, "cs_rate": cs / n if n else math.nan, "cs_rate_ci95": list(wilson(cs, n)),
+        "success": success, "success_rate": success / n if n else math.nan,
+        "success_rate_ci95": list(wilson(success, n)),
+        "steps_mean": steps_mean, "steps_sd": steps_sd,
+        "goal_sides": {side: sum(t["goal_side"] == side for t in done)
+                       for side in ("left", "right")},
+        "failed_trials": [t["trial_index"] for t in done if not t["success"]],
+    }
+    timing = {
+        **run, "trial_wall_s_total": sum(t["wall_s"] for t in done),
+        "step_ms_median": statistics.median(step_ms) if step_ms else math.nan,
+        "step_ms_p90": step_ms[int(0.9 * (len(step_ms) - 1))] if step_ms else math.nan,
+    }
+    return {"seed": config["seed"], "config": dict(config), "git_revision":
+            config.get("git_revision"), "results": results, "run": timing,
+            # the issue's flat keys, for scripts that read one level
+            **{k: results[k] for k in ("trials", "cs_rate", "cs_rate_ci95", "success_rate",
+                                       "success_rate_ci95")}}
+
+
+def _pct(rate: float, ci: Sequence[float]) -> str:
+    return f"{100 * rate:.0f} % [{100 * ci[0]:.0f}, {100 * ci[1]:.0f}]"
+
+
+def summary_markdown(s: Mapping) -> str:
+    """summary.md: the rates with their intervals, then the settings and timings."""
+    r, t, c = s["results"], s["run"], s["config"]
+    state = "" if r["complete"] else f" (partial: {r['trials']} of {r['trials_planned']})"
+    lines = [
+        f"# Exp. {c['exp']} {c['agent']}, {r['trials']} trials{state}", "",
+        "| measure | value (95 % Wilson interval) |", "|---|---|",
+        f"| CS rate | {r['cs']}/{r['trials']} = {_pct(r['cs_rate'], r['cs_rate_ci95'])} |",
+        f"| success rate | {r['success']}/{r['trials']} = "
+        f"{_pct(r['success_rate'], r['success_rate_ci95'])} |",
+        f"| steps | {r['steps_mean']:.1f} ± {r['steps_sd']:.1f} |", "",
+        f"Trials 0–{r['trials_planned'] - 1} of run seed {s['seed']} (trial i: world "
+        "`trial_seed(seed, i)`, planner `agent_seed(seed, i)`); failed trials: "
+        f"{r['failed_trials'] or 'none'}.", "",
+        "Settings: " + ", ".join(f"{k} {v}" for k, v in c.items() if k != "git_revision"), "",
+        f"Command: `{t['command']}`; git revision {s['git_revision']}.", "",
+        f"Wall time on this machine: {t['elapsed_s'] / 60:.1f} min ({t['workers']} workers); "
+        f"median step {t['step_ms_median']:.0f} ms, p90 {t['step_ms_p90']:.0f} ms.", ""]
+    return "\n".join(lines)
+
+
+def write_summary(out: Path, summary: Mapping) -> None:
+    """summary.json and summary.md in `out`, each written whole (temp file, then rename)."""
+    for name, text in (("summary.json", json.dumps(summary, indent=1) + "\n"),
+                       ("summary.md", summary_markdown(summary))):
+        tmp = out / f".{name}.tmp"
+        tmp.write_text(text)
+        tmp.replace(out / name)

@@ -1,0 +1,76 @@
+"""`efe-glean experiment`: the same settings and seed give the same summary with 1 and 2
+workers; a run resumes where it stopped (a torn last line is redone); other settings in the
+same folder are refused; the Wilson intervals are the textbook ones. Tiny planner settings
+(N 4, 3 iterations): these check the runner, not the agent."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from efe_glean_ros.experiment_summary import wilson
+
+TINY = ["--exp", "2", "--samples", "4", "--iterations", "3", "--seed", "5"]
+
+
+def experiment(out: Path, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "efe_glean_ros.cli", "experiment", *TINY,
+                           "--out", str(out), *args], capture_output=True, text=True,
+                          timeout=300)
+
+
+def summary(out: Path) -> dict:
+    s = json.loads((out / "summary.json").read_text())
+    del s["run"]  # this invocation: command line, workers, wall times
+    return s
+
+
+def trials(out: Path) -> list[dict]:
+    lines = (out / "trials.jsonl").read_text().splitlines()
+    rows = sorted((json.loads(line) for line in lines), key=lambda t: t["trial_index"])
+    for row in rows:
+        del row["wall_s"], row["step_ms"]
+    return rows
+
+
+def test_one_and_two_workers_give_the_same_summary(tmp_path: Path) -> None:
+    one = experiment(tmp_path / "one", "--trials", "3", "--workers", "1")
+    two = experiment(tmp_path / "two", "--trials", "3", "--workers", "2")
+    assert one.returncode == 0 and two.returncode == 0, one.stderr + two.stderr
+    assert summary(tmp_path / "one") == summary(tmp_path / "two")
+    assert trials(tmp_path / "one") == trials(tmp_path / "two")
+    s = summary(tmp_path / "one")
+    assert s["trials"] == 3 and s["results"]["complete"] and len(s["success_rate_ci95"]) == 2
+    assert "3/3 trials" in one.stderr and "ETA" in one.stderr
+    md = (tmp_path / "one" / "summary.md").read_text()
+    assert "95 % Wilson interval" in md and "success rate" in md
+
+
+def test_a_run_resumes_and_redoes_a_torn_trial(tmp_path: Path) -> None:
+    fresh, resumed = tmp_path / "fresh", tmp_path / "resumed"
+    assert experiment(fresh, "--trials", "3", "--workers", "1").returncode == 0
+    assert experiment(resumed, "--trials", "2", "--workers", "1").returncode == 0
+    log = resumed / "trials.jsonl"
+    log.write_text(log.read_text() + '{"trial_index": 2, "goal')  # a kill mid-line
+    again = experiment(resumed, "--trials", "3", "--workers", "1")
+    assert again.returncode == 0 and "2 done, 1 to run" in again.stderr, again.stderr
+    assert summary(resumed) == summary(fresh) and trials(resumed) == trials(fresh)
+
+
+def test_other_settings_in_the_same_folder_are_refused(tmp_path: Path) -> None:
+    assert experiment(tmp_path, "--trials", "1", "--workers", "1").returncode == 0
+    other = experiment(tmp_path, "--trials", "1", "--workers", "1", "--beta", "10")
+    assert other.returncode == 2 and "beta: 100.0 there, 10.0 now" in other.stderr
+    assert "Traceback" not in other.stderr
+    bad = experiment(tmp_path / "x", "--trials", "0")
+    assert bad.returncode == 2 and "--trials must be >= 1" in bad.stderr
+
+
+@pytest.mark.parametrize(("k", "n", "lo", "hi"), [(0, 10, 0.0, 0.2775), (94, 100, 0.8752, 0.9722),
+                                                  (10, 10, 0.7225, 1.0), (5, 10, 0.2366, 0.7634)])
+def test_wilson_interval(k, n, lo, hi) -> None:
+    assert wilson(k, n) == pytest.approx((lo, hi), abs=1e-4)
