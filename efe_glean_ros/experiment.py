@@ -99,7 +99,8 @@ def run_config(args: argparse.Namespace) -> dict:
     path = model_path(args)
     return {"exp": args.exp, "agent": args.agent, "seed": args.seed, **settings,
             "past_window": args.past_window, "selection": args.selection, "beta": args.beta,
-            "model": str(path), "model_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+            "model": str(path) if args.model else f"shipped models/exp{args.exp}.pt",
+            "model_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
             "git_revision": git_revision()}
 
 
@@ -165,14 +166,15 @@ def _run_trial(seed: int, index: int) -> dict:
     return out
 
 
-def run_trials(config: dict, todo: Sequence[int], workers: int) -> Iterator[dict]:
+def run_trials(config: dict, model_file: Path, todo: Sequence[int],
+               workers: int) -> Iterator[dict]:
     """Finished trials in completion order, from `workers` processes (1: this process)."""
     overrides = {"samples": config["samples"], "er_iterations": config["iterations"],
                  "plan_iterations": config["iterations"],
                  "past_window": config["past_window"] or None,
                  "selection": config["selection"], "beta": config["beta"],
                  "convergence_tol": config["convergence_tol"]}
-    init = (config["exp"], config["agent"], config["model"], overrides)
+    init = (config["exp"], config["agent"], str(model_file), overrides)
     if workers == 1:
         _worker_init(*init)
         for index in todo:
@@ -222,8 +224,9 @@ def experiment_main(argv: Sequence[str] | None = None) -> int:
     started, status = time.monotonic(), 0
     try:
         with (out / "trials.jsonl").open("a") as log:
-            for count, trial in enumerate(run_trials(config, todo, min(args.workers,
-                                                                       max(1, len(todo)))), 1):
+            workers = min(args.workers, max(1, len(todo)))
+            trials = run_trials(config, model_path(args), todo, workers)
+            for count, trial in enumerate(trials, 1):
                 log.write(json.dumps(trial) + "\n")
                 log.flush()
                 os.fsync(log.fileno())
