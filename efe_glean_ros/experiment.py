@@ -107,8 +107,10 @@ def run_config(args: argparse.Namespace) -> dict:
 IDENTITY_EXEMPT = ("git_revision", "model")  # a run may resume on a newer checkout / moved file
 
 
-def open_run(out: Path, config: dict) -> None:
-    """Create `out` with config.json, or check that the run there has this configuration."""
+def open_run(out: Path, config: dict) -> dict:
+    """Create `out` with config.json, or check that the run there has this configuration;
+    returns `config` with the git revision that started the run (and the current one as
+    `git_revision_now` when they differ)."""
     out.mkdir(parents=True, exist_ok=True)
     path = out / "config.json"
     if path.exists():
@@ -119,8 +121,12 @@ def open_run(out: Path, config: dict) -> None:
             raise ValueError(f"{out} holds a run with other settings ("
                              + ", ".join(f"{k}: {old.get(k)!r} there, {config.get(k)!r} now"
                                          for k in diff) + "); use another --out")
-        return
+        if old.get("git_revision") != config["git_revision"]:
+            return {**config, "git_revision": old.get("git_revision"),
+                    "git_revision_now": config["git_revision"]}
+        return config
     path.write_text(json.dumps(config, indent=1) + "\n")
+    return config
 
 
 def finished_trials(path: Path) -> dict[int, dict]:
@@ -210,8 +216,7 @@ def experiment_main(argv: Sequence[str] | None = None) -> int:
     try:
         check_args(args)
         out = Path(args.out)
-        config = run_config(args)
-        open_run(out, config)
+        config = open_run(out, run_config(args))
         done = finished_trials(out / "trials.jsonl")
     except (ValueError, OSError) as exc:
         print(f"efe-glean experiment: {exc}", file=sys.stderr)

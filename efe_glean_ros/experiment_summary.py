@@ -82,10 +82,13 @@ def summary_markdown(s: Mapping) -> str:
         f"Trials 0–{r['trials_planned'] - 1} of run seed {s['seed']} (trial i: world "
         "`trial_seed(seed, i)`, planner `agent_seed(seed, i)`); failed trials: "
         f"{r['failed_trials'] or 'none'}.", "",
-        "Settings: " + ", ".join(f"{k} {v}" for k, v in c.items() if k != "git_revision"), "",
+        "Settings: " + ", ".join(f"{k} {v}" for k, v in c.items()
+                                 if not k.startswith("git_revision")), "",
         f"Command: `{t['command']}`; git revision {s['git_revision']}.", "",
-        f"Wall time on this machine: {t['elapsed_s'] / 60:.1f} min ({t['workers']} workers); "
-        f"median step {t['step_ms_median']:.0f} ms, p90 {t['step_ms_p90']:.0f} ms.", ""]
+        f"Time on this machine: the trials took {t['trial_wall_s_total'] / 60:.1f} min in all "
+        f"(the sum over trials; workers run them side by side), this invocation "
+        f"{t['elapsed_s'] / 60:.1f} min on {t['workers']} worker(s); median step "
+        f"{t['step_ms_median']:.0f} ms, p90 {t['step_ms_p90']:.0f} ms.", ""]
     return "\n".join(lines)
 
 
