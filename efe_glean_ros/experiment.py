@@ -2,6 +2,7 @@
 
     efe-glean experiment --exp 2 --agent efe-glean --trials 100 --out results/table3-efe-glean
     efe-glean experiment --exp 3 --past-window 30 --workers 2 --out runs/tau30
+    efe-glean experiment --exp 3 --executor ray --address auto --workers 64 --out runs/big
 
 Trial i of run seed S is the in-process trial of `efe-glean trial` with world seed
 `trial_seed(S, i)` and planner seed `agent_seed(S, i)`, so a trial does not depend on which
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import importlib.util
 import json
 import os
 import shlex
@@ -53,6 +55,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="result folder (created; resumed if present)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                    help="parallel trial processes (default: all cores)")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="local (default): worker processes here; ray: Ray actors, on a "
+                   "local Ray instance or the cluster at --address (pip install ray)")
+    p.add_argument("--address", default=None,
+                   help="--executor ray: the cluster to join (e.g. auto or ray://host:10001)")
     planner = p.add_argument_group("planner (defaults: the profile's; EFE-GLean selects by "
                                    "softmax β 100, the baselines by argmin)")
     planner.add_argument("--profile", choices=PROFILE_NAMES, default="paper")
@@ -81,6 +88,10 @@ def check_args(args: argparse.Namespace) -> None:
                              f"{getattr(args, name)}")
     if args.model and not Path(args.model).is_file():
         raise ValueError(f"--model {args.model}: no such file")
+    if args.executor == "ray" and importlib.util.find_spec("ray") is None:
+        raise ValueError("--executor ray needs Ray installed (pip install ray)")
+    if args.address and args.executor != "ray":
+        raise ValueError("--address is for --executor ray")
 
 
 def model_path(args: argparse.Namespace) -> Path:
@@ -172,15 +183,21 @@ def _run_trial(seed: int, index: int) -> dict:
     return out
 
 
-def run_trials(config: dict, model_file: Path, todo: Sequence[int],
-               workers: int) -> Iterator[dict]:
-    """Finished trials in completion order, from `workers` processes (1: this process)."""
+def run_trials(config: dict, model_file: Path, todo: Sequence[int], workers: int,
+               executor: str = "local", address: str | None = None) -> Iterator[dict]:
+    """Finished trials in completion order, from `workers` processes (1: this process) or
+    Ray actors (`experiment_ray`)."""
     overrides = {"samples": config["samples"], "er_iterations": config["iterations"],
                  "plan_iterations": config["iterations"],
                  "past_window": config["past_window"] or None,
                  "selection": config["selection"], "beta": config["beta"],
                  "convergence_tol": config["convergence_tol"]}
     init = (config["exp"], config["agent"], str(model_file), overrides)
+    if executor == "ray":
+        from efe_glean_ros.experiment_ray import run_on_ray
+
+        yield from run_on_ray(init, config["seed"], todo, workers, address)
+        return
     if workers == 1:
         _worker_init(*init)
         for index in todo:
@@ -230,7 +247,8 @@ def experiment_main(argv: Sequence[str] | None = None) -> int:
     try:
         with (out / "trials.jsonl").open("a") as log:
             workers = min(args.workers, max(1, len(todo)))
-            trials = run_trials(config, model_path(args), todo, workers)
+            trials = run_trials(config, model_path(args), todo, workers, args.executor,
+                                args.address)
             for count, trial in enumerate(trials, 1):
                 log.write(json.dumps(trial) + "\n")
                 log.flush()
