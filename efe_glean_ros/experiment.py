@@ -48,7 +48,8 @@ RESULT_KEYS = ("trial_index", "goal_side", "cs_seen", "success", "steps", "posit
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="efe-glean experiment",
                                 description=__doc__.splitlines()[0])
-    p.add_argument("--exp", type=int, choices=(2, 3), required=True)
+    p.add_argument("--exp", type=int, choices=(1, 2, 3), required=True,
+                   help="1: the first-step analysis of Table 2 / A1 (`exp1_analysis`)")
     p.add_argument("--agent", choices=AGENTS, default="efe-glean")
     p.add_argument("--trials", type=int, default=100, help="trials 0 … n − 1 (default 100)")
     p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
@@ -88,6 +89,8 @@ def check_args(args: argparse.Namespace) -> None:
                              f"{getattr(args, name)}")
     if args.model and not Path(args.model).is_file():
         raise ValueError(f"--model {args.model}: no such file")
+    if args.exp == 1 and args.agent != "efe-glean":
+        raise ValueError("Exp. 1 (Table 2) is an EFE-GLean analysis: --agent efe-glean")
     if args.executor == "ray" and importlib.util.find_spec("ray") is None:
         raise ValueError("--executor ray needs Ray installed (pip install ray)")
     if args.address and args.executor != "ray":
@@ -165,10 +168,18 @@ _WORKER: dict = {}
 
 def _worker_init(exp: int, agent: str, path: str, overrides: dict) -> None:
     """Each worker loads the model once and plans with one torch thread."""
+    import torch
+
+    torch.set_num_threads(1)
+    _WORKER.update(exp=exp, agent=agent, overrides=overrides)
+    if exp == 1:
+        from efe_glean_ros.pvrnn.checkpoint import load_model
+
+        _WORKER["model"] = load_model(path)[0].requires_grad_(False)
+        return
     from efe_glean_ros.planning.agent import load_agent
 
-    _WORKER.update(exp=exp, agent=agent,
-                   policy=load_agent(exp, agent, path, threads=1, **overrides))
+    _WORKER["policy"] = load_agent(exp, agent, path, threads=1, **overrides)
 
 
 def _run_trial(seed: int, index: int) -> dict:
@@ -176,8 +187,17 @@ def _run_trial(seed: int, index: int) -> dict:
     from efe_glean_ros.inprocess_trial import run_trial
     from maze_sim.world import trial_seed
 
-    result = run_trial(_WORKER["exp"], _WORKER["agent"], seed, index, policy=_WORKER["policy"])
-    out = {k: result[k] for k in RESULT_KEYS}
+    if _WORKER["exp"] == 1:
+        from efe_glean_ros.exp1_analysis import first_step
+
+        started = time.perf_counter()
+        o = _WORKER["overrides"]
+        out = first_step(_WORKER["model"], seed, index, o["samples"], o["er_iterations"])
+        out["wall_s"] = time.perf_counter() - started
+    else:
+        result = run_trial(_WORKER["exp"], _WORKER["agent"], seed, index,
+                           policy=_WORKER["policy"])
+        out = {k: result[k] for k in RESULT_KEYS}
     out.update(run_seed=seed, world_seed=trial_seed(seed, index),
                agent_seed=agent_seed(seed, index))
     return out
@@ -216,14 +236,18 @@ def run_trials(config: dict, model_file: Path, todo: Sequence[int], workers: int
 
 def progress_line(done: dict, planned: int, started: float, new: int) -> str:
     n = len(done)
-    success = sum(t["success"] for t in done.values())
-    cs = sum(t["cs_seen"] for t in done.values())
     width = 20
     bar = "#" * (width * n // planned) + "-" * (width - width * n // planned)
     rate = (time.monotonic() - started) / new if new else float("nan")
     eta = rate * (planned - n)
-    return (f"[experiment] [{bar}] {n}/{planned} trials, success {success}/{n} "
-            f"({100 * success / n:.0f} %), CS {cs}/{n}, {rate:.1f} s/trial, "
+    if all("preferred" in t for t in done.values()):  # Exp. 1
+        picked = sum(t["preferred"][t["selected"]] for t in done.values())
+        counts = f"preferred picked {picked}/{n} ({100 * picked / n:.0f} %)"
+    else:
+        success = sum(t["success"] for t in done.values())
+        cs = sum(t["cs_seen"] for t in done.values())
+        counts = f"success {success}/{n} ({100 * success / n:.0f} %), CS {cs}/{n}"
+    return (f"[experiment] [{bar}] {n}/{planned} trials, {counts}, {rate:.1f} s/trial, "
             f"ETA {eta / 60:.1f} min")
 
 
@@ -265,7 +289,15 @@ def experiment_main(argv: Sequence[str] | None = None) -> int:
                          "elapsed_s": time.monotonic() - started})
     write_summary(out, summary)
     r = summary["results"]
-    if r["trials"]:
+    if args.exp == 1:
+        if done:
+            from efe_glean_ros.exp1_analysis import heatmap
+
+            heatmap([t for i, t in done.items() if i < args.trials], out / "fig4a.png")
+            print(f"Exp. 1: preferred policy picked in {r['preferred_selected']}/"
+                  f"{r['trials']} trials, preferred samples "
+                  f"{100 * r['preferred_sample_share']:.1f} %; {out / 'summary.md'}")
+    elif r["trials"]:
         print(f"Exp. {args.exp} {args.agent}: CS {r['cs']}/{r['trials']} "
               f"({100 * r['cs_rate']:.0f} %), success {r['success']}/{r['trials']} "
               f"({100 * r['success_rate']:.0f} %); {out / 'summary.md'}", flush=True)

@@ -39,6 +39,15 @@ def summarise(trials: Sequence[Mapping], config: Mapping, planned: int, run: Map
     `run` (command, workers, elapsed_s of this invocation)."""
     done = sorted(trials, key=lambda t: t["trial_index"])
     n = len(done)
+    if config["exp"] == 1:
+        from efe_glean_ros.exp1_analysis import table2_and_a1
+
+        results = {"trials": n, "trials_planned": planned, "complete": n >= planned,
+                   **(table2_and_a1(done) if done else {})}
+        return {"seed": config["seed"], "config": dict(config),
+                "git_revision": config.get("git_revision"), "results": results,
+                "run": {**run, "trial_wall_s_total": sum(t["wall_s"] for t in done)},
+                "trials": n}
     cs, success = sum(t["cs_seen"] for t in done), sum(t["success"] for t in done)
     steps_mean, steps_sd = _mean_sd([float(t["steps"]) for t in done])
     step_ms = sorted(ms for t in done for ms in t["step_ms"][1:])  # step 0 pays the warm-up
@@ -72,6 +81,18 @@ def summary_markdown(s: Mapping) -> str:
     """summary.md: the rates with their intervals, then the settings and timings."""
     r, t, c = s["results"], s["run"], s["config"]
     state = "" if r["complete"] else f" (partial: {r['trials']} of {r['trials_planned']})"
+    settings = ["Settings: " + ", ".join(f"{k} {v}" for k, v in c.items()
+                                         if not k.startswith("git_revision")), "",
+                f"Command: `{t['command']}`; git revision {s['git_revision']}.", ""]
+    if c["exp"] == 1:
+        from efe_glean_ros.exp1_analysis import table_markdown
+
+        body = table_markdown(r) if r["trials"] else ["No trial finished yet.", ""]
+        return "\n".join([f"# Exp. 1 first step, {r['trials']} trials{state}", "", *body,
+                          f"Trials 0–{r['trials_planned'] - 1} of run seed {s['seed']}; "
+                          "Fig. 4a: fig4a.png.", "", *settings,
+                          f"Time on this machine: {t['trial_wall_s_total'] / 60:.1f} min "
+                          "summed over trials.", ""])
     lines = [
         f"# Exp. {c['exp']} {c['agent']}, {r['trials']} trials{state}", "",
         "| measure | value (95 % Wilson interval) |", "|---|---|",
@@ -81,10 +102,7 @@ def summary_markdown(s: Mapping) -> str:
         f"| steps | {r['steps_mean']:.1f} ± {r['steps_sd']:.1f} |", "",
         f"Trials 0–{r['trials_planned'] - 1} of run seed {s['seed']} (trial i: world "
         "`trial_seed(seed, i)`, planner `agent_seed(seed, i)`); failed trials: "
-        f"{r['failed_trials'] or 'none'}.", "",
-        "Settings: " + ", ".join(f"{k} {v}" for k, v in c.items()
-                                 if not k.startswith("git_revision")), "",
-        f"Command: `{t['command']}`; git revision {s['git_revision']}.", "",
+        f"{r['failed_trials'] or 'none'}.", "", *settings,
         f"Time on this machine: the trials took {t['trial_wall_s_total'] / 60:.1f} min in all "
         f"(the sum over trials; workers run them side by side), this invocation "
         f"{t['elapsed_s'] / 60:.1f} min on {t['workers']} worker(s); median step "

@@ -87,3 +87,30 @@ def test_the_ray_executor_gives_the_local_summary(tmp_path: Path) -> None:
     local = experiment(tmp_path / "local", "--trials", "3", "--workers", "1")
     assert ray.returncode == 0 and local.returncode == 0, ray.stderr + local.stderr
     assert summary(tmp_path / "ray") == summary(tmp_path / "local")
+
+
+def test_exp1_first_step_analysis_writes_table2_a1_and_fig4a(tmp_path: Path) -> None:
+    done = subprocess.run([sys.executable, "-m", "efe_glean_ros.cli", "experiment", "--exp", "1",
+                           "--trials", "2", "--samples", "6", "--iterations", "3", "--workers",
+                           "1", "--out", str(tmp_path)], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    r = json.loads((tmp_path / "summary.json").read_text())["results"]
+    assert r["trials"] == 2 and set(r["table_a1"]) == {"0.1", "1.0", "10.0", "100.0"}
+    assert 0.0 <= r["preferred_sample_share"] <= 1.0
+    assert (tmp_path / "fig4a.png").stat().st_size > 0
+    assert "Table A1" in (tmp_path / "summary.md").read_text()
+
+
+def test_table2_and_a1_from_known_trials() -> None:
+    from efe_glean_ros.exp1_analysis import table2_and_a1
+
+    trials = [{"efe": [0.0, 5.0], "preferred": [True, False], "selected": 0},
+              {"efe": [1.0, 0.0], "preferred": [True, False], "selected": 1}]
+    r = table2_and_a1(trials)
+    assert r["preferred_selected"] == 1 and r["preferred_sample_share"] == 0.5
+    assert r["efe_preferred_mean_sd"][0] == pytest.approx(0.5)
+    # β = 100: softmax is argmin; β = 0.1: nearly uniform over the two samples
+    assert r["table_a1"]["100.0"]["p_pick_is_argmin"] == pytest.approx(1.0)
+    assert r["table_a1"]["100.0"]["p_pick_is_preferred"] == pytest.approx(0.5)
+    assert 0.5 < r["table_a1"]["0.1"]["p_pick_is_argmin"] < 0.7

@@ -1,0 +1,143 @@
+"""Exp. 1 at the first step (SPEC.md §5, the paper's Table 2, Table A1 and Fig. 4a).
+
+A trial: the discrete T-maze is reset with `trial_seed(seed, i)` (the goal side), the agent
+observes the start (centre, white, goal not reached) and plans its whole policy at once —
+error regression on that one observation, then plan generation over the two future steps,
+with the planner of the continuous experiments (`planning`), N samples seeded
+`agent_seed(seed, i)`. Each sample's plan is decoded into a policy by the most probable
+place at each step; a policy is *preferred* when it checks the CS at step 2 and then goes to
+a side end at step 3 (`maze_sim.discrete_env.is_preferred`: 2 of the 10 policies).
+
+Per trial: the N decoded policies, which are preferred, and their G, extrinsic and
+epistemic terms; the argmin pick. The summary gives Table 2 (share of trials whose argmin
+pick is preferred, share of all N × n samples that are preferred, G of preferred vs other
+samples, mean ± sd) and Table A1: for each β, the expected share of trials in which a
+softmax pick P ∝ exp(−β G) equals the argmin pick, and in which it is preferred — computed
+from the selection probabilities themselves, so without the noise of drawing.
+
+The extrinsic term is SPEC §3.4's, the mean over the future steps of (ḡ − ĝ)² / σ² with
+ĝ = "reached"; the past target is the observation as sensed (in Exp. 1 the goal channels
+are an observation, "standing on red", not a standing goal as in Exp. 2 and 3).
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from efe_glean_ros.experiment_summary import wilson
+
+BETAS = (0.1, 1.0, 10.0, 100.0)  # Table A1
+
+
+def first_step(model, seed: int, index: int, samples: int, iterations: int,
+               lr: float = 0.1) -> dict:
+    """One seeded Exp. 1 trial's first decision; a JSON-able dict (see the module doc)."""
+    from efe_glean_ros.decision import agent_seed
+    from efe_glean_ros.planning.error_regression import AdaptiveWindow, error_regression
+    from efe_glean_ros.planning.plan_generation import generate_plans
+    from maze_sim import discrete_env as de
+    from maze_sim.world import trial_seed
+
+    env = de.DiscreteTMaze()
+    observed = torch.as_tensor(env.reset(trial_seed(seed, index)), dtype=model.dtype)[None]
+    generator = torch.Generator().manual_seed(agent_seed(seed, index))
+    window = AdaptiveWindow.empty(model, samples)
+    config = model.config
+    goal_pref = torch.zeros(config.head("goal").size, dtype=model.dtype)
+    goal_pref[0] = 1.0  # [reached, not reached]
+    er = error_regression(model, window, observed, n_itr=iterations, lr=lr,
+                          generator=generator)
+    plans = generate_plans(model, window, observed, er, de.POLICY_LENGTH - 1, goal_pref,
+                           n_itr=iterations, lr=lr, generator=generator)
+    places = plans.plan[..., config.head("position").channels].argmax(-1)  # (N, F)
+    policies = [(de.CENTRE, *map(int, row)) for row in places]
+    efe = plans.efe.tolist()
+    return {"trial_index": index, "goal_side": env.goal_side,
+            "policies": [list(p) for p in policies],
+            "preferred": [de.is_preferred(p) for p in policies], "efe": efe,
+            "extrinsic": plans.extrinsic.tolist(), "epistemic": plans.epistemic.tolist(),
+            "selected": int(np.argmin(efe)), "sigma2": float(plans.sigma2)}
+
+
+def _probabilities(efe: Sequence[float], beta: float) -> np.ndarray:
+    g = np.asarray(efe, dtype=float)
+    w = np.exp(-beta * (g - g.min()))
+    return w / w.sum()
+
+
+def table2_and_a1(trials: Sequence[Mapping]) -> dict:
+    """The figures of Table 2 and Table A1 from first-step trials (any order)."""
+    n = len(trials)
+    picked = sum(t["preferred"][t["selected"]] for t in trials)
+    preferred_g = [g for t in trials for g, p in zip(t["efe"], t["preferred"], strict=True) if p]
+    other_g = [g for t in trials for g, p in zip(t["efe"], t["preferred"], strict=True)
+               if not p]
+    samples = sum(len(t["efe"]) for t in trials)
+
+    def mean_sd(values: Sequence[float]) -> list[float]:
+        if not values:
+            return [float("nan"), float("nan")]
+        return [statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else 0.0]
+
+    a1 = {}
+    for beta in BETAS:
+        probs = [_probabilities(t["efe"], beta) for t in trials]
+        a1[str(beta)] = {
+            "p_pick_is_argmin": float(np.mean([p[t["selected"]]
+                                               for p, t in zip(probs, trials, strict=True)])),
+            "p_pick_is_preferred": float(np.mean([p[np.asarray(t["preferred"])].sum()
+                                                  for p, t in zip(probs, trials, strict=True)]))}
+    return {"preferred_selected": picked, "preferred_selected_rate": picked / n,
+            "preferred_selected_rate_ci95": list(wilson(picked, n)),
+            "preferred_sample_share": len(preferred_g) / samples,
+            "efe_preferred_mean_sd": mean_sd(preferred_g), "efe_other_mean_sd": mean_sd(other_g),
+            "table_a1": a1}
+
+
+def table_markdown(r: Mapping) -> list[str]:
+    """The Table 2 and Table A1 lines of summary.md."""
+    lo, hi = r["preferred_selected_rate_ci95"]
+    pm, om = r["efe_preferred_mean_sd"], r["efe_other_mean_sd"]
+    lines = ["| Table 2 | ours | paper |", "|---|---|---|",
+             f"| preferred policy selected (argmin) | {100 * r['preferred_selected_rate']:.0f} % "
+             f"[{100 * lo:.0f}, {100 * hi:.0f}] | 100 % |",
+             f"| preferred policy samples | {100 * r['preferred_sample_share']:.2f} % | 10.09 % |",
+             f"| G of preferred samples | {pm[0]:.3f} ± {pm[1]:.3f} | 0.747 ± 0.744 |",
+             f"| G of other samples | {om[0]:.3f} ± {om[1]:.3f} | 10.15 ± 3.82 |", "",
+             "| Table A1, β | P(pick = argmin) | P(pick preferred) |", "|---|---|---|"]
+    lines += [f"| {beta} | {v['p_pick_is_argmin']:.2f} | {v['p_pick_is_preferred']:.2f} |"
+              for beta, v in r["table_a1"].items()]
+    return lines + ["", "(paper, Table A1: P(= argmin) 0.03 / 0.18 / 0.43 / 0.74, "
+                    "P(preferred) 0.21 / 0.83 / 1.0 / 1.0 for β 0.1 / 1 / 10 / 100)", ""]
+
+
+def heatmap(trials: Sequence[Mapping], out: Path) -> Path:
+    """Fig. 4a: one row per trial, its samples sorted by G (colour), preferred ones boxed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    rows = sorted(trials, key=lambda t: t["trial_index"])
+    order = [np.argsort(t["efe"]) for t in rows]
+    g = np.array([np.asarray(t["efe"])[o] for t, o in zip(rows, order, strict=True)])
+    fig, ax = plt.subplots(figsize=(10, max(3.0, 0.06 * len(rows) + 1.5)))
+    image = ax.imshow(g, aspect="auto", cmap="viridis", interpolation="nearest")
+    for r, (t, o) in enumerate(zip(rows, order, strict=True)):
+        for c, k in enumerate(o):
+            if t["preferred"][k]:
+                ax.add_patch(Rectangle((c - 0.5, r - 0.5), 1, 1, fill=False, ec="red", lw=0.8))
+    ax.set_xlabel("samples, sorted by G (lowest left)")
+    ax.set_ylabel("trial")
+    ax.set_title("Exp. 1 first step: G of every sample; preferred policies boxed red")
+    fig.colorbar(image, ax=ax, label="G")
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
