@@ -127,7 +127,7 @@ class AgentConfig:
     device: str = "cpu"  # torch device ('cuda' when present: the same kernel runs there)
     dtype: str = "float32"  # the model was trained in float32; 'float64' for checks
     threads: int | None = 1  # torch intra-op threads (process-wide; None: leave it). 1: a
-    # second thread speeds the step by ~15 % on 2 cores but contends with the other nodes
+    # second thread speeds the step by 8–17 % on 2 cores (README) but contends with the nodes
     fused: bool = True  # the tick kernel of pvrnn.tick_kernel (hand-written backward, all
     # layers per matmul): same values as autograd, ~4× faster (README, planning speed)
     resample_eps: bool = True  # fresh ε per Adam iteration (stochastic VI); see
