@@ -135,7 +135,7 @@ def bench_plan(exp: int, samples: int = 100, iterations: int = 100, repeats: int
 
 def format_bench(r: dict) -> str:
     points = ", ".join(f"{p} (step {r['points'][p]}) {ms:.0f} ms" for p, ms in r["step_ms"].items())
-    kind = "" if r.get("fused", True) else " (plain autograd)"
+    kind = "" if r["fused"] else " (plain autograd)"
     profile = f"{r['profile']} profile, " if "profile" in r else ""
     tol = f", tol {r['tol']:g}" if r["tol"] > 0 else ""
     return (f"Exp. {r['exp']} EFE-GLean step{kind}, {profile}N {r['samples']}, "

@@ -22,14 +22,13 @@ are an observation, "standing on red", not a standing goal as in Exp. 2 and 3).
 
 from __future__ import annotations
 
-import statistics
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from efe_glean_ros.experiment_summary import wilson
+from efe_glean_ros.experiment_summary import mean_sd, wilson
 
 BETAS = (0.1, 1.0, 10.0, 100.0)  # Table A1
 
@@ -79,11 +78,6 @@ def table2_and_a1(trials: Sequence[Mapping]) -> dict:
                if not p]
     samples = sum(len(t["efe"]) for t in trials)
 
-    def mean_sd(values: Sequence[float]) -> list[float]:
-        if not values:
-            return [float("nan"), float("nan")]
-        return [statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else 0.0]
-
     a1 = {}
     for beta in BETAS:
         probs = [_probabilities(t["efe"], beta) for t in trials]
@@ -95,7 +89,8 @@ def table2_and_a1(trials: Sequence[Mapping]) -> dict:
     return {"preferred_selected": picked, "preferred_selected_rate": picked / n,
             "preferred_selected_rate_ci95": list(wilson(picked, n)),
             "preferred_sample_share": len(preferred_g) / samples,
-            "efe_preferred_mean_sd": mean_sd(preferred_g), "efe_other_mean_sd": mean_sd(other_g),
+            "efe_preferred_mean_sd": list(mean_sd(preferred_g)),
+            "efe_other_mean_sd": list(mean_sd(other_g)),
             "table_a1": a1}
 
 

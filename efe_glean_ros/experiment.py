@@ -207,11 +207,10 @@ def run_trials(config: dict, model_file: Path, todo: Sequence[int], workers: int
                executor: str = "local", address: str | None = None) -> Iterator[dict]:
     """Finished trials in completion order, from `workers` processes (1: this process) or
     Ray actors (`experiment_ray`)."""
-    overrides = {"samples": config["samples"], "er_iterations": config["iterations"],
-                 "plan_iterations": config["iterations"],
-                 "past_window": config["past_window"] or None,
-                 "selection": config["selection"], "beta": config["beta"],
-                 "convergence_tol": config["convergence_tol"]}
+    from efe_glean_ros.planning.agent import overrides_from_settings
+
+    overrides = overrides_from_settings({**config, "horizon": 0, "device": "cpu"})
+    del overrides["seed"]  # each trial seeds the planner with agent_seed(seed, i)
     init = (config["exp"], config["agent"], str(model_file), overrides)
     if executor == "ray":
         from efe_glean_ros.experiment_ray import run_on_ray
@@ -264,13 +263,13 @@ def experiment_main(argv: Sequence[str] | None = None) -> int:
         return 2
     command = "efe-glean experiment " + " ".join(shlex.quote(a) for a in argv)
     todo = [i for i in range(args.trials) if i not in done]
+    workers = min(args.workers, max(1, len(todo)))
     print(f"[experiment] Exp. {args.exp} {args.agent}, {args.trials} trials of seed "
           f"{args.seed} into {out}: {len(done)} done, {len(todo)} to run on "
-          f"{min(args.workers, max(1, len(todo)))} worker(s)", file=sys.stderr, flush=True)
+          f"{workers} worker(s)", file=sys.stderr, flush=True)
     started, status = time.monotonic(), 0
     try:
         with (out / "trials.jsonl").open("a") as log:
-            workers = min(args.workers, max(1, len(todo)))
             trials = run_trials(config, model_path(args), todo, workers, args.executor,
                                 args.address)
             for count, trial in enumerate(trials, 1):

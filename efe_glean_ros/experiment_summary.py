@@ -28,7 +28,8 @@ def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
-def _mean_sd(values: Sequence[float]) -> tuple[float, float]:
+def mean_sd(values: Sequence[float]) -> tuple[float, float]:
+    """(mean, sample sd) of `values`; NaNs when empty, sd 0 for one value."""
     if not values:
         return math.nan, math.nan
     return statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else 0.0
@@ -49,7 +50,7 @@ def summarise(trials: Sequence[Mapping], config: Mapping, planned: int, run: Map
                 "run": {**run, "trial_wall_s_total": sum(t["wall_s"] for t in done)},
                 "trials": n}
     cs, success = sum(t["cs_seen"] for t in done), sum(t["success"] for t in done)
-    steps_mean, steps_sd = _mean_sd([float(t["steps"]) for t in done])
+    steps_mean, steps_sd = mean_sd([float(t["steps"]) for t in done])
     step_ms = sorted(ms for t in done for ms in t["step_ms"][1:])  # step 0 pays the warm-up
     results = {
         "trials": n, "trials_planned": planned, "complete": n >= planned,
