@@ -3,12 +3,15 @@
     efe-glean bench train --exp {1,2,3} [--epochs N] [--threads T] [--autograd] [--json]
     efe-glean bench plan --exp {2,3} [--profile paper|realtime] [--samples N] [--iterations K]
                          [--tol X] [--threads T] [--device D] [--autograd] [--json]
+    efe-glean bench flood [--seconds 30] [--rate 1000] [--domain-id 42] [--json]
 
 `train` times full-batch training epochs of the shipped configuration at the paper's data
 size and prints ms per epoch (median of 5 blocks), epochs per second and the projected wall
 time of the reference's 200,000 epochs. `plan` times complete EFE-GLean steps on the shipped
 model (see `efe_glean_ros.bench_plan`): median and p90 step time, iterations per second,
-achieved GFLOP/s and the ratio to a matmul roofline measured in the same run.
+achieved GFLOP/s and the ratio to a matmul roofline measured in the same run. `flood`
+floods the controller, agent and recorder with 1 kHz waypoints and positions and prints
+their latency, memory growth and what the recorder kept (`efe_glean_ros.bench_flood`).
 """
 
 from __future__ import annotations
@@ -50,6 +53,14 @@ def bench_plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def bench_flood(args: argparse.Namespace) -> int:
+    from efe_glean_ros.bench_flood import bench_flood, format_flood
+
+    result = bench_flood(seconds=args.seconds, rate=args.rate, domain_id=args.domain_id)
+    print(json.dumps(result) if args.json else format_flood(result))
+    return 0 if all(result["alive_at_end"].values()) else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="efe-glean bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -78,6 +89,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="time the plain autograd reference instead of the tick kernel")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=bench_plan)
+    p = what.add_parser("flood", help="nodes under a 1 kHz waypoint + position flood")
+    p.add_argument("--seconds", type=float, default=30.0, help="flood length (default 30)")
+    p.add_argument("--rate", type=float, default=1000.0, help="pairs per second (1000)")
+    p.add_argument("--domain-id", type=int, default=42,
+                   help="ROS_DOMAIN_ID of the nodes under test (default 42; keep it private)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=bench_flood)
     return parser
 
 

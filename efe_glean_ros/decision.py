@@ -53,10 +53,15 @@ class TrialInfo:
     stop_after_red: int
     step_mode: str = "lockstep"  # realtime: the simulator steps on the wall clock
     wall_period_s: float = 0.0  # realtime: wall seconds per step (the control period)
+    run: str = ""  # the simulator process's run id: a restarted simulator has a new one
 
     def step_of(self, stamp_ns: int) -> int:
         """Step index of an observation stamped `stamp_ns` (sim time)."""
         return int(round((stamp_ns - self.start_time_ns) / (self.interval_s * 1e9)))
+
+    def stamp_of(self, step: int) -> int:
+        """The sim-time stamp, ns, of the observation of `step` (inverse of `step_of`)."""
+        return self.start_time_ns + step * int(round(self.interval_s * 1e9))  # as the sim
 
 
 def agent_seed(run_seed: int, trial: int) -> int:

@@ -37,14 +37,26 @@ class TeacherPolicy:
         self.exp = exp
         self.pattern = pattern
         self.teacher: Teacher | None = None
+        self.rejoin = False
 
     def reset(self, goal_side: str) -> None:
         self.teacher = Teacher(resolve_pattern(self.pattern, goal_side), self.exp)
+        self.rejoin = False
+
+    def resume_at(self, step: int) -> None:
+        """Go on mid-trial: the next step rejoins the pattern at the leg nearest to the disc."""
+        self.rejoin = True
+
+    def observe(self, percept: Percept) -> None:
+        """Nothing to do: a skipped step leaves the teacher's state as it was."""
 
     def step(self, percept: Percept) -> Decision:
         if self.teacher is None:
             raise RuntimeError("TeacherPolicy.step before reset")
         t0 = time.perf_counter()
+        if self.rejoin:
+            self.teacher.rejoin(percept.position)
+            self.rejoin = False
         ranges = percept.ranges if self.exp == 3 else None
         waypoint = np.asarray(self.teacher.waypoint(percept.position, ranges), dtype=float)
         return Decision(waypoint=waypoint, plan=waypoint[None, :],

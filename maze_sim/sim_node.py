@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import time
+import uuid
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -83,6 +84,9 @@ class MazeSimNode(Node):
         self.pub_trial = self._publisher(DiagnosticStatus, c.TRIAL)
         self.create_subscription(Twist, c.CMD_VEL.name, self._on_cmd_vel, c.CMD_VEL.qos.profile())
         self.create_service(Trigger, c.RESET.name, self._on_reset)
+        # Tells this process's trials from a restarted simulator's, whose trial indices and
+        # stamps start again from 0 (agent and controller reset on a new run id).
+        self.run_id = uuid.uuid4().hex[:12]
         self.sim_ns = 0  # sim time of the current step, ns
         self.trial_index = -1
         self.trial_start_ns = 0
@@ -141,7 +145,8 @@ class MazeSimNode(Node):
         return int(round(self.world.params.interval_s * 1e9))
 
     def _event(self, event: str, **extra) -> None:
-        msg = trial_event(self.world, event, self.trial_index, self.trial_start_ns, **extra)
+        msg = trial_event(self.world, event, self.trial_index, self.trial_start_ns,
+                          run=self.run_id, **extra)
         self._publish(self.pub_trial, c.TRIAL, msg)
 
     # ----------------------------------------------------------------- publishing

@@ -98,6 +98,20 @@ class Teacher:
     def reset(self) -> None:
         self.index = 0
 
+    def rejoin(self, position: np.ndarray) -> None:
+        """Approach the end of the pattern's leg nearest to `position`: a teacher started
+        mid-trial goes on along its path instead of walking back to the first corner."""
+        p = np.asarray(position, dtype=float)
+        best, best_distance = 0, math.inf
+        for i in range(len(self.vertices) - 1):
+            a, b = self.vertices[i], self.vertices[i + 1]
+            leg = b - a
+            t = float(np.clip(np.dot(p - a, leg) / max(float(np.dot(leg, leg)), 1e-12), 0, 1))
+            distance = float(np.hypot(*(a + t * leg - p)))
+            if distance <= best_distance:
+                best, best_distance = i + 1, distance
+        self.index = best
+
     @property
     def at_last_vertex(self) -> bool:
         """True once the teacher is holding at the end of its pattern."""

@@ -65,7 +65,9 @@ class NodeProcess:
     """One node executable running in its own process, its output kept in a log file."""
 
     def __init__(self, exe: str, params: dict[str, object], domain_id: int, log_dir: Path,
-                 extra_args: list[str] | None = None) -> None:
+                 extra_args: list[str] | None = None,
+                 preexec: Callable[[], None] | None = None) -> None:
+        """preexec: run in the child before the node starts (e.g. a resource limit)."""
         self.exe = exe
         args = [str(VENV_BIN / exe), "--ros-args"]
         for key, value in params.items():
@@ -74,7 +76,7 @@ class NodeProcess:
         self.log_path = log_dir / f"{exe}-{time.monotonic_ns()}.log"
         self._log = open(self.log_path, "wb")  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen(args, env=ros_env(domain_id), stdout=self._log,
-                                     stderr=subprocess.STDOUT)
+                                     stderr=subprocess.STDOUT, preexec_fn=preexec)
 
     def wait(self, timeout: float) -> int:
         try:

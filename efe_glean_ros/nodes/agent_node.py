@@ -93,6 +93,7 @@ class AgentNode(Node):
         self.answered_stamp = -1  # newest stamp answered (or skipped as terminal)
         self.cached: tuple[int, Decision] | None = None
         self.red_streak = 0
+        self.steps_seen = 0
         self.pub_waypoint = self.create_publisher(PointStamped, c.WAYPOINT.name,
                                                   c.WAYPOINT.qos.profile())
         self.pub_plan = self.create_publisher(Path, c.PLAN.name, c.PLAN.qos.profile())
@@ -116,7 +117,7 @@ class AgentNode(Node):
                 self.policy.reset(self.trial.goal_side)
 
     # ----------------------------------------------------------------- inputs
-    def _on_trial(self, msg: DiagnosticStatus) -> None:
+    def _on_trial(self, msg: DiagnosticStatus, msg_info: dict) -> None:
         values = conv.status_values(msg)
         if values.get("event") != "start":
             return
@@ -127,13 +128,21 @@ class AgentNode(Node):
             stop_after_red=int(values.get("stop_after_red", 3)),
             step_mode=values.get("step_mode", "lockstep"),
             wall_period_s=float(values.get("wall_period", values["interval"])),
+            run=values.get("run", ""),
         )
-        if self.trial is not None and info.trial == self.trial.trial:
+        if self.trial is not None and (info.run, info.trial) == (self.trial.run,
+                                                                  self.trial.trial):
             return  # the latched start event of the trial already running
         if info.exp != self.p["exp"]:
             self.get_logger().error(f"simulator runs Exp. {info.exp}, this agent plays Exp. "
                                     f"{self.p['exp']}: ignoring the trial")
             return
+        if self.trial is not None and info.run != self.trial.run:
+            # a restarted simulator: its stamps start again, the old run's steps are void
+            self.get_logger().warning(f"the simulator restarted (run {info.run}); "
+                                      "dropping the old run's observations")
+            self.assembler.drop_before(int(msg_info["source_timestamp"]))
+            self.answered_stamp = -1
         self.trial = info
         if self.p["policy"] == "teacher":
             self.policy.reset(info.goal_side)
@@ -141,6 +150,7 @@ class AgentNode(Node):
             self.policy.reset(agent_seed(self.p["seed"], info.trial))
         self.red_streak = 0
         self.cached = None
+        self.steps_seen = 0  # steps of this trial the policy has been given
         self.get_logger().info(f"trial {info.trial} started; policy {self.p['policy']}")
         self._try_answer()
 
@@ -157,16 +167,25 @@ class AgentNode(Node):
         self.assembler.add_position(stamp, int(info["source_timestamp"]), xy)
         self._try_answer()
 
-    def _on_range(self, msg: LaserScan) -> None:
+    def _on_range(self, msg: LaserScan, info: dict) -> None:
         try:
-            self.assembler.add_range(conv.stamp_ns(msg.header.stamp), conv.scan_ranges(msg))
+            ranges = conv.scan_ranges(msg)
+            if not np.all(np.isfinite(ranges)):
+                raise ValueError(f"non-finite beams {ranges.tolist()}")
         except ValueError as exc:
             self.get_logger().error(f"ignored range scan: {exc}", throttle_duration_sec=1.0)
             return
+        self.assembler.add_range(conv.stamp_ns(msg.header.stamp),
+                                 int(info["source_timestamp"]), ranges)
         self._try_answer()
 
     def _on_colour(self, msg: ColorRGBA, info: dict) -> None:
-        self.assembler.add_colour(int(info["source_timestamp"]), conv.colour_rgb(msg))
+        rgb = conv.colour_rgb(msg)
+        if not np.all(np.isfinite(rgb)):
+            self.get_logger().error(f"ignored non-finite colour {rgb.tolist()}",
+                                    throttle_duration_sec=1.0)
+            return
+        self.assembler.add_colour(int(info["source_timestamp"]), rgb)
         self._try_answer()
 
     # ----------------------------------------------------------------- deciding
@@ -185,10 +204,31 @@ class AgentNode(Node):
         if ends_trial(step, self.red_streak, self.trial):
             self.get_logger().info(f"step {step} ends the trial; no command due")
             return
+        self._catch_up(step)
         decision = self.policy.step(Percept(step=step, position=xy, rgb=rgb, ranges=ranges))
         self.cached = (stamp, decision)
         self._publish_waypoint(stamp, decision)
         self._publish_views(stamp, step, xy, decision)
+
+    def _catch_up(self, step: int) -> None:
+        """Before planning for `step`, give the policy the steps it has not seen: those
+        skipped while the previous step planned (realtime) from the assembler's history;
+        if any of them is gone (this node restarted mid-trial, or they were lost), the
+        policy resumes at `step` with what it knew dropped."""
+        expected = self.steps_seen
+        self.steps_seen = step + 1
+        if step <= expected:
+            return
+        assert self.trial is not None
+        skipped = [self.assembler.at(self.trial.stamp_of(k)) for k in range(expected, step)]
+        if expected > 0 and all(p is not None for p in skipped):
+            for k, (_, xy, rgb, ranges) in zip(range(expected, step), skipped, strict=True):
+                self.policy.observe(Percept(step=k, position=xy, rgb=rgb, ranges=ranges))
+            return
+        self.get_logger().warning(
+            f"trial {self.trial.trial}: no observation of steps {expected}-{step - 1}; "
+            f"the policy resumes at step {step} from here on")
+        self.policy.resume_at(step)
 
     def _publish_waypoint(self, stamp: int, decision: Decision) -> None:
         self.pub_waypoint.publish(conv.point_msg(stamp, decision.waypoint))

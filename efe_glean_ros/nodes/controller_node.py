@@ -11,6 +11,10 @@
 
 A waypoint that is not finite or lies outside the maze (farther than `maze_tolerance` from
 the free space) is rejected with the reason in the log, and the disc holds still.
+
+A new trial on `/maze/trial` (or a restarted simulator: a new run id) voids the position and
+waypoint published before it: no plan made for the old world drives the disc in the new one,
+and in realtime the disc is stopped until a waypoint of the new trial arrives.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, Twist
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -61,8 +66,12 @@ class ControllerNode(Node):
                                  c.WAYPOINT.qos.profile())
         self.create_subscription(PointStamped, c.POSITION.name, self._on_position,
                                  c.POSITION.qos.profile())
-        self.position: tuple[int, np.ndarray] | None = None  # (stamp ns, xy)
-        self.waypoint: tuple[int, np.ndarray] | None = None
+        self.create_subscription(DiagnosticStatus, c.TRIAL.name, self._on_trial,
+                                 c.TRIAL.qos.profile())
+        self.trial_key: tuple[str, str] | None = None  # (run id, trial index) now running
+        # (stamp ns, xy, source time ns): the source time tells an old trial's from a new one's
+        self.position: tuple[int, np.ndarray, int] | None = None
+        self.waypoint: tuple[int, np.ndarray, int] | None = None
         self.waypoint_wall = -float("inf")
         self.answered: tuple[int, float] | None = None  # (stamp, wall time) of the last answer
         self.stopped = True
@@ -83,7 +92,24 @@ class ControllerNode(Node):
         self.p.update(changes)
         self.law = self._law()
 
-    def _on_waypoint(self, msg: PointStamped) -> None:
+    def _on_trial(self, msg: DiagnosticStatus, info: dict) -> None:
+        values = conv.status_values(msg)
+        key = (values.get("run", ""), values.get("trial", ""))
+        if values.get("event") != "start" or key == self.trial_key:
+            return
+        started = int(info["source_timestamp"])
+        stale = [name for name in ("position", "waypoint")
+                 if getattr(self, name) is not None and getattr(self, name)[2] < started]
+        if self.trial_key is not None:
+            self.get_logger().info(f"trial {key[1]} of run {key[0]} started; voiding the "
+                                   f"old {' and '.join(stale) or 'nothing'}")
+        self.trial_key = key
+        for name in stale:
+            setattr(self, name, None)
+        if "waypoint" in stale and self.p["step_mode"] == "realtime" and not self.stopped:
+            self._send(np.zeros(2))
+
+    def _on_waypoint(self, msg: PointStamped, info: dict) -> None:
         xy = conv.point_xy(msg)
         reason = self._reject_reason(xy)
         if reason:
@@ -92,17 +118,17 @@ class ControllerNode(Node):
             self.waypoint = None
             self._send(np.zeros(2))
             return
-        self.waypoint = (conv.stamp_ns(msg.header.stamp), xy)
+        self.waypoint = (conv.stamp_ns(msg.header.stamp), xy, int(info["source_timestamp"]))
         self.waypoint_wall = time.monotonic()
         self._maybe_answer()
 
-    def _on_position(self, msg: PointStamped) -> None:
+    def _on_position(self, msg: PointStamped, info: dict) -> None:
         xy = conv.point_xy(msg)
         if not np.all(np.isfinite(xy)):
             self.get_logger().error(f"ignored non-finite position {xy.tolist()}",
                                     throttle_duration_sec=1.0)
             return
-        self.position = (conv.stamp_ns(msg.header.stamp), xy)
+        self.position = (conv.stamp_ns(msg.header.stamp), xy, int(info["source_timestamp"]))
         self._maybe_answer()
 
     def _reject_reason(self, xy: np.ndarray) -> str | None:
@@ -117,7 +143,7 @@ class ControllerNode(Node):
     def _maybe_answer(self) -> None:
         if self.position is None or self.waypoint is None:
             return
-        stamp, position = self.position
+        stamp, position, _ = self.position
         if self.p["step_mode"] == "realtime":
             self._send(self.law.velocity(position, self.waypoint[1]))
             return

@@ -18,7 +18,7 @@ class PerceptAssembler:
     def __init__(self, history: int = 16) -> None:
         # stamp → (source time of its first copy, xy)
         self.positions: OrderedDict[int, tuple[int, np.ndarray]] = OrderedDict()
-        self.ranges: OrderedDict[int, np.ndarray] = OrderedDict()  # stamp → (4,)
+        self.ranges: OrderedDict[int, tuple[int, np.ndarray]] = OrderedDict()  # (src, (4,))
         self.colours: deque[tuple[int, np.ndarray]] = deque(maxlen=history)  # (src, rgb)
         self.history = history
 
@@ -27,8 +27,8 @@ class PerceptAssembler:
             self.positions[stamp] = (source_ns, xy)
             _trim(self.positions, self.history)
 
-    def add_range(self, stamp: int, ranges: np.ndarray) -> None:
-        self.ranges[stamp] = ranges
+    def add_range(self, stamp: int, source_ns: int, ranges: np.ndarray) -> None:
+        self.ranges[stamp] = (source_ns, ranges)
         _trim(self.ranges, self.history)
 
     def add_colour(self, source_ns: int, rgb: np.ndarray) -> None:
@@ -38,19 +38,27 @@ class PerceptAssembler:
         """(stamp, xy, rgb, ranges) of the newest complete step, or None."""
         if not self.positions:
             return None
-        stamp = next(reversed(self.positions))
-        source_ns, xy = self.positions[stamp]
-        if stamp not in self.ranges:
+        return self.at(next(reversed(self.positions)))
+
+    def at(self, stamp: int) -> tuple[int, np.ndarray, np.ndarray, np.ndarray] | None:
+        """(stamp, xy, rgb, ranges) of the step stamped `stamp`, or None if not all held."""
+        if stamp not in self.positions or stamp not in self.ranges:
             return None
+        source_ns, xy = self.positions[stamp]
         after = [(src, rgb) for src, rgb in self.colours if src > source_ns]
         if not after:
             return None
-        return stamp, xy, min(after, key=lambda pair: pair[0])[1], self.ranges[stamp]
+        return stamp, xy, min(after, key=lambda pair: pair[0])[1], self.ranges[stamp][1]
 
-    def clear(self) -> None:
-        self.positions.clear()
-        self.ranges.clear()
+    def drop_before(self, source_ns: int) -> None:
+        """Forget what was published before `source_ns` (a restarted simulator's stamps
+        start again from 0, so the old run's steps must not pair with the new run's)."""
+        for table in (self.positions, self.ranges):
+            for stamp in [k for k, (src, _) in table.items() if src < source_ns]:
+                del table[stamp]
+        kept = [(src, rgb) for src, rgb in self.colours if src >= source_ns]
         self.colours.clear()
+        self.colours.extend(kept)
 
 
 def _trim(table: OrderedDict, size: int) -> None:

@@ -5,7 +5,9 @@ them: nothing is decoded and re-encoded) with the contract's QoS, and writes the
 `recording.bag_writer.BagWriter` into `<bag_dir>/<bag_name>/`. SIGINT or SIGTERM stops it
 after draining what has already arrived; the bag is then finalised (summary, index,
 metadata.yaml). After a SIGKILL the bag still reads up to its last complete chunk (at most
-`flush_period` seconds old), and `efe-glean bag repair` finalises it.
+`flush_period` seconds old), and `efe-glean bag repair` finalises it. A write that fails
+(disk full, file too large, unwritable directory) ends the recorder with one line naming the
+bag and the reason, exit status 1; the rest of the stack runs on.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
 from efe_glean_ros.nodes.node_params import Param, declare_params
-from efe_glean_ros.nodes.spin import run_node
+from efe_glean_ros.nodes.spin import FatalError, run_node
 from efe_glean_ros.recording.bag_writer import BagWriter
 from msg_defs import contract as c
 from msg_defs.conversions import status_values, trial_setup
@@ -63,7 +65,13 @@ class RecorderNode(Node):
 
     def _writer_for(self, topic: str):
         def write(data: bytes, info: dict) -> None:
-            self.bag.write(topic, data, time.time_ns(), int(info["source_timestamp"]))
+            try:
+                self.bag.write(topic, data, time.time_ns(), int(info["source_timestamp"]))
+            except OSError as exc:
+                raise FatalError(
+                    f"cannot write to {self.bag.mcap_path}: {exc.strerror or exc}; stopped "
+                    f"recording after {self.bag.message_count} messages (the chunks on disk "
+                    "read back; `efe-glean bag repair` finalises the bag)") from exc
             if topic == c.TRIAL.name:
                 self._note_trial(data)
         return write
@@ -76,10 +84,15 @@ class RecorderNode(Node):
 
     def close(self) -> None:
         """Finalise the bag (called once spinning has stopped and the queue is drained)."""
-        if not self.bag.closed:
+        if self.bag.closed:
+            return
+        try:
             self.bag.close()
-            self.get_logger().info(
-                f"bag closed: {self.bag.message_count} messages in {self.bag_path}")
+        except OSError as exc:
+            self.get_logger().error(f"could not finalise {self.bag_path}: {exc}")
+            return
+        self.get_logger().info(
+            f"bag closed: {self.bag.message_count} messages in {self.bag_path}")
 
 
 def _domain_id() -> str:

@@ -2,7 +2,9 @@
 
 A node whose constructor rejects its configuration raises ValueError or OSError (bad
 parameter, missing model file, unwritable bag directory); that becomes one
-`<node>: <reason>` line on stderr and exit status 2, instead of a traceback.
+`<node>: <reason>` line on stderr and exit status 2, instead of a traceback. A callback that
+meets a fault the node cannot run on (the recorder's disk is full) raises `FatalError`: one
+line, the same shutdown as below, exit status 1.
 
 SIGINT and SIGTERM do not tear the context down at once (rclpy's default): spinning stops,
 then (1) with `drain_s > 0`, the recorder's case, every callback already waiting runs, so
@@ -33,6 +35,10 @@ class StopNode(Exception):
     """Raised inside a callback to end the node cleanly (exit status 0)."""
 
 
+class FatalError(Exception):
+    """Raised inside a callback to end the node with its message and exit status 1."""
+
+
 def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = None,
              drain_s: float = 0.0) -> None:
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -47,6 +53,7 @@ def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = No
         signal.signal(sig, lambda signum, _frame: stop.append(signum))
     executor = SingleThreadedExecutor()
     executor.add_node(node)
+    failure: FatalError | None = None
     try:
         while not stop:
             executor.spin_once(timeout_sec=0.1)
@@ -54,6 +61,9 @@ def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = No
             _drain(executor, drain_s)
     except (KeyboardInterrupt, ExternalShutdownException, StopNode):
         pass
+    except FatalError as exc:
+        failure = exc
+        print(f"{name}: {exc}", file=sys.stderr, flush=True)
     finally:
         _await_acknowledgements(node)
         close = getattr(node, "close", None)
@@ -62,6 +72,8 @@ def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = No
         executor.remove_node(node)
         node.destroy_node()
         rclpy.try_shutdown()
+    if failure is not None:
+        sys.exit(1)
 
 
 def _drain(executor: SingleThreadedExecutor, drain_s: float) -> None:

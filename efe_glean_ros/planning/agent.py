@@ -279,30 +279,57 @@ class EfeGleanAgent:
         self.generator.manual_seed(self.seed)
         self.window = AdaptiveWindow.empty(self.model, self.config.samples, self.device)
         self.observations: list[Tensor] = []  # (D,) normalised rows of model steps 0 … c−1
+        self.unseen = 0  # model steps before observations[0] that this belief never saw
         self.next_step = 0
         self.held_target: Tensor | None = None  # sticky: (F, D) the kept plan's predictions
         self.terms = StepTerms()
 
-    # ----------------------------------------------------------------- one step
-    def step(self, percept: Percept) -> Decision:
-        """Plan once for world step `percept.step` (must be the next one: 0, 1, 2, …)."""
+    def resume_at(self, step: int) -> None:
+        """Go on with the running trial from world step `step`, its earlier steps unseen
+        (a restarted agent node, or steps whose observations were lost): the belief starts
+        afresh there, as if that step began the trial, and the plans still end where the
+        trial ends. The noise generator runs on; what was observed before is dropped."""
+        if step < 0:
+            raise ValueError(f"cannot resume at step {step}")
+        self.window = AdaptiveWindow.empty(self.model, self.config.samples, self.device)
+        self.observations = []
+        self.held_target = None
+        self.next_step = step
+        self.unseen = step - 1 + int(self.config.start_is_step_zero) if step > 0 else 0
+
+    def observe(self, percept: Percept) -> None:
+        """Take the observation of the next world step without planning for it: a step
+        the agent node skipped because the previous one planned past it (realtime)."""
+        self._observe(percept)
+        if self.held_target is not None:
+            self.held_target = self.held_target[1:]
+
+    def _observe(self, percept: Percept) -> None:
         if percept.step != self.next_step:
             raise ValueError(f"expected the percept of step {self.next_step}, got step "
-                             f"{percept.step} (reset() starts a trial at step 0)")
+                             f"{percept.step} (reset() starts a trial at step 0; "
+                             "resume_at(step) goes on from a later one)")
+        # model time: c observations, the newest at model step c − 1 (c = k + 1 with START
+        # as model step 0, else c = k)
+        if percept.step > 0 or self.config.start_is_step_zero:
+            row = torch.as_tensor(observation_row(self.config.exp, percept),
+                                  dtype=self.config.torch_dtype)
+            self.observations.append(self.model.normalise(row.to(self.device)))
+        self.next_step += 1
+
+    # ----------------------------------------------------------------- one step
+    def step(self, percept: Percept) -> Decision:
+        """Plan once for world step `percept.step` (the next one: 0, 1, 2, …, or the one
+        `resume_at` named)."""
         cfg, model = self.config, self.model
         timings: dict[str, float] = {}
         clock = _Clock(self.device, timings)
-
-        # model time: c observations, the newest at model step c − 1 (c = k + 1 with START
-        # as model step 0, else c = k)
-        if percept.step > 0 or cfg.start_is_step_zero:
-            row = torch.as_tensor(observation_row(cfg.exp, percept), dtype=cfg.torch_dtype)
-            self.observations.append(model.normalise(row.to(self.device)))
-        self.next_step += 1
+        self._observe(percept)
         c = len(self.observations)
         start = 0 if cfg.past_window is None else max(0, c - cfg.past_window)
         self.window.slide_to(model, start)
-        n_future = cfg.horizon if cfg.horizon is not None else max(1, cfg.steps - c)
+        n_future = cfg.horizon if cfg.horizon is not None else \
+            max(1, cfg.steps - c - self.unseen)
         past = (torch.stack(self.observations[start:c]) if c > start
                 else torch.zeros((0, model.config.obs_dim), dtype=cfg.torch_dtype,
                                  device=self.device))  # (P, D)

@@ -1,0 +1,251 @@
+"""The stack's promises under faults (issue 7), each proved on real node processes.
+
+Killed and restarted nodes, a recorder whose disk fails, two stacks side by side. Every wait
+is bounded and event-driven; where a promise is that something does *not* happen (the disc
+does not move), the test watches a fixed number of the simulator's own steps.
+"""
+
+from __future__ import annotations
+
+import resource
+import signal
+import subprocess
+from pathlib import Path
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PointStamped, Twist
+from ros_harness import NodeProcess, Probe, new_domain_id
+
+from efe_glean_ros.recording.bag_reader import read_bag
+from msg_defs import contract as c
+from msg_defs import conversions as conv
+from msg_defs.conversions import status_values
+
+STILL = {"noise_moving": 0.0, "noise_still": 0.0}  # exact positions: "did not move" is exact
+
+
+def watch(stack) -> tuple[list[dict[str, str]], list[tuple[int, np.ndarray]], list[np.ndarray]]:
+    """(trial events, (stamp, xy) positions, cmd_vel commands) as the probe receives them."""
+    node = stack.probe.node
+    events: list[dict[str, str]] = []
+    positions: list[tuple[int, np.ndarray]] = []
+    commands: list[np.ndarray] = []
+    node.create_subscription(DiagnosticStatus, c.TRIAL.name,
+                             lambda m: events.append(status_values(m)), c.TRIAL.qos.profile())
+    node.create_subscription(
+        PointStamped, c.POSITION.name,
+        lambda m: positions.append((conv.stamp_ns(m.header.stamp), conv.point_xy(m))),
+        c.POSITION.qos.profile())
+    node.create_subscription(Twist, c.CMD_VEL.name,
+                             lambda m: commands.append(conv.twist_xy(m)), c.CMD_VEL.qos.profile())
+    return events, positions, commands
+
+
+def ended(events: list[dict[str, str]], run: str | None = None) -> list[dict[str, str]]:
+    return [e for e in events if e["event"] == "end" and run in (None, e.get("run"))]
+
+
+def run_of(events: list[dict[str, str]]) -> str:
+    """The run id of the newest trial start."""
+    return [e for e in events if e["event"] == "start"][-1]["run"]
+
+
+def assert_still(stack, positions, steps: int) -> None:
+    """Over the simulator's next `steps` published positions, the disc does not move."""
+    have = len(positions)
+    stack.spin_until(lambda: len(positions) >= have + steps, 30.0, f"{steps} more steps")
+    moved = [p for _, p in positions[have - 1:have + steps]]
+    np.testing.assert_array_equal(moved, [moved[0]] * len(moved))
+
+
+# ------------------------------------------------------------------ 1. agent killed
+def test_agent_killed_in_realtime_the_controller_stops_the_disc(stack) -> None:
+    events, positions, commands = watch(stack)
+    stack.start("maze_sim", exp=2, step_mode="realtime", realtime_factor=2.0, seed=1,
+                goal_side="left", trial_steps=1000, wait_for_subscribers=1, **STILL)
+    stack.start("controller", exp=2, step_mode="realtime", waypoint_timeout=0.5)
+    agent = stack.start("agent", exp=2, policy="teacher", pattern="goal",
+                        wait_for_subscribers=1)
+    stack.spin_until(lambda: len(commands) >= 3 and np.any(commands[-1]), 60.0,
+                     "the disc driven")
+    agent.stop(signal.SIGKILL)
+    stack.may_exit.add("agent")
+    killed_at = len(commands)
+    stack.spin_until(lambda: len(commands) > killed_at and not np.any(commands[-1]), 10.0,
+                     "the controller's stop command")
+    assert "no waypoint for 0.5 s: stopping the disc" in stack.procs[1].log()
+    assert_still(stack, positions, 4)  # the realtime simulator steps on; the disc stays
+
+
+def test_agent_killed_in_lockstep_the_simulator_holds_and_a_restarted_agent_resumes(
+        stack) -> None:
+    events, positions, _ = watch(stack)
+    sim = stack.start("maze_sim", exp=2, seed=3, resend_period=0.2, wait_for_subscribers=1)
+    controller = stack.start("controller", exp=2)
+    planner = {"exp": 2, "policy": "efe-glean", "samples": 4, "iterations": 3,
+               "wait_for_subscribers": 1}
+    agent = stack.start("agent", **planner)
+    stack.spin_until(lambda: len({s for s, _ in positions}) >= 6, 120.0, "step 5")
+    agent.stop(signal.SIGKILL)
+    stack.may_exit.add("agent")
+    held = positions[-1][0]
+    have = len(positions)
+    stack.spin_until(lambda: len(positions) >= have + 3, 30.0, "three re-sends")
+    assert {s for s, _ in positions[have:]} <= {held}  # the simulator holds its step
+    stack.may_exit.discard("agent")
+    stack.procs.remove(agent)
+    again = stack.start("agent", **planner)
+    stack.spin_until(lambda: ended(events), 180.0, "the trial's end after the restart")
+    assert sim.proc.poll() is None and controller.proc.poll() is None  # never restarted
+    assert max(s for s, _ in positions) > held  # the trial went on from the held step
+    assert "the policy resumes at step" in again.log()
+    assert "Traceback" not in again.log()
+
+
+# ------------------------------------------------------------------ 2. simulator restarted
+def test_a_restarted_simulator_resets_the_agent_and_controller(stack) -> None:
+    events, positions, _ = watch(stack)
+    first = stack.start("maze_sim", exp=2, seed=4, goal_side="left", wait_for_subscribers=1)
+    stack.start("controller", exp=2)
+    agent = stack.start("agent", exp=2, policy="teacher", pattern="goal",
+                        wait_for_subscribers=1)
+    stack.spin_until(lambda: len({s for s, _ in positions}) >= 6, 60.0, "step 5")
+    old_run = run_of(events)
+    first.stop(signal.SIGKILL)
+    stack.procs.remove(first)
+    stack.start("maze_sim", exp=2, seed=5, goal_side="right", wait_for_subscribers=1)
+    stack.spin_until(lambda: run_of(events) != old_run and ended(events, run_of(events)),
+                     60.0, "the new simulator's trial to end")
+    end = ended(events, run_of(events))[-1]
+    assert end["success"] == "true" and end["goal_side"] == "right", stack.logs()
+    assert "the simulator restarted" in agent.log()
+
+
+def test_the_controller_never_drives_a_new_trial_with_an_old_waypoint(stack) -> None:
+    commands, pub_pos, pub_wp = stack.controller_io(exp=2, step_mode="realtime",
+                                                    waypoint_timeout=60.0)
+    pub_trial = stack.probe.node.create_publisher(DiagnosticStatus, c.TRIAL.name,
+                                                  c.TRIAL.qos.profile())
+    stack.spin_until(lambda: pub_trial.get_subscription_count() == 1, 30.0, "trial listener")
+
+    def start(run: str) -> None:
+        pub_trial.publish(conv.status_msg("maze/trial", "start",
+                                          {"event": "start", "trial": 0, "run": run}))
+
+    start("old")
+    pub_pos.publish(conv.point_msg(0, (1.5, 1.5)))
+    pub_wp.publish(conv.point_msg(0, (1.5, 2.0)))  # the old world's plan: go up
+    stack.spin_until(lambda: commands and commands[-1][1] > 0, 30.0, "the old plan driven")
+    start("new")  # the simulator restarted: its stamps begin again at 0
+    stack.spin_until(lambda: not np.any(commands[-1]), 30.0, "the stop at the new trial")
+    stopped = len(commands)
+    pub_pos.publish(conv.point_msg(0, (1.5, 1.5)))  # step 0 of the new world ...
+    pub_wp.publish(conv.point_msg(0, (1.5, 1.2)))  # ... and the new plan for it: go down
+    stack.spin_until(lambda: any(np.any(v) for v in commands[stopped:]), 30.0,
+                     "the answer to the new step")
+    first = next(v for v in commands[stopped:] if np.any(v))
+    assert first[1] < 0, commands[stopped:]  # never the old plan's direction
+    assert "voiding the old position and waypoint" in stack.procs[-1].log()
+
+
+# ------------------------------------------------------------------ 3/4. recorder faults
+def test_a_recorder_that_cannot_create_its_bag_says_why_in_one_line(stack, tmp_path) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a directory")
+    recorder = stack.start("recorder", bag_dir=str(blocker / "bags"))
+    assert recorder.wait(30.0) == 2
+    log = recorder.log()
+    assert f"recorder: cannot record to {blocker / 'bags'}" in log and "Traceback" not in log
+
+
+def test_a_recorder_whose_disk_fills_exits_non_zero_and_the_stack_runs_on(stack,
+                                                                          tmp_path) -> None:
+    """The file-size limit (RLIMIT_FSIZE) makes the kernel refuse the bag's writes past
+    40 KiB, as a full disk would (EFBIG instead of ENOSPC: the same failed write)."""
+    events, _, _ = watch(stack)
+    limit = 40 * 1024
+    recorder = NodeProcess(
+        "recorder", {"bag_dir": str(tmp_path), "bag_name": "full", "chunk_bytes": 4096,
+                     "flush_period": 0.05}, stack.domain_id, stack.log_dir,
+        preexec=lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit)))
+    stack.procs.append(recorder)
+    stack.may_exit.add("recorder")
+    stack.spin_until(lambda: stack.probe.node.count_subscribers(c.CMD_VEL.name) == 1, 30.0,
+                     "the recorder")
+    sim = stack.start("maze_sim", exp=3, seed=6, max_trials=1, wait_for_subscribers=1)
+    stack.may_exit.add("maze_sim")
+    stack.start("controller", exp=3)
+    stack.start("agent", exp=3, policy="teacher", wait_for_subscribers=1)
+    assert recorder.wait(120.0) == 1
+    log = recorder.log()
+    assert f"recorder: cannot write to {tmp_path / 'full' / 'full_0.mcap'}: File too large" \
+        in log and "Traceback" not in log, log
+    stack.spin_until(lambda: ended(events), 120.0, "the trial's end without the recorder")
+    assert sim.wait(30.0) == 0
+    assert len(read_bag(tmp_path / "full", recover=True).messages) > 0  # what fitted reads
+
+
+# ------------------------------------------------------------------ 5. controller restarted
+def test_a_restarted_controller_never_moves_the_disc_without_a_fresh_waypoint(stack) -> None:
+    _, positions, _ = watch(stack)
+    pub_wp = stack.probe.node.create_publisher(PointStamped, c.WAYPOINT.name,
+                                               c.WAYPOINT.qos.profile())
+    for topic in (c.COLOUR, c.RANGE):  # the probe is the agent: a whole step has a listener
+        stack.probe.node.create_subscription(topic.msg_class, topic.name, lambda _m: None,
+                                             topic.qos.profile())
+    stack.start("maze_sim", exp=2, step_mode="realtime", realtime_factor=4.0, seed=2,
+                trial_steps=10000, cmd_timeout=0.3, wait_for_subscribers=1, **STILL)
+    controller = stack.start("controller", exp=2, step_mode="realtime")
+    stack.spin_until(lambda: pub_wp.get_subscription_count() == 1 and positions, 30.0,
+                     "the controller")
+    start = positions[-1][1]
+    pub_wp.publish(conv.point_msg(0, (start[0], start[1] + 0.4)))
+    stack.spin_until(lambda: positions[-1][1][1] > start[1] + 0.1, 30.0, "the disc moving")
+    controller.stop(signal.SIGKILL)
+    stack.procs.remove(controller)
+    stack.spin_until(lambda: len(positions) >= 2 and np.array_equal(positions[-1][1],
+                                                                    positions[-2][1]),
+                     30.0, "the simulator to stop the disc (stale command)")
+    stack.start("controller", exp=2, step_mode="realtime")
+    stack.spin_until(lambda: pub_wp.get_subscription_count() == 1, 30.0, "the new controller")
+    assert_still(stack, positions, 8)  # it has positions but no waypoint: no motion
+    here = positions[-1][1]
+    pub_wp.publish(conv.point_msg(0, (here[0], here[1] + 0.3)))
+    stack.spin_until(lambda: positions[-1][1][1] > here[1] + 0.05, 30.0,
+                     "the disc following the fresh waypoint")
+
+
+# ------------------------------------------------------------------ 7. two stacks
+def test_two_stacks_on_two_domains_do_not_hear_each_other(stack, tmp_path: Path) -> None:
+    other_domain = new_domain_id()
+    other = NodeProcess("maze_sim", {"exp": 2, "seed": 222, "goal_side": "right",
+                                     "wait_for_subscribers": 0}, other_domain, tmp_path)
+    other_probe = Probe(other_domain, "other_probe")
+    try:
+        events, _, _ = watch(stack)
+        stack.start("maze_sim", exp=2, seed=111, goal_side="left", wait_for_subscribers=0)
+        stack.spin_until(lambda: any(e["event"] == "start" for e in events), 30.0, "a start")
+        other_events: list[dict[str, str]] = []
+        other_probe.node.create_subscription(
+            DiagnosticStatus, c.TRIAL.name, lambda m: other_events.append(status_values(m)),
+            c.TRIAL.qos.profile())
+        other_probe.spin_until(lambda: other_events, 30.0, "the other stack's start")
+        assert {e["goal_side"] for e in events} == {"left"}
+        assert {e["goal_side"] for e in other_events} == {"right"}
+        for probe in (stack.probe, other_probe):
+            names = [n for n in probe.node.get_node_names() if n == "maze_sim"]
+            assert names == ["maze_sim"], names  # one simulator per domain, not two
+    finally:
+        other.stop()
+        other_probe.close()
+
+
+def test_the_scripts_keep_discovery_on_this_host_by_default() -> None:
+    env_sh = Path(__file__).resolve().parents[1] / "launch_scripts" / "env.sh"
+    out = subprocess.run(
+        ["bash", "-c", f'EFE_SKIP_SETUP=1 source "{env_sh}"; '
+                       'echo "$ROS_AUTOMATIC_DISCOVERY_RANGE $ROS_DOMAIN_ID"'],
+        capture_output=True, text=True, timeout=30, check=True,
+        env={"PATH": "/usr/bin:/bin", "HOME": str(Path.home())})
+    assert out.stdout.split() == ["LOCALHOST", "0"]
