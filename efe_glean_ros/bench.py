@@ -4,6 +4,7 @@
     efe-glean bench plan --exp {2,3} [--profile paper|realtime] [--samples N] [--iterations K]
                          [--tol X] [--threads T] [--device D] [--autograd] [--json]
     efe-glean bench flood [--seconds 30] [--rate 1000] [--domain-id 42] [--json]
+    efe-glean bench fuzz [--bags 5000] [--seed 0] [--json]
 
 `train` times full-batch training epochs of the shipped configuration at the paper's data
 size and prints ms per epoch (median of 5 blocks), epochs per second and the projected wall
@@ -12,6 +13,8 @@ model (see `efe_glean_ros.bench_plan`): median and p90 step time, iterations per
 achieved GFLOP/s and the ratio to a matmul roofline measured in the same run. `flood`
 floods the controller, agent and recorder with 1 kHz waypoints and positions and prints
 their latency, memory growth and what the recorder kept (`efe_glean_ros.bench_flood`).
+`fuzz` reads thousands of mutated bags (`efe_glean_ros.recording.bag_fuzz`) and prints how
+many gave sound messages and how many a BagError; anything else fails it.
 """
 
 from __future__ import annotations
@@ -61,6 +64,23 @@ def bench_flood(args: argparse.Namespace) -> int:
     return 0 if all(result["alive_at_end"].values()) else 1
 
 
+def bench_fuzz(args: argparse.Namespace) -> int:
+    import tempfile
+    from pathlib import Path
+
+    from efe_glean_ros.recording.bag_fuzz import fuzz_reader, sample_bag
+
+    with tempfile.TemporaryDirectory(prefix="efe-fuzz-") as tmp:
+        valid, originals = sample_bag(Path(tmp) / "sample")
+        result = fuzz_reader(valid, originals, args.bags, args.seed, Path(tmp) / "fuzz.mcap")
+    print(json.dumps(result) if args.json else
+          f"{result['bags']} mutated bags (seed {result['seed']}), each read strictly and "
+          f"with recovery: {result['read']} reads gave only the bag's own messages, "
+          f"{result['bag_error']} were refused with a BagError, none failed otherwise; "
+          f"{result['seconds']:.1f} s")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="efe-glean bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -96,6 +116,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ROS_DOMAIN_ID of the nodes under test (default 42; keep it private)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=bench_flood)
+    p = what.add_parser("fuzz", help="the bag reader against thousands of mutated bags")
+    p.add_argument("--bags", type=int, default=5000, help="mutated bags (default 5000)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=bench_fuzz)
     return parser
 
 

@@ -43,9 +43,11 @@ class RunRecord:
     start: dict[str, str] = field(default_factory=dict)  # the trial's start event
 
 
-def read_run(bag: Path, trial: int = 0) -> RunRecord:
-    """The messages of trial `trial` in `bag`; BagError if it holds no such trial."""
-    contents = read_bag(bag, recover=True)
+def read_run(bag: Path, trial: int = 0, allow_damaged: bool = False) -> RunRecord:
+    """The messages of trial `trial` in `bag`; BagError if it holds no such trial, or if
+    the bag is damaged (truncated, garbled, unknown types) unless `allow_damaged`, which
+    draws what could be recovered."""
+    contents = read_bag(bag, recover=allow_damaged)
     run = RunRecord()
     events = trial_events(contents)
     starts = [e for e in events if e.get("event") == "start" and e.get("trial") == str(trial)]
@@ -158,9 +160,12 @@ def report_main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("bag", help="bag directory (or its .mcap file)")
     p.add_argument("--out", required=True, help="figure file (.png, .pdf, .svg)")
     p.add_argument("--trial", type=int, default=0, help="which recorded trial (default 0)")
+    p.add_argument("--allow-damaged", action="store_true",
+                   help="draw what can be recovered from a damaged or unfinished bag (a "
+                   "recorder that was killed) instead of refusing it")
     args = p.parse_args(argv)
     try:
-        run = read_run(Path(args.bag), args.trial)
+        run = read_run(Path(args.bag), args.trial, args.allow_damaged)
         if not run.steps:
             raise BagError(f"{args.bag}: no {c.STATUS.name} messages of trial {args.trial}")
         outcome = run.outcome

@@ -236,6 +236,11 @@ class MazeSimNode(Node):
                 throttle_duration_sec=1.0,
             )
             return
+        speed, limit = float(np.hypot(*velocity)), self.world.params.speed_limit
+        if speed > limit:
+            self.get_logger().warning(f"/cmd_vel of {speed:.3g} m/s is over the speed limit "
+                                      f"{limit:.3g} m/s: scaled down to it",
+                                      throttle_duration_sec=1.0)
         self.cmd, self.cmd_wall = velocity, time.monotonic()
         if self.state == "waiting":
             self._advance(velocity)

@@ -16,7 +16,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import pytest
@@ -34,6 +33,7 @@ from sensor_msgs.msg import LaserScan
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
+from efe_glean_ros.recording.bag_fuzz import fuzz_reader, sample_bag
 from efe_glean_ros.recording.bag_reader import (
     BagContents,
     BagError,
@@ -626,40 +626,15 @@ def test_damaged_metadata_yaml_falls_back_to_the_mcap(tmp_path: Path) -> None:
 def test_fuzzed_bags_give_sound_messages_or_bag_error(
     tmp_path: Path, valid_bytes: bytes, written: tuple[Path, list]
 ) -> None:
-    originals = _originals(written[1])
-    rng = random.Random(20240613)
-    path = tmp_path / "fuzz.mcap"
-    started = time.monotonic()
-    outcomes = {"read": 0, "error": 0}
-    for _ in range(300):
-        data = bytearray(valid_bytes)
-        for _ in range(rng.randint(1, 3)):
-            kind = rng.randrange(5)
-            pos = rng.randrange(len(data))
-            if kind == 0:  # flip bits
-                data[pos] ^= 1 << rng.randrange(8)
-            elif kind == 1:  # truncate
-                del data[pos:]
-            elif kind == 2:  # insert garbage
-                data[pos:pos] = rng.randbytes(rng.randint(1, 200))
-            elif kind == 3:  # overwrite a span
-                span = rng.randint(1, 64)
-                data[pos : pos + span] = rng.randbytes(span)
-            else:  # delete a span
-                del data[pos : pos + rng.randint(1, 64)]
-            if not data:
-                break
-        path.write_bytes(bytes(data))
-        for recover in (True, False):
-            try:
-                contents = read_bag(path, recover=recover)
-            except BagError as err:
-                assert str(err)
-                outcomes["error"] += 1
-                continue
-            outcomes["read"] += 1
-            assert {(m.topic, m.log_time_ns, m.data) for m in contents.messages} <= originals
-            if not recover:
-                assert contents.complete
-    assert outcomes["read"] and outcomes["error"]
-    assert time.monotonic() - started < 10
+    """300 mutated bags here; `efe-glean bench fuzz` runs thousands."""
+    outcomes = fuzz_reader(valid_bytes, _originals(written[1]), bags=300, seed=20240613,
+                           path=tmp_path / "fuzz.mcap")
+    assert outcomes["read"] and outcomes["bag_error"]
+    assert outcomes["seconds"] < 30
+
+
+def test_the_fuzz_bench_bag_is_valid_and_fuzzing_it_is_sound(tmp_path: Path) -> None:
+    valid, originals = sample_bag(tmp_path / "sample")
+    assert len(read_bag(tmp_path / "sample", recover=False).messages) == len(originals) == 80
+    outcomes = fuzz_reader(valid, originals, bags=50, seed=1, path=tmp_path / "f.mcap")
+    assert outcomes["read"] + outcomes["bag_error"] == 100

@@ -9,12 +9,14 @@ these tests check plumbing and equality of the two paths, not the agent's skill 
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from bag_damage import DAMAGES, damage_mcap
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Path as PathMsg
@@ -88,6 +90,27 @@ def test_report_draws_the_run_from_its_bag(ros_trial: dict, tmp_path: Path) -> N
     assert out.read_bytes()[:4] == b"\x89PNG" and "6 steps" in done.stdout
 
 
+@pytest.mark.parametrize("damage", DAMAGES)
+def test_report_refuses_a_damaged_bag_with_one_clear_line(ros_trial: dict, tmp_path: Path,
+                                                          damage: str) -> None:
+    bag = tmp_path / "short"
+    shutil.copytree(ros_trial["bag"], bag)
+    damage_mcap(bag / "short_0.mcap", damage)
+    out = tmp_path / "run.png"
+    done = efe_glean(["report", str(bag), "--out", str(out)])
+    assert done.returncode == 2, done
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("efe-glean report: "), done.stderr
+    assert str(bag) in lines[0] and not out.exists()
+    if damage == "truncated":  # a killed recorder's bag (no summary): drawn when asked to
+        mcap = bag / "short_0.mcap"
+        shutil.copy(Path(ros_trial["bag"]) / "short_0.mcap", mcap)
+        mcap.write_bytes(mcap.read_bytes()[:-200])
+        assert efe_glean(["report", str(bag), "--out", str(out)]).returncode == 2
+        done = efe_glean(["report", str(bag), "--out", str(out), "--allow-damaged"])
+        assert done.returncode == 0 and out.exists(), done.stderr
+
+
 def test_report_of_a_missing_bag_says_so_in_one_line(tmp_path: Path) -> None:
     done = efe_glean(["report", str(tmp_path / "nothing"), "--out", str(tmp_path / "x.png")])
     assert done.returncode == 2 and "efe-glean report:" in done.stderr
@@ -144,20 +167,43 @@ def test_the_planning_agent_shows_the_contract(stack, tmp_path: Path) -> None:
         assert namespaces.count("candidates") == 5 and namespaces.count("selected") == 1
 
 
+class _RunsCode:
+    """A pickle payload that would create `marker` when unpickled."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.touch, (self.marker,))
+
+
 @pytest.mark.parametrize("model,reason", [
     ("/nonexistent/exp2.pt", "/nonexistent/exp2.pt"),
     ("SHIPPED_EXP3", "channels"),
+    ("TRUNCATED", "truncated.pt"),
+    ("RUNS_CODE", "not a weights-only checkpoint"),
 ])
-def test_a_missing_or_mismatched_model_stops_the_agent_with_one_line(stack, model,
+def test_a_missing_or_mismatched_model_stops_the_agent_with_one_line(stack, tmp_path, model,
                                                                      reason) -> None:
-    if model == "SHIPPED_EXP3":  # an Exp. 3 model (12 channels) asked to play Exp. 2
-        from efe_glean_ros.planning.agent import default_model_path
+    import torch
 
+    from efe_glean_ros.planning.agent import default_model_path
+    from efe_glean_ros.pvrnn.checkpoint import FORMAT
+
+    marker = tmp_path / "code-ran"
+    if model == "SHIPPED_EXP3":  # an Exp. 3 model (12 channels) asked to play Exp. 2
         model = str(default_model_path(3))
+    elif model == "TRUNCATED":
+        model = str(tmp_path / "truncated.pt")
+        Path(model).write_bytes(default_model_path(2).read_bytes()[:5000])
+    elif model == "RUNS_CODE":
+        model = str(tmp_path / "evil.pt")
+        torch.save({"format": FORMAT, "payload": _RunsCode(marker)}, model)
     proc = stack.start("agent", exp=2, policy="efe-glean", model=model)
     assert proc.wait(60.0) == 2
     log = proc.log()
     assert reason in log and "Traceback" not in log, log
+    assert not marker.exists(), "loading the model ran the pickle's code"
 
 
 def test_the_node_offers_every_planner_of_the_core() -> None:

@@ -316,6 +316,43 @@ def test_a_short_trial_with_the_shipped_exp2_model_stays_in_the_maze():
     assert all(np.isfinite(result["efe"])) and isinstance(result["success"], bool)
 
 
+def test_a_seeded_trial_gives_bit_identical_waypoints_in_two_inprocess_runs():
+    from efe_glean_ros.inprocess_trial import run_trial
+
+    runs = [run_trial(2, "efe-glean", seed=7, samples=6, er_iterations=6, plan_iterations=6)
+            for _ in range(2)]
+    assert runs[0]["waypoints"] == runs[1]["waypoints"]  # exact floats, not a tolerance
+    for key in ("efe", "selected", "success", "cs_seen", "steps"):
+        assert runs[0][key] == runs[1][key], key
+
+
+def test_resume_at_goes_on_mid_trial_with_the_plans_ending_at_the_trials_end():
+    agent = tiny_agent()
+    walk = percepts(5)
+    agent.step(walk[0])
+    agent.resume_at(3)  # steps 1 and 2 were never seen (a restarted node)
+    decision = agent.step(walk[3])
+    assert len(agent.observations) == 1 and agent.unseen == 3
+    assert decision.plan.shape == (T_TINY - 4, 2)  # as if steps 0 … 3 had all been seen
+    assert agent.step(walk[4]).plan.shape == (T_TINY - 5, 2)
+    with pytest.raises(ValueError, match="resume_at"):
+        agent.step(walk[4])
+
+
+def test_observe_takes_a_skipped_step_without_planning():
+    agent, reference = tiny_agent(), tiny_agent()
+    walk = percepts(4)
+    agent.step(walk[0])
+    agent.observe(walk[1])  # planned past it (realtime): seen, not answered
+    assert len(agent.observations) == 2 and agent.next_step == 2
+    assert agent.step(walk[2]).plan.shape == (T_TINY - 3, 2)
+    for percept in walk[:3]:
+        reference.step(percept)
+    assert len(reference.observations) == len(agent.observations)
+    assert all(torch.equal(a, b) for a, b in zip(agent.observations, reference.observations,
+                                                 strict=True))
+
+
 def test_load_agent_refuses_a_missing_or_mismatched_model(tmp_path: Path):
     from efe_glean_ros.planning.agent import default_model_path, load_agent
 

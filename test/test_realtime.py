@@ -42,7 +42,8 @@ def test_controller_stops_the_disc_when_waypoints_stop(stack) -> None:
 
 def test_planner_overrunning_the_wall_period_is_flagged(stack) -> None:
     """In realtime a step that plans for longer than the wall period (interval / factor) is
-    a WARN status with overrun true and a warning in the log; the trial still ends."""
+    a WARN status with overrun true and a warning in the log; the steps it missed are given
+    to the planner as observations, and the trial still ends."""
     events: list[dict[str, str]] = []
     status: list[tuple[int, dict[str, str]]] = []
     stack.probe.node.create_subscription(
@@ -52,15 +53,18 @@ def test_planner_overrunning_the_wall_period_is_flagged(stack) -> None:
         DiagnosticStatus, c.STATUS.name,
         lambda m: status.append((m.level[0], status_values(m))), c.STATUS.qos.profile())
     stack.start("maze_sim", exp=2, step_mode="realtime", realtime_factor=10.0, seed=1,
-                trial_steps=12, wait_for_subscribers=1)
+                trial_steps=40, wait_for_subscribers=1)
     stack.start("controller", exp=2, step_mode="realtime")
     agent = stack.start("agent", exp=2, policy="efe-glean", samples=100, iterations=100,
                         wait_for_subscribers=1)
-    stack.spin_until(lambda: any(e["event"] == "end" for e in events) and status, 120.0,
-                     "the trial end and a decision")
+    stack.spin_until(lambda: any(e["event"] == "end" for e in events) and len(status) >= 2,
+                     120.0, "the trial end and two decisions")
     start = next(e for e in events if e["event"] == "start")
     assert start["step_mode"] == "realtime" and float(start["wall_period"]) == 0.05
     level, values = status[0]
     assert float(values["period_ms"]) == 50.0 and float(values["planning_ms"]) > 50.0
     assert values["overrun"] == "true" and level == DiagnosticStatus.WARN[0]
     assert "longer than the 50 ms control period" in agent.log()
+    # the steps that passed while it planned were observed, not planned, and not fatal
+    assert int(status[1][1]["step"]) > int(status[0][1]["step"]) + 1
+    assert agent.proc.poll() is None and "Traceback" not in agent.log()

@@ -249,3 +249,19 @@ def test_the_scripts_keep_discovery_on_this_host_by_default() -> None:
         capture_output=True, text=True, timeout=30, check=True,
         env={"PATH": "/usr/bin:/bin", "HOME": str(Path.home())})
     assert out.stdout.split() == ["LOCALHOST", "0"]
+
+
+# ------------------------------------------------------------------ 6. floods
+def test_a_flood_of_positions_and_waypoints_keeps_memory_bounded_and_acts_on_the_latest(
+        tmp_path: Path) -> None:
+    """A 4 s, 1 kHz flood (`efe-glean bench flood` runs the 30 s one): every node stays up,
+    grows by under 50 MB, and the controller's last answer is to the last waypoint."""
+    from efe_glean_ros.bench_flood import bench_flood
+
+    result = bench_flood(seconds=4.0, rate=1000.0, domain_id=new_domain_id(),
+                         work_dir=tmp_path)
+    assert all(result["alive_at_end"].values()), result
+    assert all(growth < 50.0 for growth in result["rss_growth_mb"].values()), result
+    assert result["latest_answered_after_ms"] < 5000, result
+    assert result["achieved_rate_hz"] > 500, result
+    assert all(code == 0 for code in result["exit_codes"].values()), result

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
+from bag_damage import DAMAGES, damage_mcap
 from geometry_msgs.msg import PointStamped
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
@@ -57,20 +58,11 @@ def test_replay_republishes_every_message_with_its_timing(stack, tmp_path: Path)
     assert replay.wait(30.0) == 0
 
 
-@pytest.mark.parametrize("damage", ["truncated", "zero-length", "garbage", "missing"])
+@pytest.mark.parametrize("damage", DAMAGES)
 def test_replay_refuses_a_damaged_bag_with_one_clear_line(tmp_path: Path, damage: str) -> None:
     bag = tmp_path / "bag"
     write_bag(bag)
-    mcap = bag / "bag_0.mcap"
-    data = mcap.read_bytes()
-    if damage == "truncated":
-        mcap.write_bytes(data[: len(data) // 2])
-    elif damage == "zero-length":
-        mcap.write_bytes(b"")
-    elif damage == "garbage":
-        mcap.write_bytes(data[:200] + bytes(range(256)) * 8 + data[200:])
-    else:
-        mcap.unlink()
+    damage_mcap(bag / "bag_0.mcap", damage)
     result = subprocess.run(
         [str(Path(sys.executable).parent / "efe-glean"), "replay", str(bag)],
         capture_output=True, text=True, timeout=60,

@@ -12,10 +12,14 @@ simulator step by `PerceptAssembler`) and `/maze/trial`; for each new step it as
 for a decision and publishes `/agent/waypoint` (stamped with the observation it answers),
 `/agent/plan`, `/agent/candidates` and `/agent/status`. It never answers the observation
 that ends a trial (no command is due then), and a re-sent step is answered from the cache,
-never planned twice.
+never planned twice. In realtime a step published more than a control period ago is not
+planned for (a newer one is out; after a long plan the queue holds a backlog): the steps it
+skips reach the planner as observations when it plans for the next (`_catch_up`).
 """
 
 from __future__ import annotations
+
+import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -198,6 +202,8 @@ class AgentNode(Node):
             return
         if self.pub_waypoint.get_subscription_count() < self.p["wait_for_subscribers"]:
             return  # retried by the timer until the controller (and recorder) listen
+        if self._superseded(stamp):
+            return  # a backlog after a long plan: answer the newest step, not this one
         self.answered_stamp = stamp
         step = self.trial.step_of(stamp)
         self.red_streak = self.red_streak + 1 if is_red(rgb) else 0
@@ -209,6 +215,15 @@ class AgentNode(Node):
         self.cached = (stamp, decision)
         self._publish_waypoint(stamp, decision)
         self._publish_views(stamp, step, xy, decision)
+
+    def _superseded(self, stamp: int) -> bool:
+        """In realtime, whether the simulator published this step more than a control
+        period ago, so that a newer one is already on its way (its DDS source time is the
+        simulator's wall clock, as ours): planning for it would act on a stale position."""
+        if self.trial is None or self.trial.step_mode != "realtime":
+            return False
+        published = self.assembler.positions[stamp][0]
+        return time.time_ns() - published > self.trial.wall_period_s * 1e9
 
     def _catch_up(self, step: int) -> None:
         """Before planning for `step`, give the policy the steps it has not seen: those
