@@ -78,17 +78,12 @@ def test_sigkilled_recorder_loses_at_most_the_last_chunk(stack, tmp_path: Path) 
 
 def test_a_recorder_stopped_with_sigterm_loses_nothing(stack, tmp_path: Path) -> None:
     """SIGTERM (what `kill`, systemd and docker send) drains and finalises like SIGINT:
-    the bag holds every message the simulator published."""
+    the bag holds every message the simulator published (its end event's counts)."""
     import json
 
-    from diagnostic_msgs.msg import DiagnosticStatus
-
+    from efe_glean_ros.recording.bag_reader import deserialize
     from msg_defs.conversions import status_values
 
-    events: list[dict[str, str]] = []
-    stack.probe.node.create_subscription(DiagnosticStatus, c.TRIAL.name,
-                                         lambda m: events.append(status_values(m)),
-                                         c.TRIAL.qos.profile())
     recorder = stack.start("recorder", bag_dir=str(tmp_path), bag_name="term")
     stack.spin_until(lambda: stack.probe.node.count_subscribers(c.CMD_VEL.name) == 1, 30.0,
                      "recorder")
@@ -96,14 +91,15 @@ def test_a_recorder_stopped_with_sigterm_loses_nothing(stack, tmp_path: Path) ->
     stack.may_exit.add("maze_sim")
     stack.start("controller", exp=2, wait_for_subscribers=2)
     stack.start("agent", exp=2, policy="teacher", wait_for_subscribers=2)
-    stack.spin_until(lambda: any(e["event"] == "end" for e in events), 60.0, "the trial end")
-    assert sim.wait(30.0) == 0
+    assert sim.wait(120.0) == 0  # the trial ran to its end
     assert recorder.stop(signal.SIGTERM) == 0
-    published = json.loads(next(e for e in events if e["event"] == "end")["published"])
     contents = read_bag(tmp_path / "term", recover=False)  # finalised: a strict read
     counts: dict[str, int] = {}
     for m in contents.messages:
         counts[m.topic] = counts.get(m.topic, 0) + 1
+    events = [status_values(deserialize(m))
+              for m in contents.on_topic(c.TRIAL.name)]
+    published = json.loads(next(e for e in events if e["event"] == "end")["published"])
     for topic in (c.POSITION, c.COLOUR, c.RANGE, c.CLOCK, c.WORLD):
         assert counts[topic.name] == published[topic.name], topic.name
     assert counts[c.TRIAL.name] == published[c.TRIAL.name] + 1  # + the end event itself

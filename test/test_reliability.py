@@ -39,6 +39,10 @@ def watch(stack) -> tuple[list[dict[str, str]], list[tuple[int, np.ndarray]], li
         c.POSITION.qos.profile())
     node.create_subscription(Twist, c.CMD_VEL.name,
                              lambda m: commands.append(conv.twist_xy(m)), c.CMD_VEL.qos.profile())
+    for topic in (c.COLOUR, c.RANGE):  # a listener of the whole step, so that a simulator
+        # started with wait_for_subscribers=2 waits for the probe as well as the agent
+        node.create_subscription(topic.msg_class, topic.name, lambda _m: None,
+                                 topic.qos.profile())
     return events, positions, commands
 
 
@@ -81,12 +85,14 @@ def test_agent_killed_in_realtime_the_controller_stops_the_disc(stack) -> None:
 def test_agent_killed_in_lockstep_the_simulator_holds_and_a_restarted_agent_resumes(
         stack) -> None:
     events, positions, _ = watch(stack)
-    sim = stack.start("maze_sim", exp=2, seed=3, resend_period=0.2, wait_for_subscribers=1)
+    sim = stack.start("maze_sim", exp=2, seed=3, resend_period=0.2, wait_for_subscribers=2)
     controller = stack.start("controller", exp=2)
-    planner = {"exp": 2, "policy": "efe-glean", "samples": 4, "iterations": 3,
+    # tens of ms per step, so that the trial (25 steps) is still running at the kill
+    planner = {"exp": 2, "policy": "efe-glean", "samples": 10, "iterations": 20,
                "wait_for_subscribers": 1}
     agent = stack.start("agent", **planner)
-    stack.spin_until(lambda: len({s for s, _ in positions}) >= 6, 120.0, "step 5")
+    stack.spin_until(lambda: len({s for s, _ in positions}) >= 4, 120.0, "step 3")
+    assert not ended(events)
     agent.stop(signal.SIGKILL)
     stack.may_exit.add("agent")
     held = positions[-1][0]
@@ -106,15 +112,18 @@ def test_agent_killed_in_lockstep_the_simulator_holds_and_a_restarted_agent_resu
 # ------------------------------------------------------------------ 2. simulator restarted
 def test_a_restarted_simulator_resets_the_agent_and_controller(stack) -> None:
     events, positions, _ = watch(stack)
-    first = stack.start("maze_sim", exp=2, seed=4, goal_side="left", wait_for_subscribers=1)
-    stack.start("controller", exp=2)
+    # realtime, 0.125 s a step: the kill lands mid-trial whatever the machine's load
+    sim = {"exp": 2, "step_mode": "realtime", "realtime_factor": 4.0, "wait_for_subscribers": 2}
+    first = stack.start("maze_sim", seed=4, goal_side="left", **sim)
+    stack.start("controller", exp=2, step_mode="realtime")
     agent = stack.start("agent", exp=2, policy="teacher", pattern="goal",
                         wait_for_subscribers=1)
-    stack.spin_until(lambda: len({s for s, _ in positions}) >= 6, 60.0, "step 5")
+    stack.spin_until(lambda: len({s for s, _ in positions}) >= 4, 60.0, "step 3")
+    assert not ended(events)
     old_run = run_of(events)
     first.stop(signal.SIGKILL)
     stack.procs.remove(first)
-    stack.start("maze_sim", exp=2, seed=5, goal_side="right", wait_for_subscribers=1)
+    stack.start("maze_sim", seed=5, goal_side="right", **sim)
     stack.spin_until(lambda: run_of(events) != old_run and ended(events, run_of(events)),
                      60.0, "the new simulator's trial to end")
     end = ended(events, run_of(events))[-1]
@@ -163,7 +172,6 @@ def test_a_recorder_whose_disk_fills_exits_non_zero_and_the_stack_runs_on(stack,
                                                                           tmp_path) -> None:
     """The file-size limit (RLIMIT_FSIZE) makes the kernel refuse the bag's writes past
     40 KiB, as a full disk would (EFBIG instead of ENOSPC: the same failed write)."""
-    events, _, _ = watch(stack)
     limit = 40 * 1024
     recorder = NodeProcess(
         "recorder", {"bag_dir": str(tmp_path), "bag_name": "full", "chunk_bytes": 4096,
@@ -181,8 +189,8 @@ def test_a_recorder_whose_disk_fills_exits_non_zero_and_the_stack_runs_on(stack,
     log = recorder.log()
     assert f"recorder: cannot write to {tmp_path / 'full' / 'full_0.mcap'}: File too large" \
         in log and "Traceback" not in log, log
-    stack.spin_until(lambda: ended(events), 120.0, "the trial's end without the recorder")
-    assert sim.wait(30.0) == 0
+    assert sim.wait(120.0) == 0  # it exits once its one trial has ended ...
+    assert "ended after" in sim.log()  # ... which it ran to the end without the recorder
     assert len(read_bag(tmp_path / "full", recover=True).messages) > 0  # what fitted reads
 
 
@@ -207,13 +215,26 @@ def test_a_restarted_controller_never_moves_the_disc_without_a_fresh_waypoint(st
     stack.spin_until(lambda: len(positions) >= 2 and np.array_equal(positions[-1][1],
                                                                     positions[-2][1]),
                      30.0, "the simulator to stop the disc (stale command)")
-    stack.start("controller", exp=2, step_mode="realtime")
-    stack.spin_until(lambda: pub_wp.get_subscription_count() == 1, 30.0, "the new controller")
-    assert_still(stack, positions, 8)  # it has positions but no waypoint: no motion
+    # The killed controller's endpoints linger in the graph until their lease expires, so
+    # the new one gets its own node name, and the test waits until that node listens.
+    stack.procs.append(NodeProcess("controller", {"exp": 2, "step_mode": "realtime"},
+                                   stack.domain_id, stack.log_dir,
+                                   extra_args=["-r", "__node:=controller_again"]))
+
+    def listens(topic: c.Topic) -> bool:
+        return any(info.node_name == "controller_again" for info in
+                   stack.probe.node.get_subscriptions_info_by_topic(topic.name))
+
+    stack.spin_until(lambda: listens(c.POSITION) and listens(c.WAYPOINT), 30.0,
+                     "the new controller")
+    assert_still(stack, positions, 8)  # a new controller, positions, no waypoint: no motion
     here = positions[-1][1]
-    pub_wp.publish(conv.point_msg(0, (here[0], here[1] + 0.3)))
-    stack.spin_until(lambda: positions[-1][1][1] > here[1] + 0.05, 30.0,
-                     "the disc following the fresh waypoint")
+
+    def follows() -> bool:  # a waypoint per spin, as an agent sends one per step
+        pub_wp.publish(conv.point_msg(0, (here[0], here[1] + 0.3)))
+        return positions[-1][1][1] > here[1] + 0.05
+
+    stack.spin_until(follows, 30.0, "the disc following the fresh waypoint")
 
 
 # ------------------------------------------------------------------ 7. two stacks

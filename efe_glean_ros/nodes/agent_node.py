@@ -236,7 +236,7 @@ class AgentNode(Node):
             return
         assert self.trial is not None
         skipped = [self.assembler.at(self.trial.stamp_of(k)) for k in range(expected, step)]
-        if expected > 0 and all(p is not None for p in skipped):
+        if all(p is not None for p in skipped):
             for k, (_, xy, rgb, ranges) in zip(range(expected, step), skipped, strict=True):
                 self.policy.observe(Percept(step=k, position=xy, rgb=rgb, ranges=ranges))
             return
