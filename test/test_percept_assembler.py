@@ -48,3 +48,5 @@ def test_drop_before_forgets_an_old_runs_steps() -> None:
     burst(a, 0, 1010, 1.0)
     stamp, _, rgb, _ = a.latest()
     assert stamp == 0 and np.array_equal(rgb, np.ones(3)) and a.at(2) is None
+    burst(a, 24, 30, 0.0)  # an old run's step, still queued, delivered after the restart
+    assert a.latest()[0] == 0 and a.at(24) is None

@@ -123,7 +123,9 @@ def test_a_restarted_simulator_resets_the_agent_and_controller(stack) -> None:
     old_run = run_of(events)
     first.stop(signal.SIGKILL)
     stack.procs.remove(first)
-    stack.start("maze_sim", seed=5, goal_side="right", **sim)
+    # the new simulator gates on its own matches, which the agent may learn of seconds
+    # later: at 0.5 s a step the teacher still has the time to reach the goal
+    stack.start("maze_sim", seed=5, goal_side="right", **(sim | {"realtime_factor": 1.0}))
     stack.spin_until(lambda: run_of(events) != old_run and ended(events, run_of(events)),
                      60.0, "the new simulator's trial to end")
     end = ended(events, run_of(events))[-1]

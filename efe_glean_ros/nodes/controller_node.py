@@ -69,6 +69,7 @@ class ControllerNode(Node):
         self.create_subscription(DiagnosticStatus, c.TRIAL.name, self._on_trial,
                                  c.TRIAL.qos.profile())
         self.trial_key: tuple[str, str] | None = None  # (run id, trial index) now running
+        self.started_ns = 0  # source time of its start event: older inputs are stale
         # (stamp ns, xy, source time ns): the source time tells an old trial's from a new one's
         self.position: tuple[int, np.ndarray, int] | None = None
         self.waypoint: tuple[int, np.ndarray, int] | None = None
@@ -103,13 +104,15 @@ class ControllerNode(Node):
         if self.trial_key is not None:
             self.get_logger().info(f"trial {key[1]} of run {key[0]} started; voiding the "
                                    f"old {' and '.join(stale) or 'nothing'}")
-        self.trial_key = key
+        self.trial_key, self.started_ns = key, started
         for name in stale:
             setattr(self, name, None)
         if "waypoint" in stale and self.p["step_mode"] == "realtime" and not self.stopped:
             self._send(np.zeros(2))
 
     def _on_waypoint(self, msg: PointStamped, info: dict) -> None:
+        if int(info["source_timestamp"]) < self.started_ns:
+            return  # sent for an earlier trial, delivered late
         xy = conv.point_xy(msg)
         reason = self._reject_reason(xy)
         if reason:
@@ -123,6 +126,8 @@ class ControllerNode(Node):
         self._maybe_answer()
 
     def _on_position(self, msg: PointStamped, info: dict) -> None:
+        if int(info["source_timestamp"]) < self.started_ns:
+            return  # published for an earlier trial, delivered late
         xy = conv.point_xy(msg)
         if not np.all(np.isfinite(xy)):
             self.get_logger().error(f"ignored non-finite position {xy.tolist()}",

@@ -21,17 +21,24 @@ class PerceptAssembler:
         self.ranges: OrderedDict[int, tuple[int, np.ndarray]] = OrderedDict()  # (src, (4,))
         self.colours: deque[tuple[int, np.ndarray]] = deque(maxlen=history)  # (src, rgb)
         self.history = history
+        self.floor_ns = 0  # source times before this belong to a simulator run now gone
 
     def add_position(self, stamp: int, source_ns: int, xy: np.ndarray) -> None:
+        if source_ns < self.floor_ns:
+            return
         if stamp not in self.positions:  # keep the first copy: its burst's colour follows it
             self.positions[stamp] = (source_ns, xy)
             _trim(self.positions, self.history)
 
     def add_range(self, stamp: int, source_ns: int, ranges: np.ndarray) -> None:
+        if source_ns < self.floor_ns:
+            return
         self.ranges[stamp] = (source_ns, ranges)
         _trim(self.ranges, self.history)
 
     def add_colour(self, source_ns: int, rgb: np.ndarray) -> None:
+        if source_ns < self.floor_ns:
+            return
         self.colours.append((source_ns, rgb))
 
     def latest(self) -> tuple[int, np.ndarray, np.ndarray, np.ndarray] | None:
@@ -52,7 +59,9 @@ class PerceptAssembler:
 
     def drop_before(self, source_ns: int) -> None:
         """Forget what was published before `source_ns` (a restarted simulator's stamps
-        start again from 0, so the old run's steps must not pair with the new run's)."""
+        start again from 0, so the old run's steps must not pair with the new run's), now
+        and when they arrive late, still queued from before the restart."""
+        self.floor_ns = max(self.floor_ns, source_ns)
         for table in (self.positions, self.ranges):
             for stamp in [k for k, (src, _) in table.items() if src < source_ns]:
                 del table[stamp]
