@@ -18,9 +18,6 @@ oldest messages, never grows without bound.
 
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
 import tempfile
 import threading
 import time
@@ -30,7 +27,7 @@ import numpy as np
 import yaml
 
 from efe_glean_ros.controller_law import KP_REFERENCE
-from efe_glean_ros.ros_trial import node_environment, node_executable, ros_param_args
+from efe_glean_ros.ros_trial import NodeProcesses
 
 POSITION = (1.5, 1.5)  # in the stem of the maze
 CODES = 400  # waypoint k is 1 mm × (1 + k mod CODES) above POSITION (under Exp. 2's stride)
@@ -75,9 +72,9 @@ class _Flooder:
 
         k = len(self.sent)
         stamp = k * 1_000_000  # 1 ms apart, in sim-time ns
+        self.sent.append(time.monotonic())  # before publishing: an answer can never precede it
         self.pub_wp.publish(conv.point_msg(stamp, waypoint_of(k)))
         self.pub_pos.publish(conv.point_msg(stamp, POSITION))
-        self.sent.append(time.monotonic())
 
     def run(self, rate: float, seconds: float) -> None:
         t0 = time.monotonic()
@@ -88,11 +85,10 @@ class _Flooder:
             self.send()
 
     def latency_ms(self, code: int, received: float) -> float | None:
-        """Latency of a command naming `code`: from the newest such waypoint sent before."""
-        for k in range(len(self.sent) - 1, max(-1, len(self.sent) - 1 - CODES), -1):
-            if k % CODES == code and self.sent[k] <= received:
-                return (received - self.sent[k]) * 1e3
-        return None
+        """Latency of a command naming `code`, received now: from the newest waypoint sent
+        with that code (an answer older than CODES waypoints would be mistaken for it)."""
+        k = len(self.sent) - 1 - (len(self.sent) - 1 - code) % CODES
+        return (received - self.sent[k]) * 1e3 if 0 <= k < len(self.sent) else None
 
 
 def bench_flood(seconds: float = 30.0, rate: float = 1000.0, domain_id: int = 42,
@@ -108,32 +104,31 @@ def bench_flood(seconds: float = 30.0, rate: float = 1000.0, domain_id: int = 42
     from msg_defs.conversions import twist_xy
 
     work = Path(work_dir or tempfile.mkdtemp(prefix="efe-flood-"))
-    env = node_environment() | {"ROS_DOMAIN_ID": str(domain_id)}
     log = open(work / "nodes.log", "w")  # noqa: SIM115 - closed below
-    nodes = {
-        "controller": {"exp": 2, "step_mode": "realtime", "waypoint_timeout": 5.0},
-        "agent": {"exp": 2, "policy": "efe-glean", "profile": "realtime"},
-        "recorder": {"bag_dir": str(work), "bag_name": "flood"},
-    }
-    procs = {name: subprocess.Popen([node_executable(name), *ros_param_args(params)], env=env,
-                                    stdout=log, stderr=subprocess.STDOUT,
-                                    stdin=subprocess.DEVNULL)
-             for name, params in nodes.items()}
+    nodes = NodeProcesses(log)
+    nodes.env["ROS_DOMAIN_ID"] = str(domain_id)
+    nodes.start("controller", {"exp": 2, "step_mode": "realtime", "waypoint_timeout": 5.0})
+    nodes.start("agent", {"exp": 2, "policy": "efe-glean", "profile": "realtime"})
+    nodes.start("recorder", {"bag_dir": str(work), "bag_name": "flood"})
+    procs = nodes.procs
     context = Context()
     rclpy.init(context=context, domain_id=domain_id)
     node = Node("flood_probe", context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    commands: list[tuple[float, float]] = []  # (receipt time, v_y)
-    node.create_subscription(Twist, c.CMD_VEL.name,
-                             lambda m: commands.append((time.monotonic(), twist_xy(m)[1])),
-                             c.CMD_VEL.qos.profile())
     flood = _Flooder(node)
+    commands: list[tuple[float, float, float | None]] = []  # (receipt time, v_y, latency ms)
+
+    def on_command(msg: Twist) -> None:
+        now, vy = time.monotonic(), twist_xy(msg)[1]
+        commands.append((now, vy, flood.latency_ms(code_of(vy), now)))
+
+    node.create_subscription(Twist, c.CMD_VEL.name, on_command, c.CMD_VEL.qos.profile())
 
     def spin_until(condition, timeout: float, what: str) -> None:
         deadline = time.monotonic() + timeout
         while not condition():
-            dead = {n: p.returncode for n, p in procs.items() if p.poll() is not None}
+            dead = nodes.dead()
             if dead or time.monotonic() > deadline:
                 log.flush()
                 why = f"nodes exited {dead}" if dead else "timed out"
@@ -142,8 +137,7 @@ def bench_flood(seconds: float = 30.0, rate: float = 1000.0, domain_id: int = 42
             executor.spin_once(timeout_sec=0.02)
 
     def latencies(since: float) -> list[float]:
-        out = [flood.latency_ms(code_of(vy), t) for t, vy in commands if t >= since]
-        return [x for x in out if x is not None]
+        return [ms for t, _, ms in commands if t >= since and ms is not None]
 
     try:
         # every node listens: controller and recorder to both topics, agent to positions
@@ -176,14 +170,7 @@ def bench_flood(seconds: float = 30.0, rate: float = 1000.0, domain_id: int = 42
         fresh_ms = (commands[-1][0] - flood.sent[-1]) * 1e3
         alive = {n: p.poll() is None for n, p in procs.items()}
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for p in procs.values():
-            try:
-                p.wait(30)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        nodes.stop_all()  # SIGINT, the recorder last
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
@@ -205,7 +192,7 @@ def bench_flood(seconds: float = 30.0, rate: float = 1000.0, domain_id: int = 42
         "alive_at_end": alive, "exit_codes": {n: p.returncode for n, p in procs.items()},
         "recorded": {c.WAYPOINT.name: counts.get(c.WAYPOINT.name, 0),
                      c.POSITION.name: counts.get(c.POSITION.name, 0)},
-        "bag": str(work / "flood"), "pid": os.getpid(),
+        "bag": str(work / "flood"),
     }
 
 

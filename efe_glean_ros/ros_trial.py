@@ -91,8 +91,9 @@ def ros_param_args(params: Mapping[str, object]) -> list[str]:
     return out
 
 
-class _Nodes:
-    """The node processes of one run, all writing to one log file."""
+class NodeProcesses:
+    """The node processes of one run, all writing to one log file (also used by
+    `bench_flood`); `env` is `node_environment()`, to adjust before `start`."""
 
     def __init__(self, log: IO[str]) -> None:
         self.log = log
@@ -101,7 +102,7 @@ class _Nodes:
 
     def start(self, name: str, params: Mapping[str, object]) -> None:
         cmd = [node_executable(name), *ros_param_args(params)]
-        self.log.write(f"[ros_trial] starting {' '.join(cmd)}\n")
+        self.log.write(f"[efe-glean] starting {' '.join(cmd)}\n")
         self.log.flush()
         self.procs[name] = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT,
                                             env=self.env, stdin=subprocess.DEVNULL)
@@ -156,7 +157,7 @@ def run_ros_trial(settings: StackSettings, progress: Callable[[str], None] | Non
     rclpy.init(args=None)
     watcher = StatusWatcher(progress)
     with open(log_path, "a", encoding="utf-8") as log:
-        nodes = _Nodes(log)
+        nodes = NodeProcesses(log)
         try:
             nodes.start("recorder", {"bag_dir": str(settings.bag_dir),
                                      "bag_name": settings.bag_name,

@@ -99,17 +99,19 @@ class Teacher:
         self.index = 0
 
     def rejoin(self, position: np.ndarray) -> None:
-        """Approach the end of the pattern's leg nearest to `position`: a teacher started
-        mid-trial goes on along its path instead of walking back to the first corner."""
+        """Approach the end of the pattern's leg (from START on) nearest to `position`: a
+        teacher started mid-trial goes on along its path instead of walking back to the
+        first corner. Where legs overlap (the stem, walked down to the CS and back up) the
+        earlier leg wins, so a CS not yet visited is never skipped."""
         p = np.asarray(position, dtype=float)
+        points = (np.array(g.START, dtype=float), *self.vertices)
         best, best_distance = 0, math.inf
-        for i in range(len(self.vertices) - 1):
-            a, b = self.vertices[i], self.vertices[i + 1]
-            leg = b - a
+        for i in range(len(self.vertices)):  # leg i ends at vertex i
+            a, leg = points[i], points[i + 1] - points[i]
             t = float(np.clip(np.dot(p - a, leg) / max(float(np.dot(leg, leg)), 1e-12), 0, 1))
             distance = float(np.hypot(*(a + t * leg - p)))
-            if distance <= best_distance:
-                best, best_distance = i + 1, distance
+            if distance < best_distance - 1e-9:
+                best, best_distance = i, distance
         self.index = best
 
     @property

@@ -128,6 +128,21 @@ def test_teacher_holds_at_the_last_vertex_and_resets():
     np.testing.assert_allclose(teacher.waypoint(np.array(g.START)), (1.5, 1.5 + STRIDE[2]))
 
 
+def test_a_rejoining_teacher_goes_on_along_its_path():
+    teacher = Teacher("cs-left", 2)
+    teacher.rejoin(np.array([1.5, 1.0]))  # in the stem: the CS may not have been seen yet
+    assert teacher.index == 0 and teacher.waypoint(np.array([1.5, 1.0]))[1] < 1.0
+    teacher.rejoin(np.array([1.0, g.BAR_Y]))  # in the bar, left of the junction
+    assert teacher.at_last_vertex
+    np.testing.assert_allclose(teacher.waypoint(np.array([1.0, g.BAR_Y])),
+                               (1.0 - STRIDE[2], g.BAR_Y))
+    teacher = Teacher("right", 2)
+    teacher.rejoin(np.array([1.5, 2.0]))  # up the stem: on to the junction, then right
+    assert teacher.index == 0
+    teacher.rejoin(np.array([2.2, g.BAR_Y]))
+    assert teacher.at_last_vertex
+
+
 def test_bad_arguments_raise_value_error():
     with pytest.raises(ValueError, match="pattern"):
         Teacher("up", 2)
