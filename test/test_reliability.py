@@ -257,6 +257,9 @@ def test_two_stacks_on_two_domains_do_not_hear_each_other(stack, tmp_path: Path)
         assert {e["goal_side"] for e in events} == {"left"}
         assert {e["goal_side"] for e in other_events} == {"right"}
         for probe in (stack.probe, other_probe):
+            # node names come with the graph's discovery info, which may lag the data
+            probe.spin_until(lambda p=probe: "maze_sim" in p.node.get_node_names(), 30.0,
+                             "the simulator's node name")
             names = [n for n in probe.node.get_node_names() if n == "maze_sim"]
             assert names == ["maze_sim"], names  # one simulator per domain, not two
     finally:
