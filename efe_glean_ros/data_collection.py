@@ -25,13 +25,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from efe_glean_ros.controller_law import KP_REFERENCE, ControlLaw
+from efe_glean_ros.provenance import git_revision
 from maze_sim import discrete_env as de
 from maze_sim import geometry as g
 from maze_sim.teacher import PATTERNS, Teacher
@@ -107,17 +107,6 @@ class Dataset:
         meta["shape"] = list(self.data.shape)
         meta["format"] = FORMAT
         return meta
-
-
-def git_revision(path: Path | None = None) -> str:
-    """`git rev-parse HEAD` of the checkout holding this file, or 'unknown'."""
-    where = Path(__file__).resolve().parent if path is None else path
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=where, capture_output=True,
-                             text=True, timeout=5, check=True)
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return out.stdout.strip() or "unknown"
 
 
 # --------------------------------------------------------------------------- collection

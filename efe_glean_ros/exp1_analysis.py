@@ -5,8 +5,9 @@ observes the start (centre, white, goal not reached) and plans its whole policy 
 error regression on that one observation, then plan generation over the two future steps,
 with the planner of the continuous experiments (`planning`), N samples seeded
 `agent_seed(seed, i)`. Each sample's plan is decoded into a policy by the most probable
-place at each step; a policy is *preferred* when it checks the CS at step 2 and then goes to
-a side end at step 3 (`maze_sim.discrete_env.is_preferred`: 2 of the 10 policies).
+place at each step, and into the colour it expects at the last step; a plan is *preferred*
+when it checks the CS at step 2 and then expects red at step 3 (SPEC §5,
+`maze_sim.discrete_env.is_preferred`; 2 of the 20 training sequences).
 
 Per trial: the N decoded policies, which are preferred, and their G, extrinsic and
 epistemic terms; the argmin pick. The summary gives Table 2 (share of trials whose argmin
@@ -29,6 +30,7 @@ import numpy as np
 import torch
 
 from efe_glean_ros.experiment_summary import mean_sd, wilson
+from maze_sim.geometry import COLOUR_NAMES
 
 BETAS = (0.1, 1.0, 10.0, 100.0)  # Table A1
 
@@ -55,10 +57,13 @@ def first_step(model, seed: int, index: int, samples: int, iterations: int,
                            n_itr=iterations, lr=lr, generator=generator)
     places = plans.plan[..., config.head("position").channels].argmax(-1)  # (N, F)
     policies = [(de.CENTRE, *map(int, row)) for row in places]
+    final = plans.plan[:, -1, config.head("colour").channels].argmax(-1)  # (N,)
+    colours = [COLOUR_NAMES[int(k)] for k in final]
     efe = plans.efe.tolist()
     return {"trial_index": index, "goal_side": env.goal_side,
-            "policies": [list(p) for p in policies],
-            "preferred": [de.is_preferred(p) for p in policies], "efe": efe,
+            "policies": [list(p) for p in policies], "final_colours": colours,
+            "preferred": [de.is_preferred(p, c) for p, c in zip(policies, colours, strict=True)],
+            "efe": efe,
             "extrinsic": plans.extrinsic.tolist(), "epistemic": plans.epistemic.tolist(),
             "selected": int(np.argmin(efe)), "sigma2": float(plans.sigma2)}
 

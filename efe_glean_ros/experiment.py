@@ -105,7 +105,7 @@ def model_path(args: argparse.Namespace) -> Path:
 
 def run_config(args: argparse.Namespace) -> dict:
     """What makes two runs the same run (not the trial count, workers or --out)."""
-    from efe_glean_ros.pvrnn.checkpoint import git_revision
+    from efe_glean_ros.provenance import git_revision
 
     settings = resolve_profile({"profile": args.profile, "samples": args.samples,
                                 "iterations": args.iterations, "convergence_tol": args.tol},

@@ -79,12 +79,18 @@ def valid_policies(length: int = POLICY_LENGTH) -> list[tuple[int, ...]]:
     return policies
 
 
-def is_preferred(policy: tuple[int, ...]) -> bool:
-    """Checks the CS at step 2, then goes to a side end at step 3 (2 of the 10 policies).
+def is_preferred(policy: tuple[int, ...], final_colour: str) -> bool:
+    """Checks the CS at step 2, then ends on red at step 3 (SPEC.md §5, Table 2).
 
-    Exactly one of the two reaches red for a given goal side: the one the CS colour points to.
+    `final_colour` is the colour the plan predicts (or the trial sees) at its last step: a
+    plan that visits the CS and then a side end it expects to be white is not preferred. Of
+    the 20 training sequences 2 qualify (CS, then the red end for each goal side), the 10 %
+    the paper's 10.09 % preferred samples sit near.
     """
-    return len(policy) == POLICY_LENGTH and policy[1] == BOTTOM and policy[2] in (LEFT, RIGHT)
+    if final_colour not in COLOUR_NAMES:
+        raise ValueError(f"final_colour must be one of {COLOUR_NAMES}, got {final_colour!r}")
+    return (len(policy) == POLICY_LENGTH and policy[1] == BOTTOM and policy[2] in (LEFT, RIGHT)
+            and final_colour == "red")
 
 
 def policy_observations(policy: tuple[int, ...], goal_side: str) -> np.ndarray:

@@ -190,3 +190,12 @@ def test_pickle_with_code_is_refused_without_running_it(tmp_path):
         assert not marker.exists(), "loading ran the pickle's code"
     torch.load(tmp_path / "evil-zip.pt", weights_only=False)  # the payload does work ...
     assert marker.exists()  # ... so the refusal above is what kept it from running
+
+
+def test_git_revision_names_a_commit_and_flags_edited_code():
+    """Every result names its code: a full commit id, '+dirty' when the code differs."""
+    import re
+
+    from efe_glean_ros.provenance import git_revision
+
+    assert re.fullmatch(r"[0-9a-f]{40}(\+dirty)?|unknown", git_revision())

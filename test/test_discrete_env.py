@@ -20,20 +20,19 @@ from maze_sim.discrete_env import (
 
 
 def test_ten_valid_policies_two_preferred():
+    """Preferred = the CS at step 2, then red at step 3: one policy per goal side."""
     policies = valid_policies()
     assert len(policies) == 10 == len(set(policies))
     assert all(p[0] == CENTRE and len(p) == 3 for p in policies)
     assert (CENTRE, BOTTOM, LEFT) in policies and (CENTRE, BOTTOM, CENTRE) in policies
     assert (CENTRE, LEFT, CENTRE) not in policies and (CENTRE, RIGHT, LEFT) not in policies
-    preferred = [p for p in policies if is_preferred(p)]
-    assert preferred == [(CENTRE, BOTTOM, LEFT), (CENTRE, BOTTOM, RIGHT)]
-
-
-@pytest.mark.parametrize("goal", ["left", "right"])
-def test_exactly_one_preferred_policy_reaches_red(goal):
-    reaching = [p for p in valid_policies() if is_preferred(p)
-                and state_colour(p[-1], goal) == "red"]
-    assert reaching == [(CENTRE, BOTTOM, LEFT if goal == "left" else RIGHT)]
+    for goal, end in (("left", LEFT), ("right", RIGHT)):
+        preferred = [p for p in policies if is_preferred(p, state_colour(p[-1], goal))]
+        assert preferred == [(CENTRE, BOTTOM, end)]
+    assert not is_preferred((CENTRE, LEFT, LEFT), "red")  # red, but the CS never checked
+    assert not is_preferred((CENTRE, BOTTOM, LEFT), "white")  # CS, then the wrong end
+    with pytest.raises(ValueError, match="final_colour"):
+        is_preferred((CENTRE, BOTTOM, LEFT), "pink")
 
 
 def test_transitions():

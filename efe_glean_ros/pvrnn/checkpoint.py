@@ -22,7 +22,6 @@ import json
 import math
 import os
 import pickle
-import subprocess
 import zipfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,6 +30,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from efe_glean_ros.provenance import git_revision
 from efe_glean_ros.pvrnn.config import ModelConfig
 from efe_glean_ros.pvrnn.model import PVRNN
 
@@ -59,16 +59,6 @@ def content_digest(config: dict, state_dict: dict, adaptive: dict) -> str:
         for i, tensor in enumerate(adaptive[part]):
             add(f"A.{part}.{i}", tensor)
     return h.hexdigest()
-
-
-def git_revision() -> str:
-    """`git rev-parse HEAD` of the checkout holding this file, or 'unknown'."""
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
-                             capture_output=True, text=True, timeout=5, check=True)
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return out.stdout.strip() or "unknown"
 
 
 def save_checkpoint(path: str | Path, model: PVRNN, a_mu: Sequence[Tensor],
