@@ -34,6 +34,7 @@ class RunRecord:
 
     world: list = field(default_factory=list)  # visualization_msgs/Marker of /maze/world
     path: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (S, 2) m
+    path_steps: list[int] = field(default_factory=list)  # (S,) the step of each path row
     steps: list[int] = field(default_factory=list)
     series: dict[str, list[float]] = field(default_factory=lambda: {k: [] for k in
                                                                     STATUS_SERIES})
@@ -68,6 +69,7 @@ def read_run(bag: Path, trial: int = 0, allow_damaged: bool = False) -> RunRecor
         if t0 <= stamp <= t1:
             path[stamp] = point_xy(msg)
     run.path = np.array([path[k] for k in sorted(path)]).reshape(-1, 2)
+    run.path_steps = [int(round((k - t0) / interval_ns)) for k in sorted(path)]
     seen: set[int] = set()
     for m in contents.on_topic(c.STATUS.name):
         v = status_values(deserialize(m))
@@ -106,23 +108,29 @@ def snapshot_steps(steps: Sequence[int], count: int = 3) -> list[int]:
     return sorted({steps[i] for i in picks})
 
 
+def draw_maze(ax, markers: Sequence) -> None:
+    """Walls, coloured floors and the obstacle of `/maze/world` on a matplotlib axis."""
+    from matplotlib.patches import Rectangle
+
+    for mk in markers:
+        if mk.type != mk.CUBE:
+            continue
+        x, y, w, h = mk.pose.position.x, mk.pose.position.y, mk.scale.x, mk.scale.y
+        ax.add_patch(Rectangle((x - w / 2, y - h / 2), w, h, zorder=1 if mk.ns == "floors"
+                               else 2, facecolor=(mk.color.r, mk.color.g, mk.color.b),
+                               alpha=max(0.35, mk.color.a), edgecolor="none"))
+
+
 def draw_report(run: RunRecord, out: Path, title: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Rectangle
 
     fig = plt.figure(figsize=(12, 5.5))
     grid = fig.add_gridspec(2, 2, width_ratios=(1.1, 1.0))
     maze = fig.add_subplot(grid[:, 0])
-    for mk in run.world:
-        if mk.type != mk.CUBE:
-            continue
-        x, y, w, h = mk.pose.position.x, mk.pose.position.y, mk.scale.x, mk.scale.y
-        maze.add_patch(Rectangle((x - w / 2, y - h / 2), w, h, zorder=1 if mk.ns == "floors"
-                                 else 2, facecolor=(mk.color.r, mk.color.g, mk.color.b),
-                                 alpha=max(0.35, mk.color.a), edgecolor="none"))
+    draw_maze(maze, run.world)
     colours = plt.get_cmap("viridis")
     snaps = snapshot_steps(list(run.candidates))
     for j, step in enumerate(snaps):
@@ -157,13 +165,35 @@ def draw_report(run: RunRecord, out: Path, title: str) -> None:
 
 def report_main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="efe-glean report", description=__doc__.splitlines()[0])
-    p.add_argument("bag", help="bag directory (or its .mcap file)")
-    p.add_argument("--out", required=True, help="figure file (.png, .pdf, .svg)")
+    p.add_argument("bag", nargs="?", help="bag directory (or its .mcap file)")
+    p.add_argument("--out", help="the overview figure (.png, .pdf, .svg)")
+    p.add_argument("--figures", metavar="DIR", help="also (or instead) write the paper's "
+                   "trial figures to DIR: fig6.png, fig8.png, fig9.png (paper_figures)")
     p.add_argument("--trial", type=int, default=0, help="which recorded trial (default 0)")
     p.add_argument("--allow-damaged", action="store_true",
                    help="draw what can be recovered from a damaged or unfinished bag (a "
                    "recorder that was killed) instead of refusing it")
+    inside = p.add_argument_group(
+        "the planner's inside (no BAG: runs one seeded in-process trial, records it to "
+        "DIR/trial and draws Fig. 6, 8, 9, A2–A3 and A4–A5 into DIR; internals_figures)")
+    inside.add_argument("--internals", metavar="DIR")
+    inside.add_argument("--exp", type=int, choices=(2, 3), default=3)
+    inside.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
+    inside.add_argument("--trial-index", type=int, default=0)
+    inside.add_argument("--profile", choices=("paper", "realtime"), default="paper")
+    inside.add_argument("--samples", type=int, default=0, help="N (0: the profile's)")
+    inside.add_argument("--iterations", type=int, default=0,
+                        help="Adam iterations of each optimisation (0: the profile's)")
+    inside.add_argument("--model", help="checkpoint (default: the shipped model)")
     args = p.parse_args(argv)
+    if args.internals is not None:
+        if args.bag is not None or args.out is not None or args.figures is not None:
+            p.error("--internals runs its own trial: give no BAG, --out or --figures")
+        return _internals(args)
+    if args.bag is None:
+        p.error("give a BAG (or --internals DIR)")
+    if args.out is None and args.figures is None:
+        p.error("give --out FILE, --figures DIR or both")
     try:
         run = read_run(Path(args.bag), args.trial, args.allow_damaged)
         if not run.steps:
@@ -172,9 +202,48 @@ def report_main(argv: Sequence[str] | None = None) -> int:
         title = (f"{Path(args.bag).name}: trial {args.trial}, goal {run.start.get('goal_side')}"
                  + (f", CS seen {outcome.get('cs_seen')}, success {outcome.get('success')}"
                     if outcome else ", unfinished"))
-        draw_report(run, Path(args.out), title)
+        written = []
+        if args.out is not None:
+            draw_report(run, Path(args.out), title)
+            written.append(args.out)
+        if args.figures is not None:
+            from efe_glean_ros.paper_figures import draw_trial_figures
+
+            written += [str(f) for f in draw_trial_figures(run, Path(args.figures), title)]
     except (BagError, OSError, ValueError) as exc:
         print(f"efe-glean report: {exc}", file=sys.stderr)
         return 2
-    print(f"report: {args.out} ({len(run.steps)} steps, {len(run.candidates)} with candidates)")
+    print(f"report: {', '.join(written)} ({len(run.steps)} steps, {len(run.candidates)} "
+          "with candidates)")
+    return 0
+
+
+def _internals(args) -> int:
+    from efe_glean_ros.internals_figures import internals_figures
+    from efe_glean_ros.planning.agent import overrides_from_settings
+
+    out = Path(args.internals)
+    if (out / "trial").exists():
+        print(f"efe-glean report: {out / 'trial'} exists; choose a new --internals folder",
+              file=sys.stderr)
+        return 2
+    print(f"report: Exp. {args.exp} seed {args.seed} trial {args.trial_index}, "
+          f"{args.profile} profile, traced in-process …", file=sys.stderr)
+    try:
+        overrides = overrides_from_settings({
+            "exp": args.exp, "profile": args.profile, "samples": args.samples,
+            "iterations": args.iterations,
+            "past_window": 0, "horizon": 0, "selection": "auto", "beta": 100.0,
+            "seed": args.seed, "device": "cpu", "convergence_tol": -1.0})
+        del overrides["seed"]  # run_trial seeds the agent per trial (agent_seed)
+        done = internals_figures(out, args.exp, args.seed, args.trial_index, args.model,
+                                 **overrides)
+    except (BagError, OSError, ValueError) as exc:
+        print(f"efe-glean report: {exc}", file=sys.stderr)
+        return 2
+    t = done["trial"]
+    for note in done["notes"]:
+        print(f"report: {note}", file=sys.stderr)
+    print(f"report: {', '.join(done['figures'])} (goal {t['goal_side']}, CS seen "
+          f"{t['cs_seen']}, success {t['success']}, {t['steps']} steps)")
     return 0

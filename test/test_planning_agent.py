@@ -406,3 +406,20 @@ def test_profiles_fill_only_the_settings_left_unset():
                         "convergence_tol": 0.0}
     with pytest.raises(ValueError, match="profile must be one of"):
         resolve_profile({"profile": "fast"}, 2)
+
+
+def test_a_restored_snapshot_repeats_the_step_exactly():
+    """snapshot() before a step, restore() after it: the same step gives the same decision
+    (the figures re-run a step with fewer iterations from such a snapshot)."""
+    agent = tiny_agent(samples=4, er_iterations=3, plan_iterations=3)
+    agent.reset(5)
+    steps = percepts(2)
+    agent.step(steps[0])
+    snap = agent.snapshot()
+    first = agent.step(steps[1])
+    agent.restore(snap)
+    again = agent.step(steps[1])
+    assert again.selected == first.selected
+    np.testing.assert_array_equal(again.candidates, first.candidates)
+    assert len(agent.terms.a_mu) == agent.model.config.n_layers
+    assert agent.terms.a_mu[0].shape[0] == 4 and agent.terms.past_steps == 2

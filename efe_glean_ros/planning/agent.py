@@ -49,6 +49,7 @@ about it; columns that enter at the far end (a fixed horizon) start at 0 (q = N(
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from collections.abc import Mapping
@@ -237,6 +238,21 @@ class StepTerms:
     past_fe: np.ndarray | None = None  # F_e of each sample after error regression
     er_losses: np.ndarray | None = None  # (n_itr,) mean F_e per iteration
     plan_losses: np.ndarray | None = None
+    a_mu: list[Tensor] | None = None  # per layer (N, P + F, z): the candidates' A^μ (figures)
+    past_steps: int = 0  # P: the window's past columns; column P is the first future step
+
+
+@dataclass
+class AgentSnapshot:
+    """An agent's belief and noise state between two steps (`EfeGleanAgent.snapshot`)."""
+
+    window: AdaptiveWindow
+    generator_state: Tensor
+    observations: list[Tensor]
+    unseen: int
+    next_step: int
+    seed: int
+    held_target: Tensor | None
 
 
 class EfeGleanAgent:
@@ -296,6 +312,26 @@ class EfeGleanAgent:
         self.held_target = None
         self.next_step = step
         self.unseen = step - 1 + int(self.config.start_is_step_zero) if step > 0 else 0
+
+    def snapshot(self) -> AgentSnapshot:
+        """Everything the next `step` depends on besides the model and config: restoring it
+        and stepping again repeats that step exactly (figures re-run one step with fewer
+        iterations to show how A evolves; `restore`)."""
+        return AgentSnapshot(window=copy.deepcopy(self.window),
+                             generator_state=self.generator.get_state(),
+                             observations=list(self.observations), unseen=self.unseen,
+                             next_step=self.next_step, seed=self.seed,
+                             held_target=None if self.held_target is None
+                             else self.held_target.clone())
+
+    def restore(self, snap: AgentSnapshot) -> None:
+        """Back to the moment `snap` was taken (the snapshot itself stays reusable)."""
+        self.window = copy.deepcopy(snap.window)
+        self.generator.set_state(snap.generator_state)
+        self.observations = list(snap.observations)
+        self.unseen, self.next_step, self.seed = snap.unseen, snap.next_step, snap.seed
+        self.held_target = None if snap.held_target is None else snap.held_target.clone()
+        self.terms = StepTerms()
 
     def observe(self, percept: Percept) -> None:
         """Take the observation of the next world step without planning for it: a step
@@ -369,6 +405,7 @@ class EfeGleanAgent:
                                      for x in (plan.efe, plan.extrinsic, plan.epistemic))
         self.terms.efe, self.terms.extrinsic, self.terms.epistemic = efe, extrinsic, epistemic
         self.terms.plan_losses = plan.losses.numpy()
+        self.terms.a_mu, self.terms.past_steps = plan.a_mu, past.shape[0]
         return Decision(waypoint=candidates[index, 0].copy(), plan=candidates[index].copy(),
                         candidates=candidates, selected=index, efe=float(efe[index]),
                         extrinsic=float(extrinsic[index]), epistemic=float(epistemic[index]),

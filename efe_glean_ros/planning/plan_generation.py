@@ -122,6 +122,8 @@ class PlanResult:
     mad: Tensor  # () the measured prior-preference variance (MAD), floored
     sigma2: Tensor  # () the σ² used in the extrinsic term (the MAD, or 1 without it)
     losses: Tensor  # (n_itr,) mean F_e per sample over past + future, per iteration
+    a_mu: list[Tensor]  # per layer (N, P + F, z): each candidate's optimised A^μ, before the
+    # sync averages them (μ^q = tanh(A^μ); the paper's Fig. A2–A3)
 
 
 def generate_plans(model: PVRNN, window: AdaptiveWindow, past_target: Tensor,
@@ -192,7 +194,7 @@ def generate_plans(model: PVRNN, window: AdaptiveWindow, past_target: Tensor,
     return PlanResult(rollout=rollout, plan=plan, posterior_pred=posterior_pred,
                       positions=positions, goal_pred=plan[..., goal],
                       kl_future=kl_future, extrinsic=extrinsic, epistemic=epistemic, efe=efe,
-                      mad=mad, sigma2=sigma2, losses=losses)
+                      mad=mad, sigma2=sigma2, losses=losses, a_mu=a_mu)
 
 
 def average_adaptive(window: AdaptiveWindow, keep: int | None = None) -> None:
