@@ -82,6 +82,7 @@ class Dataset:
     obstacles: list[float | None]
     trial_seeds: list[int]
     git_revision: str = "unknown"
+    cs_hold: int = 0  # steps the teacher stood on the CS before turning back (Teacher)
     channels: tuple[str, ...] = field(default=())
 
     def __post_init__(self) -> None:
@@ -124,7 +125,7 @@ def _collect_discrete(seed: int) -> Dataset:
 
 
 def run_teacher_trial(exp: int, pattern: str, goal_side: str, seed: int,
-                      obstacle: bool) -> tuple[np.ndarray, float | None]:
+                      obstacle: bool, cs_hold: int = 0) -> tuple[np.ndarray, float | None]:
     """One teacher trial of full length: (T, D) observation rows and the obstacle's x0.
 
     The rows are the observations after moves 1..T; the goal block is filled in from the
@@ -135,7 +136,7 @@ def run_teacher_trial(exp: int, pattern: str, goal_side: str, seed: int,
     law = ControlLaw(kp=KP_REFERENCE, max_step=params.max_step,
                      interval=params.interval_s)
     obs = world.reset(seed=seed, goal_side=goal_side, obstacle=obstacle if exp == 3 else None)
-    teacher = Teacher(pattern, exp)
+    teacher = Teacher(pattern, exp, cs_hold=cs_hold)
     sensed = []
     while not world.done:
         waypoint = teacher.waypoint(obs.position, obs.ranges)  # (2,) m
@@ -147,8 +148,9 @@ def run_teacher_trial(exp: int, pattern: str, goal_side: str, seed: int,
     return rows, (None if rect is None else float(rect.x0))
 
 
-def collect(exp: int, seed: int) -> Dataset:
-    """The training set of Exp. `exp` (SPEC §4), reproducible from `seed`.
+def collect(exp: int, seed: int, cs_hold: int = 0) -> Dataset:
+    """The training set of Exp. `exp` (SPEC §4), reproducible from `seed`; `cs_hold` steps
+    of standing on the CS in the CS patterns (Exp. 2/3; 0: turn back at once).
 
     Sequence i is run with world seed `trial_seed(seed, i)`; the order is pattern-major:
     for each teacher pattern, for each goal side, the repetitions (in Exp. 3 the first
@@ -165,7 +167,8 @@ def collect(exp: int, seed: int) -> Dataset:
                 for rep in range(REPETITIONS[exp]):
                     ts = trial_seed(seed, len(rows))
                     with_obstacle = exp == 3 and rep < OBSTACLE_REPETITIONS
-                    seq, x0 = run_teacher_trial(exp, pattern, side, ts, with_obstacle)
+                    seq, x0 = run_teacher_trial(exp, pattern, side, ts, with_obstacle,
+                                                cs_hold)
                     rows.append(seq)
                     patterns.append(pattern)
                     sides.append(side)
@@ -173,7 +176,7 @@ def collect(exp: int, seed: int) -> Dataset:
                     seeds.append(ts)
         data = np.stack(rows).astype(np.float32)  # (S, T, D)
         dataset = Dataset(exp=exp, seed=seed, data=data, patterns=patterns, goal_sides=sides,
-                          obstacles=obstacles, trial_seeds=seeds)
+                          obstacles=obstacles, trial_seeds=seeds, cs_hold=cs_hold)
     if dataset.data.shape[2] != OBS_DIMS[exp]:
         raise AssertionError(f"collected {dataset.data.shape[2]} channels, want {OBS_DIMS[exp]}")
     dataset.git_revision = git_revision()
@@ -253,12 +256,12 @@ def load_dataset(path: str | Path) -> Dataset:
                    patterns=list(meta["patterns"]), goal_sides=list(meta["goal_sides"]),
                    obstacles=list(meta["obstacles"]), trial_seeds=list(meta["trial_seeds"]),
                    git_revision=str(meta.get("git_revision", "unknown")),
-                   channels=tuple(meta["channels"]))
+                   channels=tuple(meta["channels"]), cs_hold=int(meta.get("cs_hold", 0)))
 
 
-def collect_main(exp: int, seed: int, out: str | Path) -> int:
+def collect_main(exp: int, seed: int, out: str | Path, cs_hold: int = 0) -> int:
     """`efe-glean collect`: collect, save to `out`, print the summary; returns an exit code."""
-    dataset = collect(exp, seed)
+    dataset = collect(exp, seed, cs_hold)
     path = save_dataset(out, dataset)
     print(describe(dataset))
     print(f"wrote {path}")
@@ -273,8 +276,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--exp", type=int, choices=EXPERIMENTS, required=True)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True)
+    p.add_argument("--cs-hold", type=int, default=0, metavar="STEPS",
+                   help="steps the teacher stands on the CS before turning back (default 0; "
+                   "the authors' Exp. 3 set shows the CS on 7-11 rows, ours on 3 without it)")
     args = p.parse_args(argv)
-    return collect_main(args.exp, args.seed, args.out)
+    if args.cs_hold < 0:
+        p.error(f"--cs-hold must be >= 0, got {args.cs_hold}")
+    return collect_main(args.exp, args.seed, args.out, args.cs_hold)
 
 
 if __name__ == "__main__":

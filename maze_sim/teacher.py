@@ -81,7 +81,7 @@ class Teacher:
     """Waypoints of one pattern for one experiment; `reset()` before each trial."""
 
     def __init__(self, pattern: str, exp: int, max_step: float | None = None,
-                 tolerance: float = TOLERANCE) -> None:
+                 tolerance: float = TOLERANCE, cs_hold: int = 0) -> None:
         if exp not in STRIDE:
             raise ValueError(f"the teacher drives Exp. 2 or 3, got exp={exp!r}")
         self.pattern = pattern
@@ -93,10 +93,15 @@ class Teacher:
         if not (math.isfinite(tolerance) and tolerance > 0):
             raise ValueError(f"tolerance must be a positive length in m, got {tolerance}")
         self.tolerance = float(tolerance)
+        if not (isinstance(cs_hold, int) and cs_hold >= 0):
+            raise ValueError(f"cs_hold must be an int >= 0, got {cs_hold!r}")
+        self.cs_hold = cs_hold  # steps to stand on the CS before turning back (0: none)
         self.index = 0  # the vertex being approached
+        self.held = 0  # steps stood on the CS so far
 
     def reset(self) -> None:
         self.index = 0
+        self.held = 0
 
     def rejoin(self, position: np.ndarray) -> None:
         """Approach the end of the pattern's leg (from START on) nearest to `position`: a
@@ -130,6 +135,9 @@ class Teacher:
             target, stride = self._target(p, r)
             if self.at_last_vertex or np.hypot(*(target - p)) > self.tolerance:
                 break
+            if self._on_cs_vertex() and self.held < self.cs_hold:
+                self.held += 1  # stand on the CS a while, as the authors' teacher did
+                return p.copy()
             self.index += 1
         if self.at_last_vertex and np.hypot(*(target - p)) <= HOLD_RADIUS:
             return p.copy()
@@ -140,6 +148,9 @@ class Teacher:
         if aware and self._on_bar_leg(p):
             delta[1] = min(delta[1], CLIMB_STEP)
         return p + delta
+
+    def _on_cs_vertex(self) -> bool:
+        return self.pattern.startswith("cs-") and self.index == 0
 
     def _on_bar_leg(self, p: np.ndarray) -> bool:
         """Heading for an end, inside the top bar, where the obstacle may hang overhead."""

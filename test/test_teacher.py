@@ -150,3 +150,25 @@ def test_bad_arguments_raise_value_error():
         Teacher("left", 1)
     with pytest.raises(ValueError):
         Teacher("left", 2, max_step=0.0)
+    with pytest.raises(ValueError, match="cs_hold"):
+        Teacher("cs-left", 3, cs_hold=-1)
+
+
+@pytest.mark.parametrize("exp", [2, 3])
+def test_a_cs_hold_stands_that_many_more_steps_on_the_cs(exp):
+    """cs_hold = k: the CS patterns sense the CS colour k more times, then go on as before
+    (the other patterns are unchanged)."""
+    from efe_glean_ros.data_collection import run_teacher_trial
+
+    def cs_rows(rows: np.ndarray) -> int:
+        if exp == 2:  # one-hot blue, green, red, white
+            return int((rows[:, 2:6].argmax(1) < 2).sum())
+        r, gr, b = rows[:, 2], rows[:, 3], rows[:, 4]  # RGB: blue or green, not white
+        return int(((r < 0.5) & ((gr > 0.5) != (b > 0.5))).sum())
+
+    base, _ = run_teacher_trial(exp, "cs-right", "left", seed=4, obstacle=False)
+    held, _ = run_teacher_trial(exp, "cs-right", "left", seed=4, obstacle=False, cs_hold=4)
+    assert cs_rows(held) == cs_rows(base) + 4
+    straight = [run_teacher_trial(exp, "left", "left", seed=4, obstacle=False, cs_hold=h)[0]
+                for h in (0, 4)]
+    np.testing.assert_array_equal(straight[0], straight[1])
