@@ -37,7 +37,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 from efe_glean_ros.experiment_summary import summarise, write_summary
-from efe_glean_ros.planning.profiles import PROFILE_NAMES, resolve_profile
+from efe_glean_ros.planning.profiles import PROFILE_NAMES, SYNC_HELP, SYNC_MODES, resolve_profile
 
 AGENTS = ("efe-glean", "habituation", "t-glean")
 RESULT_KEYS = ("trial_index", "goal_side", "cs_seen", "success", "steps", "positions",
@@ -75,6 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
     planner.add_argument("--beta", type=float, default=100.0, help="softmax β (100)")
     planner.add_argument("--tol", type=float, default=-1.0,
                          help="convergence tolerance (0: fixed counts; < 0: the profile's)")
+    planner.add_argument("--sync", choices=SYNC_MODES, default="plan", help=SYNC_HELP)
     planner.add_argument("--model", default=None, help="checkpoint (default: shipped model)")
     return p
 
@@ -113,6 +114,7 @@ def run_config(args: argparse.Namespace) -> dict:
     path = model_path(args)
     return {"exp": args.exp, "agent": args.agent, "seed": args.seed, **settings,
             "past_window": args.past_window, "selection": args.selection, "beta": args.beta,
+            "sync": args.sync,
             "model": str(path) if args.model else f"shipped models/exp{args.exp}.pt",
             "model_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
             "git_revision": git_revision()}

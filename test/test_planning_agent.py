@@ -423,3 +423,25 @@ def test_a_restored_snapshot_repeats_the_step_exactly():
     np.testing.assert_array_equal(again.candidates, first.candidates)
     assert len(agent.terms.a_mu) == agent.model.config.n_layers
     assert agent.terms.a_mu[0].shape[0] == 4 and agent.terms.past_steps == 2
+
+
+def test_the_sync_averages_the_plan_a_and_leaves_each_belief_its_own():
+    """sync 'plan' (the paper's Fig. 1a (iii)): after a step the plan-generation A is the
+    mean over the candidates, the error-regression samples keep their own posteriors; with
+    'all' the two are one window and the belief is averaged too."""
+    agent = tiny_agent(samples=4)
+    for percept in percepts(3):
+        agent.step(percept)
+    assert agent.plan_window is not agent.window
+    plan_a, belief = agent.plan_window.a_mu[0], agent.window.a_mu[0]
+    torch.testing.assert_close(plan_a, plan_a[:1].expand_as(plan_a))
+    assert not torch.allclose(belief[0], belief[1])
+    assert belief.shape[1] == plan_a.shape[1]  # the belief's future: each sample's own prior
+    merged = tiny_agent(samples=4, sync="all")
+    for percept in percepts(3):
+        merged.step(percept)
+    assert merged.plan_window is merged.window
+    a = merged.window.a_mu[0]
+    torch.testing.assert_close(a, a[:1].expand_as(a))
+    with pytest.raises(ValueError, match="sync"):
+        AgentConfig(sync="none")

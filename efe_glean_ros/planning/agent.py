@@ -42,9 +42,15 @@ and as future targets its own remaining predictions), so it is re-fitted to the 
 observation and re-scored with the others; the agent keeps it (Decision.selected = 0)
 unless another candidate's G is strictly lower.
 
-Warm start: A over the whole window [s, c + F) is carried from step to step (the synced mean
-after plan generation), so the newly observed step starts from what the last plan believed
-about it; columns that enter at the far end (a fixed horizon) start at 0 (q = N(0, I)).
+Two sets of adaptive vectors, as in the paper's Fig. 1a (config.sync = 'plan', default):
+the error-regression belief `window`, one posterior per sample carried from step to step
+and never averaged, so that N hypotheses about the hidden side live on; and the
+plan-generation A `plan_window`, optimised from the rollouts of those posteriors, then
+averaged over the candidates after selection (the sync) as the next step's warm start.
+With sync 'all' both are one window and the average also resets the belief (sessions 1–4:
+every sample then starts the next error regression from the same A, and the N samples
+collapse onto one arm whatever the CS showed; README, Table 4). Columns that enter at the
+far end (a fixed horizon) start at 0 (q = N(0, I)).
 """
 
 from __future__ import annotations
@@ -81,7 +87,7 @@ from efe_glean_ros.planning.plan_generation import (
     generate_plans,
     rollout_prior,
 )
-from efe_glean_ros.planning.profiles import resolve_profile
+from efe_glean_ros.planning.profiles import SYNC_MODES, resolve_profile
 from efe_glean_ros.pvrnn.checkpoint import load_model
 from efe_glean_ros.pvrnn.model import PVRNN
 
@@ -104,6 +110,8 @@ MODELS_DIR = Path(__file__).resolve().parents[1] / "models"  # shipped expN.pt
 COLOUR_NAMES = ("blue", "green", "red", "white")
 COLOUR_RGB = np.array([(0.0, 0.0, 1.0), (0.0, 1.0, 0.0), (1.0, 0.0, 0.0), (1.0, 1.0, 1.0)])
 PREFERRED_COLOUR = "red"  # the goal ĝ: the final sensation is red
+
+
 
 
 @dataclass(frozen=True)
@@ -141,6 +149,10 @@ class AgentConfig:
     # prediction (module docstring, measured); False: world step k ↔ model step k − 1
     plan_source: str = "posterior"  # plan and ḡ from the optimised posterior; 'rollout':
     # the prior's x^p, g^p (checked the CS far less often, see plan_generation's docstring)
+    sync: str = "plan"  # after selection, average the A of 'plan' generation only (SPEC §3.6,
+    # the paper's Fig. 1a (iii)): each error-regression sample keeps its own posterior from
+    # step to step. 'all': one window for both, averaged (sessions 1–4; it collapses every
+    # sample onto one belief, README: Table 4)
 
     def __post_init__(self) -> None:
         if self.exp not in TRIAL_STEPS:
@@ -175,6 +187,8 @@ class AgentConfig:
             raise ValueError(f"convergence_tol must be >= 0, got {self.convergence_tol}")
         if not self.mad_floor > 0:
             raise ValueError(f"mad_floor must be > 0, got {self.mad_floor}")
+        if self.sync not in SYNC_MODES:
+            raise ValueError(f"sync must be one of {SYNC_MODES}, got {self.sync!r}")
 
     @property
     def selection_rule(self) -> str:
@@ -247,6 +261,7 @@ class AgentSnapshot:
     """An agent's belief and noise state between two steps (`EfeGleanAgent.snapshot`)."""
 
     window: AdaptiveWindow
+    plan_window: AdaptiveWindow
     generator_state: Tensor
     observations: list[Tensor]
     unseen: int
@@ -293,7 +308,7 @@ class EfeGleanAgent:
         """Start a trial: empty belief, noise generator seeded by `seed` (config.seed)."""
         self.seed = self.config.seed if seed is None else int(seed)
         self.generator.manual_seed(self.seed)
-        self.window = AdaptiveWindow.empty(self.model, self.config.samples, self.device)
+        self._empty_windows()
         self.observations: list[Tensor] = []  # (D,) normalised rows of model steps 0 … c−1
         self.unseen = 0  # model steps before observations[0] that this belief never saw
         self.next_step = 0
@@ -307,17 +322,25 @@ class EfeGleanAgent:
         trial ends. The noise generator runs on; what was observed before is dropped."""
         if step < 0:
             raise ValueError(f"cannot resume at step {step}")
-        self.window = AdaptiveWindow.empty(self.model, self.config.samples, self.device)
+        self._empty_windows()
         self.observations = []
         self.held_target = None
         self.next_step = step
         self.unseen = step - 1 + int(self.config.start_is_step_zero) if step > 0 else 0
 
+    def _empty_windows(self) -> None:
+        """The error-regression belief (`window`) and the plan-generation A (`plan_window`;
+        the same object when config.sync is 'all')."""
+        self.window = AdaptiveWindow.empty(self.model, self.config.samples, self.device)
+        self.plan_window = self.window if self.config.sync == "all" else \
+            AdaptiveWindow.empty(self.model, self.config.samples, self.device)
+
     def snapshot(self) -> AgentSnapshot:
         """Everything the next `step` depends on besides the model and config: restoring it
         and stepping again repeats that step exactly (figures re-run one step with fewer
         iterations to show how A evolves; `restore`)."""
-        return AgentSnapshot(window=copy.deepcopy(self.window),
+        windows = copy.deepcopy((self.window, self.plan_window))  # shared stays shared
+        return AgentSnapshot(window=windows[0], plan_window=windows[1],
                              generator_state=self.generator.get_state(),
                              observations=list(self.observations), unseen=self.unseen,
                              next_step=self.next_step, seed=self.seed,
@@ -326,7 +349,7 @@ class EfeGleanAgent:
 
     def restore(self, snap: AgentSnapshot) -> None:
         """Back to the moment `snap` was taken (the snapshot itself stays reusable)."""
-        self.window = copy.deepcopy(snap.window)
+        self.window, self.plan_window = copy.deepcopy((snap.window, snap.plan_window))
         self.generator.set_state(snap.generator_state)
         self.observations = list(snap.observations)
         self.unseen, self.next_step, self.seed = snap.unseen, snap.next_step, snap.seed
@@ -364,6 +387,7 @@ class EfeGleanAgent:
         c = len(self.observations)
         start = 0 if cfg.past_window is None else max(0, c - cfg.past_window)
         self.window.slide_to(model, start)
+        self.plan_window.slide_to(model, start)  # a no-op when it is the same window
         n_future = cfg.horizon if cfg.horizon is not None else \
             max(1, cfg.steps - c - self.unseen)
         past = (torch.stack(self.observations[start:c]) if c > start
@@ -382,7 +406,7 @@ class EfeGleanAgent:
         rule = cfg.selection_rule
         sticky = rule == "sticky"
         held = None if self.held_target is None else self.held_target[1:]  # one step on
-        plan = generate_plans(model, self.window, past, er, n_future, self.goal_pref,
+        plan = generate_plans(model, self.plan_window, past, er, n_future, self.goal_pref,
                               n_itr=cfg.plan_iterations, lr=cfg.lr, generator=self.generator,
                               epistemic_weight=(cfg.epistemic_weight
                                                 if cfg.agent == "efe-glean" else 0.0),
@@ -390,6 +414,9 @@ class EfeGleanAgent:
                               fused=self.fused, mad_floor=cfg.mad_floor,
                               held_target=held if sticky else None,
                               plan_source=cfg.plan_source, tol=cfg.convergence_tol)
+        if self.plan_window is not self.window:
+            self.window.ensure_width(past.shape[0] + n_future)
+            expect_own_prior(model, self.window, plan.rollout, past.shape[0])
         clock.lap("plan_generation")
         kept = sticky and held is not None and held.shape[0] > 0
         index = select(plan.efe, rule, cfg.beta, self.generator,
@@ -398,7 +425,7 @@ class EfeGleanAgent:
         if sticky:
             self.held_target = plan.plan[index].clone()  # (F, D) the plan to keep
         clock.lap("selection")
-        average_adaptive(self.window, keep=index if sticky else None)
+        average_adaptive(self.plan_window, keep=index if sticky else None)
         clock.lap("sync")
         candidates = plan.positions.cpu().numpy().astype(float)  # (N, F, 2) m
         efe, extrinsic, epistemic = (x.cpu().numpy().astype(float)
@@ -418,11 +445,7 @@ class EfeGleanAgent:
         window.ensure_width(steps + n_future)
         eps = draw_eps(model, window.samples, n_future, self.generator, self.device)
         rollout = rollout_prior(model, er.state, eps, first_step=window.start == 0 and steps == 0)
-        # what each sample believes about the future before seeing it: its prior
-        for i in range(model.config.n_layers):
-            window.a_mu[i][:, steps:steps + n_future] = atanh_clipped(rollout.mu_p[i])
-            window.a_sigma[i][:, steps:steps + n_future] = log_sigma_clipped(
-                model, rollout.sigma_p[i])
+        expect_own_prior(model, window, rollout, steps)
         pos = model.config.head("position").channels
         candidates = model.denormalise(rollout.pred)[..., pos].cpu().numpy().astype(float)
         index = int(torch.argmin(er.fe)) if steps > 0 else 0
@@ -431,6 +454,16 @@ class EfeGleanAgent:
         return Decision(waypoint=candidates[index, 0].copy(), plan=candidates[index].copy(),
                         candidates=candidates, selected=index, preference_variance=mad,
                         timings_ms=timings)
+
+
+def expect_own_prior(model: PVRNN, window: AdaptiveWindow, rollout, steps: int) -> None:
+    """Each belief's future columns [steps, steps + F) ← its own prior rollout (μ^p, σ^p):
+    what the sample expects before seeing it, the warm start of the next error regression."""
+    n_future = rollout.mu_p[0].shape[1]
+    for i in range(model.config.n_layers):
+        window.a_mu[i][:, steps:steps + n_future] = atanh_clipped(rollout.mu_p[i])
+        window.a_sigma[i][:, steps:steps + n_future] = log_sigma_clipped(model,
+                                                                         rollout.sigma_p[i])
 
 
 class _Clock:
@@ -475,14 +508,15 @@ def default_model_path(exp: int) -> Path:
 def overrides_from_settings(p: Mapping[str, object]) -> dict:
     """AgentConfig fields from the flat planner settings of the agent node and of
     `efe-glean trial` (profile, samples, iterations for both optimisations, past_window and
-    horizon with 0 = the default, selection, beta, seed, device, convergence_tol; unset
+    horizon with 0 = the default, selection, beta, seed, device, convergence_tol, sync; unset
     samples / iterations / tolerance come from the profile, `profiles.resolve_profile`):
     one mapping, so that both paths configure the same agent."""
     p = resolve_profile(p, int(p["exp"]))
     return {"samples": p["samples"], "er_iterations": p["iterations"],
             "plan_iterations": p["iterations"], "past_window": p["past_window"] or None,
             "horizon": p["horizon"] or None, "selection": p["selection"], "beta": p["beta"],
-            "seed": p["seed"], "device": p["device"], "convergence_tol": p["convergence_tol"]}
+            "seed": p["seed"], "device": p["device"], "convergence_tol": p["convergence_tol"],
+            "sync": str(p.get("sync") or "plan")}
 
 
 def load_agent(exp: int, agent_type: str = "efe-glean", model_path: str | Path | None = None,

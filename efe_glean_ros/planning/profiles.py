@@ -27,6 +27,11 @@ PROFILES: dict[str, dict[int, dict[str, int | float]]] = {
                  3: {"samples": 20, "iterations": 40, "convergence_tol": 0.01}},
 }
 PROFILE_NAMES = tuple(PROFILES)
+SYNC_MODES = ("plan", "all")  # AgentConfig.sync (here, with the other planner choices that
+# command lines offer without importing torch)
+SYNC_HELP = ("after selection average the plan-generation A only (plan, default: the "
+             "paper's; each error-regression sample keeps its own belief) or the belief too "
+             "(all: as before session 5)")
 
 
 def is_unset(key: str, value: object) -> bool:

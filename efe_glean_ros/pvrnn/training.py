@@ -309,21 +309,18 @@ def benchmark(exp: int, epochs: int = 300, warmup: int = 30, threads: int = 1,
 
 
 # --------------------------------------------------------------------------- entry point
-# The settings that produce the shipped models: the reference's epochs and Adam lr (SPEC §2);
-# with the fused backward they fit the 60-minute budget (see the README for time and figures).
-# Exp. 3 departs from Table 1 in its meta-prior, a quarter of the paper's (0.005, 0.01): with
-# the paper's, online error regression on new teacher runs read three "right" runs under an
-# obstacle at x ≈ 1.8 as the left arm (position MAE 0.062 m; 4× the paper's: 0.144 m); with
-# a quarter it tracks them all (0.018 m) and the prior still makes every pattern (README).
+# The settings that produce the shipped models: the reference's epochs and Adam lr (SPEC §2)
+# and Table 1's architecture, meta-prior included; with the fused backward they fit the
+# 60-minute budget (see the README for time and figures). Exp. 3 was shipped with a quarter
+# of Table 1's meta-prior in sessions 3–4, for a closer online error-regression fit; the
+# resulting model did not carry the CS colour to the junction (README: the Exp. 3 model).
 RECOMMENDED = {1: {"epochs": 500_000, "lr": 1e-3}, 2: {"epochs": 200_000, "lr": 1e-3},
-               3: {"epochs": 200_000, "lr": 1e-3, "meta_prior": (0.00125, 0.0025)}}
+               3: {"epochs": 200_000, "lr": 1e-3}}
 
 
 def recommended_config(exp: int) -> ModelConfig:
-    """The architecture the shipped model of `exp` was trained with (Table 1, but for the
-    meta-prior of RECOMMENDED)."""
-    weights = RECOMMENDED[exp].get("meta_prior")
-    return preset(exp) if weights is None else preset(exp).with_meta_prior(weights)
+    """The architecture the shipped model of `exp` was trained with: Table 1's."""
+    return preset(exp)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -339,8 +336,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lr", type=float, default=None, help="Adam lr (default: recommended)")
     p.add_argument("--weight-decay", type=float, default=5e-4)
     p.add_argument("--meta-prior", default=None, metavar="W1,W2",
-                   help="meta-prior w per layer, bottom-up (default: the shipped model's: "
-                   "Table 1 of the paper; Exp. 3 a quarter of it, 0.00125,0.0025)")
+                   help="meta-prior w per layer, bottom-up (default: Table 1 of the paper, "
+                   "as the shipped models)")
     p.add_argument("--checkpoint-every", type=int, default=5000)
     p.add_argument("--log-every", type=int, default=100)
     p.add_argument("--threads", type=int, default=1)
