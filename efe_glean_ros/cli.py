@@ -4,13 +4,15 @@
     efe-glean train --exp N --data PATH --out PATH [--epochs E] [--seed S] [--resume]
     efe-glean inspect-model [PATH | --exp N] --data PATH [--json]
                                       reconstruction and what the prior generates
+    efe-glean side-probe --exp 3 [--model PATH]
+                                      does the belief follow the CS? (the teacher drives)
     efe-glean bench train --exp N      epochs per second, projected time for 200,000 epochs
     efe-glean trial --exp N --agent A --seed S [--ros] [--json]
                                       one trial in-process, or through the whole ROS stack
     efe-glean experiment --exp N --agent A --trials 100 --out DIR [--workers W]
                                       a table's worth of seeded trials, resumable, summarised
-    efe-glean report BAG --out FILE.png
-                                      figure of a recorded run: path, plans, EFE, variance
+    efe-glean report BAG --out FILE.png [--figures DIR] | --internals DIR [--seed S ...]
+                                      figures of a run: path, plans, EFE, variance, Fig. 6–9, A2–A5
     efe-glean node-params NODE        parameter names a node declares (used by the scripts)
     efe-glean replay BAG [--rate R]   republish a bag with its recorded timing
     efe-glean wait-topic TOPIC [--subscribers N] [--timeout S]
@@ -36,6 +38,7 @@ DELEGATED = {
     "collect": ("efe_glean_ros.data_collection", "main"),
     "train": ("efe_glean_ros.pvrnn.training", "train_main"),
     "inspect-model": ("efe_glean_ros.pvrnn.inspect_model", "inspect_main"),
+    "side-probe": ("efe_glean_ros.side_probe", "main"),
     "bench": ("efe_glean_ros.bench", "bench_main"),
     "trial": ("efe_glean_ros.trial_command", "trial_main"),
     "experiment": ("efe_glean_ros.experiment", "experiment_main"),

@@ -216,7 +216,7 @@ def internals_figures(out_dir: Path, exp: int = 3, seed: int = 0, trial_index: i
                              f"trial {trial_index}", "efe-glean")
     result = run_trial(exp, "efe-glean", seed=seed, trial_index=trial_index,
                        policy=tracer, recorder=recorder)
-    run = read_run(bag)
+    run = read_run(bag, trial_index)
     title = (f"Exp. {exp} seed {seed} trial {trial_index}, goal {result['goal_side']}, "
              f"CS seen {result['cs_seen']}, success {result['success']}")
     figures = draw_trial_figures(run, out_dir, title)

@@ -31,7 +31,7 @@ def efe_glean(args: list[str]) -> subprocess.CompletedProcess:
 def internals(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
     out = tmp_path_factory.mktemp("figures") / "seed0"
     return out, efe_glean(["report", "--internals", str(out), "--exp", "3", "--seed", "0",
-                           *TINY])
+                           "--trial-index", "1", *TINY])
 
 
 def test_the_internals_run_writes_every_figure_it_can(internals) -> None:
@@ -39,7 +39,7 @@ def test_the_internals_run_writes_every_figure_it_can(internals) -> None:
     assert done.returncode == 0, done.stderr[-3000:]
     for name in ("fig6.png", "fig8.png"):
         assert (out / name).read_bytes()[:4] == b"\x89PNG", name
-    run = read_run(out / "trial")
+    run = read_run(out / "trial", trial=1)
     drawn = {p.name for p in out.glob("*.png")}
     # Fig. 9 and A4–A5 exactly when a beam reached the obstacle; A2–A3 when the CS was seen
     met = first_obstacle_step(run) is not None
@@ -53,7 +53,8 @@ def test_the_internals_run_writes_every_figure_it_can(internals) -> None:
 
 def test_the_bag_alone_gives_the_same_trial_figures(internals, tmp_path: Path) -> None:
     out, _ = internals
-    done = efe_glean(["report", str(out / "trial"), "--figures", str(tmp_path)])
+    done = efe_glean(["report", str(out / "trial"), "--trial", "1", "--figures",
+                      str(tmp_path)])
     assert done.returncode == 0, done.stderr
     assert {p.name for p in tmp_path.glob("fig*.png")} == \
         {p.name for p in out.glob("fig[0-9]*.png")}

@@ -1,0 +1,91 @@
+"""`efe-glean side-probe`: does the agent's belief follow the CS to the junction?
+
+    efe-glean side-probe --exp 3 [--model FILE] [--samples 30] [--seeds 2] [--obstacle]
+
+The teacher drives a CS-then-goal run ('cs-goal') while the EFE-GLean agent plans at every
+step and its waypoints are ignored. The probe prints, per step, the share of the agent's
+candidate plans that end in the goal's arm: 0.5 before the CS is expected (nothing tells
+the arms apart yet), near 1 after it if the model carries the CS colour forward. The
+runs are world seeds 100, 101, … with each goal side, agent seeds 0, 1, … (paper
+iterations, 100 + 100). This measures the world model and the error regression directly,
+without the agent's own choice of whether to visit the CS.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+import numpy as np
+
+from maze_sim import geometry as g
+
+PROBE_STEPS = 34  # through the junction (about step 26 for the teacher) and into the arm
+WORLD_SEED0 = 100  # world seeds of the probe runs: 100, 101, …
+
+
+def goal_arm_shares(exp: int, model: str | None, samples: int, seeds: int,
+                    obstacle: bool, iterations: int = 100) -> dict[str, list[list[float]]]:
+    """{'left': [[share per step] per seed], 'right': …} for teacher-driven runs."""
+    from efe_glean_ros.controller_law import KP_REFERENCE, ControlLaw
+    from efe_glean_ros.inprocess_trial import percept_of
+    from efe_glean_ros.planning.agent import load_agent
+    from efe_glean_ros.teacher_policy import TeacherPolicy
+    from maze_sim.world import TMazeWorld, WorldParams
+
+    agent = load_agent(exp, "efe-glean", model, samples=samples, er_iterations=iterations,
+                       plan_iterations=iterations)
+    params = WorldParams(exp=exp)
+    law = ControlLaw(kp=KP_REFERENCE, max_step=params.max_step, interval=params.interval_s)
+    out: dict[str, list[list[float]]] = {side: [] for side in g.GOAL_SIDES}
+    for seed in range(seeds):
+        for side in g.GOAL_SIDES:
+            world = TMazeWorld(params)
+            obs = world.reset(seed=WORLD_SEED0 + seed, goal_side=side,
+                              obstacle=obstacle if exp == 3 else None)
+            teacher = TeacherPolicy(exp, "cs-goal")
+            teacher.reset(side)
+            agent.reset(seed)
+            shares = []
+            for _ in range(min(PROBE_STEPS, params.steps)):
+                percept = percept_of(obs)
+                ends = agent.step(percept).candidates[:, -1, 0]
+                in_arm = ends < g.STEM_X if side == "left" else ends >= g.STEM_X
+                shares.append(float(np.mean(in_arm)))
+                obs = world.step(law.velocity(obs.position, teacher.step(percept).waypoint))
+            out[side].append(shares)
+            print(f"[side-probe] goal {side}, seed {seed}: " +
+                  " ".join(f"{s:.1f}" for s in shares[::2]) + " (every 2nd step)",
+                  file=sys.stderr, flush=True)
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="efe-glean side-probe", description=__doc__.splitlines()[0])
+    p.add_argument("--exp", type=int, choices=(2, 3), default=3)
+    p.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
+    p.add_argument("--samples", type=int, default=30, help="N (default 30)")
+    p.add_argument("--seeds", type=int, default=2, help="runs per goal side (default 2)")
+    p.add_argument("--iterations", type=int, default=100, help="Adam iterations (100)")
+    p.add_argument("--obstacle", action="store_true", help="Exp. 3: with an obstacle")
+    args = p.parse_args(argv)
+    for name in ("samples", "seeds", "iterations"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name} must be >= 1")
+    try:
+        shares = goal_arm_shares(args.exp, args.model, args.samples, args.seeds,
+                                 args.obstacle, args.iterations)
+    except (OSError, ValueError) as exc:
+        print(f"efe-glean side-probe: {exc}", file=sys.stderr)
+        return 2
+    rows = np.array([s for side in shares.values() for s in side])  # (runs, steps)
+    mean = rows.mean(0)
+    print("step  goal-arm share of the plans (mean over runs)")
+    for step in range(len(mean)):
+        print(f"{step:4d}  {mean[step]:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
