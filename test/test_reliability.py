@@ -66,19 +66,24 @@ def assert_still(stack, positions, steps: int) -> None:
 # ------------------------------------------------------------------ 1. agent killed
 def test_agent_killed_in_realtime_the_controller_stops_the_disc(stack) -> None:
     events, positions, commands = watch(stack)
+    # the probe hears the controller before the trial starts (the simulator also waits for
+    # the probe), so it cannot miss the drive on a loaded machine; the teacher heads for the
+    # white end, so the trial is still running when the agent is killed
+    controller = stack.start("controller", exp=2, step_mode="realtime", waypoint_timeout=0.5)
+    stack.spin_until(lambda: stack.probe.node.count_publishers(c.CMD_VEL.name) >= 1, 60.0,
+                     "the controller's /cmd_vel publisher")
     stack.start("maze_sim", exp=2, step_mode="realtime", realtime_factor=2.0, seed=1,
-                goal_side="left", trial_steps=1000, wait_for_subscribers=1, **STILL)
-    stack.start("controller", exp=2, step_mode="realtime", waypoint_timeout=0.5)
-    agent = stack.start("agent", exp=2, policy="teacher", pattern="goal",
+                goal_side="left", trial_steps=1000, wait_for_subscribers=2, **STILL)
+    agent = stack.start("agent", exp=2, policy="teacher", pattern="right",
                         wait_for_subscribers=1)
-    stack.spin_until(lambda: len(commands) >= 3 and np.any(commands[-1]), 60.0,
+    stack.spin_until(lambda: len(commands) >= 3 and any(np.any(v) for v in commands), 60.0,
                      "the disc driven")
     agent.stop(signal.SIGKILL)
     stack.may_exit.add("agent")
     killed_at = len(commands)
     stack.spin_until(lambda: len(commands) > killed_at and not np.any(commands[-1]), 10.0,
                      "the controller's stop command")
-    assert "no waypoint for 0.5 s: stopping the disc" in stack.procs[1].log()
+    assert "no waypoint for 0.5 s: stopping the disc" in controller.log()
     assert_still(stack, positions, 4)  # the realtime simulator steps on; the disc stays
 
 
