@@ -48,9 +48,9 @@ and never averaged, so that N hypotheses about the hidden side live on; and the
 plan-generation A `plan_window`, optimised from the rollouts of those posteriors, then
 averaged over the candidates after selection (the sync) as the next step's warm start.
 With sync 'all' both are one window and the average also resets the belief (sessions 1–4:
-every sample then starts the next error regression from the same A, and the N samples
-collapse onto one arm whatever the CS showed; README, Table 4). Columns that enter at the
-far end (a fixed horizon) start at 0 (q = N(0, I)).
+every sample then starts the next error regression from the same A; README, "Two sets of
+adaptive vectors"). Columns that enter at the far end (a fixed horizon) start at 0
+(q = N(0, I)).
 """
 
 from __future__ import annotations
@@ -151,8 +151,8 @@ class AgentConfig:
     # the prior's x^p, g^p (checked the CS far less often, see plan_generation's docstring)
     sync: str = "plan"  # after selection, average the A of 'plan' generation only (SPEC §3.6,
     # the paper's Fig. 1a (iii)): each error-regression sample keeps its own posterior from
-    # step to step. 'all': one window for both, averaged (sessions 1–4; it collapses every
-    # sample onto one belief, README: Table 4)
+    # step to step. 'all': one window for both, averaged (sessions 1–4: every sample then
+    # starts the next error regression from the same A)
 
     def __post_init__(self) -> None:
         if self.exp not in TRIAL_STEPS:
