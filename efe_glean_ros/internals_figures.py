@@ -27,7 +27,9 @@ from pathlib import Path
 import numpy as np
 
 from efe_glean_ros.decision import Decision, Percept
+from efe_glean_ros.paper_figures import save_figure
 from efe_glean_ros.planning.agent import AgentSnapshot, EfeGleanAgent
+from maze_sim.geometry import CS_COLOURS
 
 ITERATION_MARKS = (0, 5, 10, 25, 50, 100)  # plan-generation iterations drawn in Fig. A4–A5
 STEM_X = 1.5  # m: plans ending left of this go to the left arm
@@ -103,7 +105,7 @@ def arm_candidates(trace: StepTrace) -> dict[str, int]:
 
 def cs_steps(colours: Sequence[str]) -> tuple[int, int] | None:
     """(the step before the CS is first seen, the step after), or None without a CS."""
-    seen = [k for k, c in enumerate(colours) if c in ("blue", "green")]
+    seen = [k for k, c in enumerate(colours) if c in CS_COLOURS.values()]
     if not seen:
         return None
     return max(0, seen[0] - 1), seen[0] + 1
@@ -145,7 +147,7 @@ def draw_a2_a3(tracer: TracingAgent, colours: Sequence[str], out: Path,
             ax.legend(fontsize=7, loc="lower left")
     fig.suptitle(f"Fig. A2–A3: posterior means of two candidate plans — {title}",
                  fontsize=10)
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def draw_a4_a5(tracer: TracingAgent, step: int, world_markers: Sequence, out: Path,
@@ -183,18 +185,7 @@ def draw_a4_a5(tracer: TracingAgent, step: int, world_markers: Sequence, out: Pa
     maze.legend(fontsize=7, loc="lower left")
     fig.suptitle(f"Fig. A4–A5: A over the plan-generation iterations when the obstacle "
                  f"comes into range — {title}", fontsize=10)
-    return _save(fig, out, tight=False)
-
-
-def _save(fig, out: Path, tight: bool = True) -> Path:
-    import matplotlib.pyplot as plt
-
-    if tight:
-        fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, tight=False)
 
 
 def internals_figures(out_dir: Path, exp: int = 3, seed: int = 0, trial_index: int = 0,

@@ -106,7 +106,7 @@ def draw_fig6(run: RunRecord, out: Path, title: str, panels: int = 6) -> Path:
         _plans_panel(ax, run, step, cmap(j / max(1, len(steps) - 1)))
     fig.suptitle(f"Fig. 6: candidate plans (thin), selected (bold), path so far — {title}",
                  fontsize=10)
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def unscaled_efe(run: RunRecord) -> np.ndarray:
@@ -128,7 +128,7 @@ def draw_fig8(run: RunRecord, out: Path, title: str) -> Path:
     lines = ax.get_lines() + twin.get_lines()
     ax.legend(lines, [ln.get_label() for ln in lines], fontsize=8, loc="upper center")
     ax.set_title(f"Fig. 8: EFE without prior-preference variance — {title}", fontsize=10)
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def draw_fig9(run: RunRecord, out: Path, title: str) -> Path | None:
@@ -153,13 +153,15 @@ def draw_fig9(run: RunRecord, out: Path, title: str) -> Path | None:
             ("before" if step < first else "after")
         ax.set_title(f"step {step}: {note}", fontsize=9)
     fig.suptitle(f"Fig. 9: replanning around the obstacle (red box) — {title}", fontsize=10)
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
-def _save(fig, out: Path) -> Path:
+def save_figure(fig, out: Path, tight: bool = True) -> Path:
+    """Write `fig` to `out` (folders made as needed) at the figures' resolution, close it."""
     import matplotlib.pyplot as plt
 
-    fig.tight_layout()
+    if tight:
+        fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     plt.close(fig)
