@@ -188,7 +188,9 @@ def test_a_recorder_whose_disk_fills_exits_non_zero_and_the_stack_runs_on(stack,
     stack.may_exit.add("recorder")
     stack.spin_until(lambda: stack.probe.node.count_subscribers(c.CMD_VEL.name) == 1, 30.0,
                      "the recorder")
-    sim = stack.start("maze_sim", exp=3, seed=6, max_trials=1, wait_for_subscribers=1)
+    # the simulator waits for the recorder as well as the agent: otherwise its one trial can
+    # end before the recorder has matched its topics, and 40 KiB are never reached
+    sim = stack.start("maze_sim", exp=3, seed=6, max_trials=1, wait_for_subscribers=2)
     stack.may_exit.add("maze_sim")
     stack.start("controller", exp=3)
     stack.start("agent", exp=3, policy="teacher", wait_for_subscribers=1)
