@@ -16,9 +16,13 @@ samples, mean ± sd) and Table A1: for each β, the expected share of trials in 
 softmax pick P ∝ exp(−β G) equals the argmin pick, and in which it is preferred — computed
 from the selection probabilities themselves, so without the noise of drawing.
 
-The extrinsic term is SPEC §3.4's, the mean over the future steps of (ḡ − ĝ)² / σ² with
-ĝ = "reached"; the past target is the observation as sensed (in Exp. 1 the goal channels
-are an observation, "standing on red", not a standing goal as in Exp. 2 and 3).
+The past target is the observation as sensed: in Exp. 1 the goal channels are an
+observation, "standing on red", not a standing goal (the final sensation) as in Exp. 2
+and 3. So the extrinsic term (ḡ − ĝ)² / σ² with ĝ = "reached" is scored where the policy
+ends (`GOAL_STEPS` 'final', as the authors' Exp. 1 code does): SPEC §3.4's mean over the
+future steps ('all') charges every policy that checks the CS on the way for not standing
+on red at the CS — a cost of 2/σ² · ½ ≈ 4 that no preferred plan can avoid (session 5's
+Table 2: preferred G 3.6 ± 0.5 vs the paper's 0.75 ± 0.74; README, "Exp. 1").
 """
 
 from __future__ import annotations
@@ -33,12 +37,16 @@ from efe_glean_ros.experiment_summary import mean_sd, wilson
 from maze_sim.geometry import COLOUR_NAMES
 
 BETAS = (0.1, 1.0, 10.0, 100.0)  # Table A1
+GOAL_STEPS = ("final", "all")  # where the extrinsic term is scored (module docstring)
 
 
 def first_step(model, seed: int, index: int, samples: int, iterations: int,
-               lr: float = 0.1) -> dict:
+               lr: float = 0.1, goal_steps: str = "final") -> dict:
     """One seeded Exp. 1 trial's first decision; a JSON-able dict (see the module doc)."""
+    if goal_steps not in GOAL_STEPS:
+        raise ValueError(f"goal_steps must be one of {GOAL_STEPS}, got {goal_steps!r}")
     from efe_glean_ros.decision import agent_seed
+    from efe_glean_ros.planning.efe_terms import expected_free_energy, extrinsic_term
     from efe_glean_ros.planning.error_regression import AdaptiveWindow, error_regression
     from efe_glean_ros.planning.plan_generation import generate_plans
     from maze_sim import discrete_env as de
@@ -59,12 +67,14 @@ def first_step(model, seed: int, index: int, samples: int, iterations: int,
     policies = [(de.CENTRE, *map(int, row)) for row in places]
     final = plans.plan[:, -1, config.head("colour").channels].argmax(-1)  # (N,)
     colours = [COLOUR_NAMES[int(k)] for k in final]
-    efe = plans.efe.tolist()
-    return {"trial_index": index, "goal_side": env.goal_side,
+    extrinsic = plans.extrinsic if goal_steps == "all" else \
+        extrinsic_term(plans.goal_pred[:, -1:], goal_pref, plans.sigma2)
+    efe = expected_free_energy(extrinsic, plans.epistemic).tolist()
+    return {"trial_index": index, "goal_side": env.goal_side, "goal_steps": goal_steps,
             "policies": [list(p) for p in policies], "final_colours": colours,
             "preferred": [de.is_preferred(p, c) for p, c in zip(policies, colours, strict=True)],
             "efe": efe,
-            "extrinsic": plans.extrinsic.tolist(), "epistemic": plans.epistemic.tolist(),
+            "extrinsic": extrinsic.tolist(), "epistemic": plans.epistemic.tolist(),
             "selected": int(np.argmin(efe)), "sigma2": float(plans.sigma2)}
 
 

@@ -62,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", default=None,
                    help="--executor ray: the cluster to join (e.g. auto or ray://host:10001)")
     planner = p.add_argument_group("planner (defaults: the profile's; EFE-GLean selects by "
-                                   "softmax β 100, the baselines by argmin)")
+                                   "'follow', the baselines by argmin)")
     planner.add_argument("--profile", choices=PROFILE_NAMES, default="paper")
     planner.add_argument("--samples", type=int, default=0, help="N (0: the profile's, 100)")
     planner.add_argument("--iterations", type=int, default=0,
@@ -70,13 +70,17 @@ def build_parser() -> argparse.ArgumentParser:
                          "(0: the profile's, 100)")
     planner.add_argument("--past-window", type=int, default=0,
                          help="τ_p in steps (0: the whole trial; Exp. 3 ablation 60, 30, 1)")
-    planner.add_argument("--selection", choices=("auto", "argmin", "softmax", "sticky"),
+    planner.add_argument("--selection", choices=("auto", "argmin", "softmax", "sticky", "follow"),
                          default="auto")
     planner.add_argument("--beta", type=float, default=100.0, help="softmax β (100)")
     planner.add_argument("--tol", type=float, default=-1.0,
                          help="convergence tolerance (0: fixed counts; < 0: the profile's)")
     planner.add_argument("--sync", choices=SYNC_MODES, default="plan", help=SYNC_HELP)
     planner.add_argument("--model", default=None, help="checkpoint (default: shipped model)")
+    planner.add_argument("--exp1-goal-steps", choices=("final", "all"), default="final",
+                         help="Exp. 1: score the goal-reached channel where the policy ends "
+                         "(final, default: the authors' Table 2) or at every future step (all: "
+                         "SPEC §3.4's mean; exp1_analysis)")
     return p
 
 
@@ -117,6 +121,7 @@ def run_config(args: argparse.Namespace) -> dict:
             "sync": args.sync,
             "model": str(path) if args.model else f"shipped models/exp{args.exp}.pt",
             "model_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+            **({"goal_steps": args.exp1_goal_steps} if args.exp == 1 else {}),
             "git_revision": git_revision()}
 
 
@@ -194,7 +199,8 @@ def _run_trial(seed: int, index: int) -> dict:
 
         started = time.perf_counter()
         o = _WORKER["overrides"]
-        out = first_step(_WORKER["model"], seed, index, o["samples"], o["er_iterations"])
+        out = first_step(_WORKER["model"], seed, index, o["samples"], o["er_iterations"],
+                         goal_steps=o["goal_steps"])
         out["wall_s"] = time.perf_counter() - started
     else:
         result = run_trial(_WORKER["exp"], _WORKER["agent"], seed, index,
@@ -213,6 +219,8 @@ def run_trials(config: dict, model_file: Path, todo: Sequence[int], workers: int
 
     overrides = overrides_from_settings({**config, "horizon": 0, "device": "cpu"})
     del overrides["seed"]  # each trial seeds the planner with agent_seed(seed, i)
+    if config["exp"] == 1:
+        overrides["goal_steps"] = config.get("goal_steps", "all")  # runs before it: 'all'
     init = (config["exp"], config["agent"], str(model_file), overrides)
     if executor == "ray":
         from efe_glean_ros.experiment_ray import run_on_ray

@@ -38,8 +38,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object per trial")
     p.add_argument("--record", action="store_true",
                    help="in-process: also write the trial to a bag in --bag-dir")
-    planner = p.add_argument_group("planner (defaults: the profile's, but for EFE-GLean's "
-                                   "selection, softmax β 100)")
+    planner = p.add_argument_group("planner (defaults: the profile's; EFE-GLean selects by "
+                                   "'follow', the baselines by argmin)")
     planner.add_argument("--model", default=None, help="checkpoint (default: shipped model)")
     planner.add_argument("--profile", choices=PROFILE_NAMES, default="paper",
                          help="paper (default: N 100, 100 + 100 iterations) or realtime (a "
@@ -50,9 +50,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "(0: the profile's)")
     planner.add_argument("--past-window", type=int, default=0, help="τ_p (0: whole trial)")
     planner.add_argument("--horizon", type=int, default=0, help="future steps (0: to T)")
-    planner.add_argument("--selection", choices=("auto", "softmax", "argmin", "sticky"),
-                         default="auto", help="auto (default): EFE-GLean softmax, T-GLean "
-                         "argmin (the paper's rule)")
+    planner.add_argument("--selection", choices=("auto", "softmax", "argmin", "sticky", "follow"),
+                         default="auto", help="auto (default): EFE-GLean follow (the "
+                         "reference code's), T-GLean argmin")
     planner.add_argument("--beta", type=float, default=100.0, help="softmax β (default 100)")
     planner.add_argument("--tol", type=float, default=-1.0, help="stop each optimisation once "
                          "the free energy changes by at most this fraction (0: fixed counts; "

@@ -24,7 +24,7 @@ ARGUMENTS = {
     "samples": ("0", "planner: N samples (0: the profile's)"),
     "iterations": ("0", "planner: Adam iterations of error regression and plan generation "
                    "(0: the profile's)"),
-    "selection": ("auto", "planner: auto, softmax, argmin or sticky"),
+    "selection": ("auto", "planner: auto, follow, softmax, argmin or sticky"),
     "beta": ("100.0", "planner: softmax inverse temperature"),
     "bag_dir": ("runs", "where bags go, one directory per run"),
     "record": ("true", "start the recorder"),

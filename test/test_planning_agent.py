@@ -5,6 +5,7 @@ Exp. 2 model in the real (in-process) maze."""
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -223,11 +224,11 @@ def test_t_glean_scores_the_extrinsic_term_alone_with_unit_variance():
     assert not np.array_equal(efe_agent.terms.efe, efe_agent.terms.extrinsic)
 
 
-def test_auto_selection_is_softmax_for_efe_glean_and_argmin_for_t_glean():
-    assert AgentConfig().selection_rule == "softmax" and AgentConfig().beta == 100.0
+def test_auto_selection_is_follow_for_efe_glean_and_argmin_for_t_glean():
+    assert AgentConfig().selection_rule == "follow" and AgentConfig().beta == 100.0
     assert AgentConfig(agent="t-glean").selection_rule == "argmin"
     assert AgentConfig(agent="t-glean", selection="sticky").selection_rule == "sticky"
-    agent = tiny_agent(beta=1e9)  # softmax with a huge β is argmin, drawn from the generator
+    agent = tiny_agent(selection="softmax", beta=1e9)  # a huge β is argmin, drawn
     for percept in percepts(3):
         assert agent.step(percept).selected == int(np.argmin(agent.terms.efe))
 
@@ -265,6 +266,24 @@ def test_sticky_selection_carries_the_kept_plan_in_slot_zero():
     assert agent.held_target is not None
     assert agent.held_target.shape == (T_TINY - 5, 10)  # world step 4 plans steps 5 … T − 1
     assert decisions[-1].efe == pytest.approx(agent.terms.efe[decisions[-1].selected])
+
+
+def test_follow_selection_keeps_one_sample_until_its_recorded_g_is_beaten():
+    agent = tiny_agent(selection="follow")
+    best = math.inf
+    for percept in percepts(6):
+        decision = agent.step(percept)
+        low = float(np.min(agent.terms.efe))
+        if low < best:  # a new record: the argmin is followed from here on
+            best = low
+            assert decision.selected == int(np.argmin(agent.terms.efe))
+        assert agent.followed == (decision.selected, best)
+        assert np.array_equal(decision.waypoint, decision.candidates[decision.selected, 0])
+    snap = agent.snapshot()
+    agent.reset(0)
+    assert agent.followed is None
+    agent.restore(snap)
+    assert agent.followed == (decision.selected, best)
 
 
 # ----------------------------------------------------------------------------- contract

@@ -144,6 +144,8 @@ def test_sticky_keeps_the_previous_plan_unless_beaten():
     assert select(efe, "sticky", previous_index=-1, previous_efe=0.1) == -1  # not beaten
     assert select(efe, "sticky", previous_index=-1, previous_efe=0.2) == -1  # a tie keeps it
     assert select(efe, "sticky", previous_index=-1, previous_efe=0.3) == 1  # beaten
+    assert select(efe, "follow", previous_index=2, previous_efe=0.1) == 2  # not beaten
+    assert select(efe, "follow", previous_index=2, previous_efe=0.3) == 1
 
 
 def test_unknown_rule_is_refused():

@@ -64,9 +64,10 @@ PARAMS = (
           low=0, high=100000, read_only=True),
     Param("horizon", 0, "planner: future steps planned (0: to the trial's end)", low=0,
           high=100000, read_only=True),
-    Param("selection", "auto", "planner: auto (EFE-GLean softmax, T-GLean argmin), softmax "
-          "(P ~ exp(-beta G)), argmin (paper's Appendix A) or sticky",
-          choices=("auto", "softmax", "argmin", "sticky"), read_only=True),
+    Param("selection", "auto", "planner: auto (EFE-GLean follow, T-GLean argmin), softmax "
+          "(P ~ exp(-beta G)), argmin (paper's Appendix A), sticky or follow (the reference "
+          "code's)",
+          choices=("auto", "softmax", "argmin", "sticky", "follow"), read_only=True),
     Param("beta", 100.0, "planner: softmax inverse temperature", low=1e-9, high=1e9,
           read_only=True),
     Param("sync", "plan", f"planner: {SYNC_HELP}", choices=SYNC_MODES, read_only=True),

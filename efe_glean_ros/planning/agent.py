@@ -41,6 +41,10 @@ Selection (config.selection, 'auto' = DEFAULT_SELECTION per agent): 'argmin' (th
 and as future targets its own remaining predictions), so it is re-fitted to the new
 observation and re-scored with the others; the agent keeps it (Decision.selected = 0)
 unless another candidate's G is strictly lower.
+'follow' (the reference code's rule): keep executing the plan of the candidate with the same
+index — with sync 'plan' index n is error-regression sample n's belief, re-planned every
+step — until some candidate's G is strictly below the G recorded when the followed one was
+chosen; then follow that one and record its G.
 
 Two sets of adaptive vectors, as in the paper's Fig. 1a (config.sync = 'plan', default):
 the error-regression belief `window`, one posterior per sample carried from step to step
@@ -92,15 +96,15 @@ from efe_glean_ros.pvrnn.checkpoint import load_model
 from efe_glean_ros.pvrnn.model import PVRNN
 
 AGENT_TYPES = ("efe-glean", "habituation", "t-glean")
-# Selection with `selection='auto'`. EFE-GLean: softmax with β = 100 (one of Table A1's
-# settings), because it checked the CS more often than the paper's argmin (shipped Exp. 2
-# model, N = 100, 100 iterations, seeds 0–19: 19/20 against 15/20, README): after the first
-# step the candidates' G differ by ~1e-3, where argmin follows the one candidate with the
-# most future KL — often one that turns back — while P ∝ exp(−βG) picks about as the
-# candidates' majority lies, and at the start, where G spreads by ~0.1, is nearly argmin.
-# T-GLean: argmin, the authors' earlier model's rule (its best plan by the extrinsic term);
-# habituation does not select by G.
-DEFAULT_SELECTION = {"efe-glean": "softmax", "t-glean": "argmin", "habituation": "argmin"}
+# Selection with `selection='auto'`. EFE-GLean: 'follow', the reference code's rule (keep
+# executing one sample's plan until a candidate beats the G recorded when it was chosen):
+# with sync 'plan' a sample index is one error-regression belief, so the agent holds one
+# hypothesis about the hidden side from step to step instead of hopping between candidates
+# whose G differ by ~1e-3 after the first step (paper profile, N = 100, seeds 0–19, README
+# "Selection"): Exp. 3 CS 17/20, success 15/20 (softmax β 100 over 100 trials: 31 %, 57 %);
+# Exp. 2 CS 18/20, success 20/20. T-GLean: argmin, the authors' earlier model's rule (its
+# best plan by the extrinsic term); habituation does not select by G.
+DEFAULT_SELECTION = {"efe-glean": "follow", "t-glean": "argmin", "habituation": "argmin"}
 TRIAL_STEPS = {2: 25, 3: 60}  # model steps per trial: the training sequences' length (SPEC §4)
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"  # shipped expN.pt
 
@@ -127,8 +131,8 @@ class AgentConfig:
     past_window: int | None = None  # τ_p in model steps; None: the whole trial (Table 4's 60)
     horizon: int | None = None  # F in steps; None: to the trial's end T (the paper's choice)
     trial_steps: int | None = None  # T; None: the training length, 25 (Exp. 2) / 60 (Exp. 3)
-    selection: str = "auto"  # 'softmax' | 'argmin' (paper, Appendix A) | 'sticky' | 'auto':
-    # each agent's own default (DEFAULT_SELECTION): EFE-GLean softmax, T-GLean argmin.
+    selection: str = "auto"  # 'follow' | 'softmax' | 'argmin' (paper, Appendix A) | 'sticky' |
+    # 'auto': each agent's own default (DEFAULT_SELECTION): EFE-GLean follow, T-GLean argmin.
     beta: float = 100.0  # softmax inverse temperature (Table A1 tries 0.1 … 100)
     epistemic_weight: float = 1.0  # EFE-GLean's weight on the epistemic term (SPEC §3.4's
     # G); 2 ranks candidates as the paper's eq. 7 does, whose extrinsic term has 1/(2σ²)
@@ -268,6 +272,7 @@ class AgentSnapshot:
     next_step: int
     seed: int
     held_target: Tensor | None
+    followed: tuple[int, float] | None = None
 
 
 class EfeGleanAgent:
@@ -313,6 +318,7 @@ class EfeGleanAgent:
         self.unseen = 0  # model steps before observations[0] that this belief never saw
         self.next_step = 0
         self.held_target: Tensor | None = None  # sticky: (F, D) the kept plan's predictions
+        self.followed: tuple[int, float] | None = None  # follow: (index, G when chosen)
         self.terms = StepTerms()
 
     def resume_at(self, step: int) -> None:
@@ -325,6 +331,7 @@ class EfeGleanAgent:
         self._empty_windows()
         self.observations = []
         self.held_target = None
+        self.followed = None
         self.next_step = step
         self.unseen = step - 1 + int(self.config.start_is_step_zero) if step > 0 else 0
 
@@ -345,7 +352,7 @@ class EfeGleanAgent:
                              observations=list(self.observations), unseen=self.unseen,
                              next_step=self.next_step, seed=self.seed,
                              held_target=None if self.held_target is None
-                             else self.held_target.clone())
+                             else self.held_target.clone(), followed=self.followed)
 
     def restore(self, snap: AgentSnapshot) -> None:
         """Back to the moment `snap` was taken (the snapshot itself stays reusable)."""
@@ -354,6 +361,7 @@ class EfeGleanAgent:
         self.observations = list(snap.observations)
         self.unseen, self.next_step, self.seed = snap.unseen, snap.next_step, snap.seed
         self.held_target = None if snap.held_target is None else snap.held_target.clone()
+        self.followed = snap.followed
         self.terms = StepTerms()
 
     def observe(self, percept: Percept) -> None:
@@ -418,10 +426,7 @@ class EfeGleanAgent:
             self.window.ensure_width(past.shape[0] + n_future)
             expect_own_prior(model, self.window, plan.rollout, past.shape[0])
         clock.lap("plan_generation")
-        kept = sticky and held is not None and held.shape[0] > 0
-        index = select(plan.efe, rule, cfg.beta, self.generator,
-                       previous_index=0 if kept else None,
-                       previous_efe=float(plan.efe[0]) if kept else None)
+        index = self._select(plan.efe, rule, held)
         if sticky:
             self.held_target = plan.plan[index].clone()  # (F, D) the plan to keep
         clock.lap("selection")
@@ -437,6 +442,21 @@ class EfeGleanAgent:
                         candidates=candidates, selected=index, efe=float(efe[index]),
                         extrinsic=float(extrinsic[index]), epistemic=float(epistemic[index]),
                         preference_variance=float(plan.mad), timings_ms=timings)
+
+    def _select(self, efe: Tensor, rule: str, held: Tensor | None) -> int:
+        """The candidate to execute under `rule` (efe_terms.select), keeping the state that
+        'sticky' and 'follow' carry from step to step."""
+        if rule == "sticky":
+            kept = held is not None and held.shape[0] > 0
+            return select(efe, rule, previous_index=0 if kept else None,
+                          previous_efe=float(efe[0]) if kept else None)
+        if rule == "follow":
+            previous = self.followed or (None, None)
+            index = select(efe, rule, previous_index=previous[0], previous_efe=previous[1])
+            if self.followed is None or float(efe[index]) < self.followed[1]:  # a new record
+                self.followed = (index, float(efe[index]))
+            return index
+        return select(efe, rule, self.config.beta, self.generator)
 
     def _habituate(self, er: ErrorRegressionResult, steps: int, n_future: int, clock: _Clock,
                    timings: dict[str, float]) -> Decision:

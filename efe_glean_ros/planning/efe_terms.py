@@ -36,7 +36,7 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
-SELECTION_RULES = ("argmin", "softmax", "sticky")
+SELECTION_RULES = ("argmin", "softmax", "sticky", "follow")
 MAD_FLOOR = 1e-3  # σ² floor in model (normalised) position units ≈ 1.7 mm in Exp. 2: when
 # every candidate predicts the same path the MAD is 0 and the precision 1/σ² would be
 # infinite; 1e-3 caps the precision at 1000, far above the values seen in trials (1–100).
@@ -119,8 +119,11 @@ def select(efe: Tensor, rule: str = "argmin", beta: float = 1.0,
     rule 'softmax': a draw from P ∝ exp(−β G) with `generator` (required); β → ∞ is argmin.
     rule 'sticky': keep `previous_index` unless a candidate *strictly* beats `previous_efe`
     (then argmin); without a previous plan it is argmin. `previous_index` is whatever label
-    the caller uses for the plan it holds — the agent passes −1 ("the kept plan"), because
-    candidate indices do not persist across steps once A is averaged.
+    the caller uses for the plan it holds — the agent passes 0, the slot that carries the
+    kept plan (plan generation re-fits it there).
+    rule 'follow': the same test with `previous_index` the candidate followed so far and
+    `previous_efe` the lowest G recorded when a candidate was last chosen (the reference
+    code's rule: a sample index names one error-regression belief from step to step).
     """
     if efe.dim() != 1 or efe.numel() == 0:
         raise ValueError(f"efe must be a non-empty (N,) tensor, got {tuple(efe.shape)}")
@@ -133,7 +136,7 @@ def select(efe: Tensor, rule: str = "argmin", beta: float = 1.0,
             raise ValueError(f"softmax selection needs beta > 0, got {beta}")
         probs = selection_probabilities(efe, beta).to("cpu", torch.float64)
         return int(torch.multinomial(probs, 1, generator=generator))
-    if rule == "sticky":
+    if rule in ("sticky", "follow"):
         best = int(torch.argmin(efe))
         if previous_index is None or previous_efe is None:
             return best
