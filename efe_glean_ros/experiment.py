@@ -108,6 +108,17 @@ def model_path(args: argparse.Namespace) -> Path:
     return Path(args.model).resolve() if args.model else default_model_path(args.exp)
 
 
+def selection_in_force(args: argparse.Namespace) -> str:
+    """The rule a run uses, 'auto' resolved (its meaning changed in session 6: a folder
+    started under the old meaning must not resume under the new one). Exp. 1 reports the
+    argmin and Table A1's softmax itself, so its 'auto' stays as given."""
+    from efe_glean_ros.planning.agent import DEFAULT_SELECTION
+
+    if args.selection != "auto" or args.exp == 1:
+        return args.selection
+    return DEFAULT_SELECTION[args.agent]
+
+
 def run_config(args: argparse.Namespace) -> dict:
     """What makes two runs the same run (not the trial count, workers or --out)."""
     from efe_glean_ros.provenance import git_revision
@@ -117,7 +128,8 @@ def run_config(args: argparse.Namespace) -> dict:
                                args.exp)
     path = model_path(args)
     return {"exp": args.exp, "agent": args.agent, "seed": args.seed, **settings,
-            "past_window": args.past_window, "selection": args.selection, "beta": args.beta,
+            "past_window": args.past_window, "selection": selection_in_force(args),
+            "beta": args.beta,
             "sync": args.sync,
             "model": str(path) if args.model else f"shipped models/exp{args.exp}.pt",
             "model_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),

@@ -102,6 +102,30 @@ def test_exp1_first_step_analysis_writes_table2_a1_and_fig4a(tmp_path: Path) -> 
     assert "Table A1" in (tmp_path / "summary.md").read_text()
 
 
+def test_exp1_scores_the_goal_where_the_policy_ends_or_at_every_step() -> None:
+    import numpy as np
+
+    from efe_glean_ros.exp1_analysis import first_step
+    from efe_glean_ros.planning.agent import MODELS_DIR
+    from efe_glean_ros.pvrnn.checkpoint import load_model
+
+    model = load_model(MODELS_DIR / "exp1.pt")[0].requires_grad_(False)
+    final = first_step(model, 0, 1, samples=8, iterations=5)
+    every = first_step(model, 0, 1, samples=8, iterations=5, goal_steps="all")
+    assert final["goal_steps"] == "final" and every["goal_steps"] == "all"
+    assert final["policies"] == every["policies"]  # the same plans, scored two ways
+    np.testing.assert_allclose(final["epistemic"], every["epistemic"])
+    for r in (final, every):
+        np.testing.assert_allclose(r["efe"], np.subtract(r["extrinsic"], r["epistemic"]),
+                                   rtol=1e-5, atol=1e-6)
+    # two future steps: 'all' is the mean of the two steps' costs, 'final' the second's, so
+    # 2 · all − final is the first step's cost, ≥ 0 for every sample
+    first_cost = 2 * np.asarray(every["extrinsic"]) - np.asarray(final["extrinsic"])
+    assert first_cost.min() >= -1e-5 and not np.allclose(first_cost, 0.0)
+    with pytest.raises(ValueError, match="goal_steps"):
+        first_step(model, 0, 1, samples=2, iterations=1, goal_steps="last")
+
+
 def test_table2_and_a1_from_known_trials() -> None:
     from efe_glean_ros.exp1_analysis import table2_and_a1
 
@@ -114,3 +138,15 @@ def test_table2_and_a1_from_known_trials() -> None:
     assert r["table_a1"]["100.0"]["p_pick_is_argmin"] == pytest.approx(1.0)
     assert r["table_a1"]["100.0"]["p_pick_is_preferred"] == pytest.approx(0.5)
     assert 0.5 < r["table_a1"]["0.1"]["p_pick_is_argmin"] < 0.7
+
+
+def test_auto_selection_is_recorded_as_the_rule_in_force() -> None:
+    from efe_glean_ros.experiment import build_parser, selection_in_force
+
+    parse = build_parser().parse_args
+    assert selection_in_force(parse(["--exp", "3", "--out", "x"])) == "follow"
+    assert selection_in_force(parse(["--exp", "2", "--agent", "t-glean", "--out", "x"])) == \
+        "argmin"
+    assert selection_in_force(parse(["--exp", "2", "--selection", "softmax", "--out", "x"])) \
+        == "softmax"
+    assert selection_in_force(parse(["--exp", "1", "--out", "x"])) == "auto"
