@@ -119,11 +119,17 @@ def test_a_restarted_simulator_resets_the_agent_and_controller(stack) -> None:
     events, positions, _ = watch(stack)
     # realtime, 0.125 s a step: the kill lands mid-trial whatever the machine's load
     sim = {"exp": 2, "step_mode": "realtime", "realtime_factor": 4.0, "wait_for_subscribers": 2}
-    first = stack.start("maze_sim", seed=4, goal_side="left", **sim)
+    # the agent first, and listening to the trial events, before any simulator runs: an
+    # agent whose trial subscription matched only after the first simulator died (seen once
+    # on a loaded machine) never knew the first run, so it could not notice the restart
     stack.start("controller", exp=2, step_mode="realtime")
     agent = stack.start("agent", exp=2, policy="teacher", pattern="goal",
                         wait_for_subscribers=1)
+    stack.spin_until(lambda: stack.probe.node.count_subscribers(c.TRIAL.name) >= 2, 60.0,
+                     "the agent's trial subscription")  # the probe's and the agent's
+    first = stack.start("maze_sim", seed=4, goal_side="left", **sim)
     stack.spin_until(lambda: len({s for s, _ in positions}) >= 4, 60.0, "step 3")
+    stack.spin_until(lambda: "trial 0 started" in agent.log(), 30.0, "the agent's first trial")
     assert not ended(events)
     old_run = run_of(events)
     first.stop(signal.SIGKILL)
@@ -135,7 +141,7 @@ def test_a_restarted_simulator_resets_the_agent_and_controller(stack) -> None:
                      60.0, "the new simulator's trial to end")
     end = ended(events, run_of(events))[-1]
     assert end["success"] == "true" and end["goal_side"] == "right", stack.logs()
-    assert "the simulator restarted" in agent.log()
+    assert "the simulator restarted" in agent.log(), stack.logs()
 
 
 def test_the_controller_never_drives_a_new_trial_with_an_old_waypoint(stack) -> None:
