@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -43,6 +44,24 @@ class Stack:
             return condition()
 
         self.probe.spin_until(check, timeout, what, self.logs)
+
+    def call_idempotent(self, client, request, what: str, timeout: float = 30.0,
+                        resend_s: float = 3.0):
+        """The answer of a service call that may be repeated (set_parameters): re-sent every
+        `resend_s` without an answer, up to `timeout`. A server answering a client whose
+        response reader it has not matched yet drops the response (rmw_fastrtps logs
+        "failed to send response (timeout)"), seen once on a loaded machine."""
+        self.spin_until(client.service_is_ready, timeout, f"service {what}")
+        deadline = time.monotonic() + timeout
+        while True:
+            future = client.call_async(request)
+            resend_at = min(deadline, time.monotonic() + resend_s)
+            self.spin_until(lambda f=future, t=resend_at: f.done() or time.monotonic() >= t,
+                            timeout, f"answer of {what}")
+            if future.done():
+                return future.result()
+            if time.monotonic() >= deadline:
+                raise AssertionError(f"no answer of {what} in {timeout} s\n" + self.logs())
 
     def controller_io(self, **params: object):
         """Start a controller; return (commands received, position pub, waypoint pub) once it

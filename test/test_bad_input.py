@@ -152,10 +152,8 @@ def test_a_run_time_parameter_change_out_of_range_is_refused_with_the_reason(sta
 
     stack.start("controller")
     client = stack.probe.node.create_client(SetParameters, "/controller/set_parameters")
-    stack.spin_until(client.service_is_ready, 30.0, "the controller's parameter service")
     value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=-1.0)
-    future = client.call_async(SetParameters.Request(
-        parameters=[Parameter(name="kp", value=value)]))
-    stack.spin_until(future.done, 30.0, "the answer")
-    result = future.result().results[0]
+    answer = stack.call_idempotent(client, SetParameters.Request(
+        parameters=[Parameter(name="kp", value=value)]), "/controller/set_parameters")
+    result = answer.results[0]
     assert not result.successful and "kp" in result.reason, result

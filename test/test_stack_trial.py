@@ -31,7 +31,7 @@ def call(stack, client, request, what: str):
 def set_goal_side(stack, side: str) -> None:
     client = stack.probe.node.create_client(SetParameters, "/maze_sim/set_parameters")
     value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=side)
-    result = call(stack, client, SetParameters.Request(
+    result = stack.call_idempotent(client, SetParameters.Request(
         parameters=[Parameter(name="goal_side", value=value)]), "set_parameters")
     assert result.results[0].successful, result.results[0].reason
 
