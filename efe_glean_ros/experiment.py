@@ -232,7 +232,7 @@ def run_trials(config: dict, model_file: Path, todo: Sequence[int], workers: int
     overrides = overrides_from_settings({**config, "horizon": 0, "device": "cpu"})
     del overrides["seed"]  # each trial seeds the planner with agent_seed(seed, i)
     if config["exp"] == 1:
-        overrides["goal_steps"] = config.get("goal_steps", "all")  # runs before it: 'all'
+        overrides["goal_steps"] = config["goal_steps"]
     init = (config["exp"], config["agent"], str(model_file), overrides)
     if executor == "ray":
         from efe_glean_ros.experiment_ray import run_on_ray
