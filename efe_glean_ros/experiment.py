@@ -37,7 +37,13 @@ from multiprocessing import get_context
 from pathlib import Path
 
 from efe_glean_ros.experiment_summary import summarise, write_summary
-from efe_glean_ros.planning.profiles import PROFILE_NAMES, SYNC_HELP, SYNC_MODES, resolve_profile
+from efe_glean_ros.planning.profiles import (
+    PROFILE_NAMES,
+    SELECTION_CHOICES,
+    SYNC_HELP,
+    SYNC_MODES,
+    resolve_profile,
+)
 
 AGENTS = ("efe-glean", "habituation", "t-glean")
 RESULT_KEYS = ("trial_index", "goal_side", "cs_seen", "success", "steps", "positions",
@@ -70,8 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "(0: the profile's, 100)")
     planner.add_argument("--past-window", type=int, default=0,
                          help="τ_p in steps (0: the whole trial; Exp. 3 ablation 60, 30, 1)")
-    planner.add_argument("--selection", choices=("auto", "argmin", "softmax", "sticky", "follow"),
-                         default="auto")
+    planner.add_argument("--selection", choices=SELECTION_CHOICES, default="auto")
     planner.add_argument("--beta", type=float, default=100.0, help="softmax β (100)")
     planner.add_argument("--tol", type=float, default=-1.0,
                          help="convergence tolerance (0: fixed counts; < 0: the profile's)")

@@ -22,7 +22,7 @@ from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
 
-from efe_glean_ros.planning.profiles import PROFILE_NAMES, SYNC_HELP, SYNC_MODES
+from efe_glean_ros.planning.profiles import PROFILE_NAMES, SELECTION_CHOICES, SYNC_HELP, SYNC_MODES
 
 POLICIES = ("efe-glean", "habituation", "t-glean", "teacher")
 
@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "(0: the profile's)")
     planner.add_argument("--past-window", type=int, default=0, help="τ_p (0: whole trial)")
     planner.add_argument("--horizon", type=int, default=0, help="future steps (0: to T)")
-    planner.add_argument("--selection", choices=("auto", "softmax", "argmin", "sticky", "follow"),
+    planner.add_argument("--selection", choices=SELECTION_CHOICES,
                          default="auto", help="auto (default): EFE-GLean follow (the "
                          "reference code's), T-GLean argmin")
     planner.add_argument("--beta", type=float, default=100.0, help="softmax β (default 100)")

@@ -36,7 +36,7 @@ from efe_glean_ros.nodes.agent_views import decision_views
 from efe_glean_ros.nodes.node_params import Param, declare_params
 from efe_glean_ros.nodes.percept_assembler import PerceptAssembler
 from efe_glean_ros.nodes.spin import run_node
-from efe_glean_ros.planning.profiles import PROFILE_NAMES, SYNC_HELP, SYNC_MODES
+from efe_glean_ros.planning.profiles import PROFILE_NAMES, SELECTION_CHOICES, SYNC_HELP, SYNC_MODES
 from efe_glean_ros.teacher_policy import TEACHER_PATTERNS, TeacherPolicy
 from msg_defs import contract as c
 from msg_defs import conversions as conv
@@ -67,7 +67,7 @@ PARAMS = (
     Param("selection", "auto", "planner: auto (EFE-GLean follow, T-GLean argmin), softmax "
           "(P ~ exp(-beta G)), argmin (paper's Appendix A), sticky or follow (the reference "
           "code's)",
-          choices=("auto", "softmax", "argmin", "sticky", "follow"), read_only=True),
+          choices=SELECTION_CHOICES, read_only=True),
     Param("beta", 100.0, "planner: softmax inverse temperature", low=1e-9, high=1e9,
           read_only=True),
     Param("sync", "plan", f"planner: {SYNC_HELP}", choices=SYNC_MODES, read_only=True),

@@ -73,7 +73,6 @@ from torch import Tensor
 from efe_glean_ros.decision import Decision, Percept
 from efe_glean_ros.planning.efe_terms import (
     MAD_FLOOR,
-    SELECTION_RULES,
     preference_variance,
     select,
 )
@@ -91,7 +90,7 @@ from efe_glean_ros.planning.plan_generation import (
     generate_plans,
     rollout_prior,
 )
-from efe_glean_ros.planning.profiles import SYNC_MODES, resolve_profile
+from efe_glean_ros.planning.profiles import SELECTION_CHOICES, SYNC_MODES, resolve_profile
 from efe_glean_ros.pvrnn.checkpoint import load_model
 from efe_glean_ros.pvrnn.model import PVRNN
 
@@ -163,8 +162,8 @@ class AgentConfig:
             raise ValueError(f"exp must be 2 or 3, got {self.exp!r}")
         if self.agent not in AGENT_TYPES:
             raise ValueError(f"agent must be one of {AGENT_TYPES}, got {self.agent!r}")
-        if self.selection not in (*SELECTION_RULES, "auto"):
-            raise ValueError(f"selection must be one of {(*SELECTION_RULES, 'auto')}, got "
+        if self.selection not in SELECTION_CHOICES:
+            raise ValueError(f"selection must be one of {SELECTION_CHOICES}, got "
                              f"{self.selection!r}")
         for name in ("samples",):
             if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):

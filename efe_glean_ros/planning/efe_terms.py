@@ -36,7 +36,8 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
-SELECTION_RULES = ("argmin", "softmax", "sticky", "follow")
+from efe_glean_ros.planning.profiles import SELECTION_RULES
+
 MAD_FLOOR = 1e-3  # σ² floor in model (normalised) position units ≈ 1.7 mm in Exp. 2: when
 # every candidate predicts the same path the MAD is 0 and the precision 1/σ² would be
 # infinite; 1e-3 caps the precision at 1000, far above the values seen in trials (1–100).

@@ -29,6 +29,8 @@ PROFILES: dict[str, dict[int, dict[str, int | float]]] = {
 PROFILE_NAMES = tuple(PROFILES)
 SYNC_MODES = ("plan", "all")  # AgentConfig.sync (here, with the other planner choices that
 # command lines offer without importing torch)
+SELECTION_RULES = ("argmin", "softmax", "sticky", "follow")  # efe_terms.select
+SELECTION_CHOICES = ("auto", *SELECTION_RULES)  # AgentConfig.selection: 'auto' = the agent's
 SYNC_HELP = ("after selection average the plan-generation A only (plan, default: the "
              "paper's; each error-regression sample keeps its own belief) or the belief too "
              "(all: as before session 5)")
