@@ -5,7 +5,7 @@ evidence free energy of a window (eq. 6) and its gradient with respect to A, rep
 100 times per agent step. At the planner's sizes (N = 100 samples, 80 + 20 units) the cost
 is the number of small sequential calls, not arithmetic: a layer-by-layer loop makes six
 calls per layer and step. Here every layer advances in the *same* call, so a step of the
-whole network is one (N × D) @ (D × D) matmul, one leak and one tanh, D = Σ d_l (issue 5).
+whole network is one (N × D) @ (D × D) matmul, one leak and one logistic, D = Σ d_l (issue 5).
 
 Ticks. Layer l reads the layer above at the *same* step t (top-down input d^{l+1}_t), so
 all layers cannot run step t at once. Instead layer l runs step t at tick k = t + s_l with
@@ -28,11 +28,18 @@ diagonal. The working tensors are allocated once per kernel and reused by every 
 third of the step.
 
 The step (row vectors, c = 1/τ per unit, a = 1 − c; j = k + 1 indexes the state):
-    H_j = a ⊙ H_{j−1} + c ⊙ (S_{j−1} R + z_k Wz + b_h),   S_j = tanh H_j
-and its backward with δ'_j = c ⊙ ∂F/∂H_j (G_j = ∂F/∂S_j through the read-out and priors):
-    δ'_j = a ⊙ δ'_{j+1} + c (1 − S_j²) ⊙ (G_j + δ'_{j+1} Rᵀ)
-so ∂R = Σ S_{j−1}ᵀ δ'_j, ∂Wz = Σ z_kᵀ δ'_j, ∂z_k = δ'_j Wzᵀ. The Gaussian KL gives
-∂/∂μq = (μq − μp)/σp², ∂/∂log σq = σq²/σp² − 1, ∂/∂μp = −∂/∂μq and
+    H_j = a ⊙ H_{j−1} + c ⊙ (S_{j−1} R + z_k Wz + b_h),   S_j = tanh H_j.
+Logistic domain: the kernel runs U = 2H and P = σ(U) = (S + 1) / 2 instead of H and S,
+because torch's CPU tanh costs about 3 ns an element on AVX2 machines and its logistic
+under 1 (the tanh was a quarter of a step there). tanh(x) = 2σ(2x) − 1 is exact, so the
+change is a re-parameterisation folded into the packed weights (`PackedWeights.of`):
+columns that read S read 2P − 1, rows that write H write 2H. The step becomes
+    U_j = a ⊙ U_{j−1} + [P_{j−1}; z_k; 1] F',   P_j = σ(U_j)
+and its backward, with δ_j = ∂F/∂U_j and [∂F/∂P_j; ∂F/∂z_j] = F'ᵀ applied to tick j's
+output gradients (the prior heads and read-out of P_j, δ_{j+1} of the next state):
+    δ_j = a ⊙ δ_{j+1} + P_j (1 − P_j) ⊙ ∂F/∂P_j.
+The weight gradients are those of the original weights (S = 2P − 1, ∂F/∂H = 2δ). The
+Gaussian KL gives ∂/∂μq = (μq − μp)/σp², ∂/∂log σq = σq²/σp² − 1, ∂/∂μp = −∂/∂μq and
 ∂/∂log σp = 1 − (σq² + (μq − μp)²)/σp². No gradient reaches the held state (SPEC §3).
 
 It computes exactly `PVRNN.forward` + `free_energy.evidence_free_energy` (tests compare
@@ -120,60 +127,58 @@ class TickLayout:
 
 @dataclass
 class PackedWeights:
-    """The model's weights as the two matrices of a tick (see the module docstring).
+    """The model's weights as the matrices of a tick, in the logistic domain (module
+    docstring: the kernel runs U = 2H and P = σ(U) = (S + 1) / 2 instead of H and S).
 
-    forward (D + 2Z + O, D + Z + 1): a tick's input column [S_k; z_k; 1] to its output
-    column [H_{k+1} before the leak; prior W_μ d + b_μ; prior log σ; read-out of S_k], O the
+    forward (D + 2Z + O, D + Z + 1): a tick's input column [P_k; z_k; 1] to its output
+    column [U_{k+1} before the leak; prior W_μ d + b_μ; prior log σ; read-out of d_k], O the
     observation size: the recurrence, both prior heads and the read-out in one matmul.
-    backward (D + Z, D + 2Z + O): the gradients of an output column [δ'_{k+1}; ∂/∂prior μ
-    pre-tanh; ∂/∂prior log σ; ∂/∂read-out] to [c ⊙ ∂F/∂S_k; ∂F/∂z_k] (R, Wz unscaled:
-    δ' carries the c of the step after; the c of S_k's own step is folded into its rows).
+    backward (D + Z, D + 2Z + O): its transpose without the bias column, from an output
+    column's gradients [∂F/∂U_{k+1}; ∂/∂prior μ pre-tanh; ∂/∂prior log σ; ∂/∂read-out]
+    to [∂F/∂P_k; ∂F/∂z_k].
     """
 
     forward: Tensor
     backward: Tensor
     keep: Tensor  # (D, 1) a = 1 − 1/τ per unit
+    gain: Tensor  # (D, 1) c = 1/τ per unit
 
     @classmethod
     def of(cls, model: PVRNN, layout: TickLayout) -> PackedWeights:
         """Pack `model`'s current weights (detached: the backward gives weight grads itself)."""
         ref = model.w_out.detach()
         d, z, obs = layout.d, layout.z, model.config.obs_dim
-        fwd = ref.new_zeros((d + z + 1, d + 2 * z + obs))
-        bwd = ref.new_zeros((d + 2 * z + obs, d + z))
+        fwd = ref.new_zeros((d + 2 * z + obs, d + z + 1))  # [S; z; 1] → [H-part; μ; σ; x]
         gain = ref.new_empty(d)
         one, mu, sig, out = d + z, slice(d, d + z), slice(d + z, d + 2 * z), slice(d + 2 * z, None)
         for i, (lay, p) in enumerate(zip(model.config.layers, model.layers, strict=True)):
             rows, zc = layout.dcols(i), layout.zcols(i)
             zi = slice(d + zc.start, d + zc.stop)
             gain[rows] = 1.0 / lay.tau
-            fwd[rows, rows] = p.w_dd.detach().T / lay.tau
-            bwd[rows, rows] = p.w_dd.detach()
+            fwd[rows, rows] = p.w_dd.detach() / lay.tau
             if p.w_top is not None:
-                above = layout.dcols(i + 1)
-                fwd[above, rows] = p.w_top.detach().T / lay.tau
-                bwd[rows, above] = p.w_top.detach()
-            fwd[zi, rows] = p.w_dz.detach().T / lay.tau
-            bwd[rows, zi] = p.w_dz.detach()
-            fwd[one, rows] = p.b_h.detach() / lay.tau
+                fwd[rows, layout.dcols(i + 1)] = p.w_top.detach() / lay.tau
+            fwd[rows, zi] = p.w_dz.detach() / lay.tau
+            fwd[rows, one] = p.b_h.detach() / lay.tau
             for block, w, b in ((mu, p.w_mu, p.b_mu), (sig, p.w_sigma, p.b_sigma)):
                 cols = slice(block.start + zc.start, block.start + zc.stop)
-                fwd[rows, cols], fwd[one, cols] = w.detach().T, b.detach()
-                bwd[cols, rows] = w.detach()
-        fwd[:layout.d_low, out], fwd[one, out] = ref.T, model.b_out.detach()
-        bwd[out, :layout.d_low] = ref
-        bwd[:, :d] *= gain
-        return cls(forward=fwd.T.contiguous(), backward=bwd.T.contiguous(),
-                   keep=(1.0 - gain)[:, None])
+                fwd[cols, rows], fwd[cols, one] = w.detach(), b.detach()
+        fwd[out, :layout.d_low], fwd[out, one] = ref, model.b_out.detach()
+        # S = 2P − 1 on the input side, U = 2H on the output side
+        fwd[:, one] -= fwd[:, :d].sum(1)
+        fwd[:, :d] *= 2.0
+        fwd[:d] *= 2.0
+        return cls(forward=fwd.contiguous(), backward=fwd[:, :one].T.contiguous(),
+                   keep=(1.0 - gain)[:, None], gain=gain[:, None])
 
 
 class _Buffers:
     """The kernel's working tensors, allocated once (index j of the state S_j):
 
-    inputs (K + 1, D + Z + 1, B): [k] = [S_k; z_k; 1], the input of tick k;
-    outputs (K + 2, D + 2Z + O, B): [k + 1] = what tick k produced ([0] holds h0);
-    grads (K + 2, D + 2Z + O, B): [k + 1] = ∂F/∂ that output, with δ' in the H block;
-    back (K + 1, D + Z, B): [k] = [c ⊙ ∂F/∂S_k; ∂F/∂z_k] from the backward matmul.
+    inputs (K + 1, D + Z + 1, B): [k] = [P_k; z_k; 1], the input of tick k;
+    outputs (K + 2, D + 2Z + O, B): [k + 1] = what tick k produced ([0] holds U_0 = 2 h0);
+    grads (K + 2, D + 2Z + O, B): [k + 1] = ∂F/∂ that output, with δ = ∂F/∂U in the U block;
+    back (K + 1, D + Z, B): [k] = [∂F/∂P_k; ∂F/∂z_k] from the backward matmul.
     Tick K is one extra matmul that only reads out the bottom layer's last state.
     """
 
@@ -206,9 +211,9 @@ class _Buffers:
         # per-tick views, made once: building them is a third of a tick's Python time
         self.xs, self.outs, self.grs = self.inputs.unbind(0), self.outputs.unbind(0), \
             self.grads.unbind(0)
-        self.s_rows = [x[:d] for x in self.xs]  # S_j
-        self.h_rows = [o[:d] for o in self.outs]  # H_j
-        self.delta_rows = [g[:d] for g in self.grs]  # δ'_j
+        self.s_rows = [x[:d] for x in self.xs]  # P_j
+        self.h_rows = [o[:d] for o in self.outs]  # U_j
+        self.delta_rows = [g[:d] for g in self.grs]  # δ_j
         self.backs = self.back.unbind(0)
         self.back_rows = [b[:d] for b in self.backs]
 
@@ -222,7 +227,7 @@ class WindowPass:
     rec: Tensor  # (T, B) −log p(x_t | d_t), weighted if a rec_weight was given
     p: Tensor  # (2, K, Z, B) the A it ran
     eps: Tensor  # (K, Z, B)
-    g_raw: Tensor  # (T, O, B) ∂rec/∂read-out
+    g_raw: Tensor  # (T, O, B) ∂rec/∂read-out: the kernel's buffer, which backward scales
 
 
 class WindowKernel:
@@ -252,34 +257,34 @@ class WindowKernel:
         """p (2, K, Z, B) packed A; eps (K, Z, B); h0, d0 (D, B) the held state."""
         lay, w, b = self.layout, self.weights, self.buf
         n_k = lay.ticks
-        torch.tanh(p[0], out=b.mu_q)
+        _tanh(p[0], out=b.mu_q)
         torch.clamp(p[1], self.log_lo, self.log_hi, out=b.log_q)
         torch.exp(b.log_q, out=b.sig_q)
         torch.addcmul(b.mu_q, b.sig_q, eps, out=b.z_in)
         xs, outs, hs, ss = b.xs, b.outs, b.h_rows, b.s_rows
-        ss[0].copy_(d0)
-        hs[0].copy_(h0)
+        torch.add(d0, 1.0, out=ss[0]).mul_(0.5)  # P = (S + 1) / 2
+        torch.mul(h0, 2.0, out=hs[0])  # U = 2H
         for k in range(n_k):  # the only sequential part: 3 calls per tick, all layers
             torch.mm(w.forward, xs[k], out=outs[k + 1])
             hs[k + 1].addcmul_(hs[k], w.keep)
-            torch.tanh(hs[k + 1], out=ss[k + 1])
+            torch.sigmoid(hs[k + 1], out=ss[k + 1])
             held = lay.held_cols[k]
             if held:  # lower layers not started: keep the state before the window
-                hs[k + 1][:held] = h0[:held]
-                ss[k + 1][:held] = d0[:held]
+                hs[k + 1][:held] = hs[0][:held]
+                ss[k + 1][:held] = ss[0][:held]
         torch.mm(w.forward, xs[n_k], out=outs[n_k + 1])  # the last step's read-out
-        torch.tanh(b.prior_mu, out=b.mu_p)
-        b.log_p.copy_(b.prior_log)
+        _tanh(b.prior_mu, out=b.mu_p)
+        log_p = b.prior_log
         if lay.prior_mask is not None:
             b.mu_p.mul_(lay.prior_mask)
-            b.log_p.mul_(lay.prior_mask)
-        torch.mul(b.log_p, -2.0, out=b.inv_var_p).exp_()
+            log_p = torch.mul(b.prior_log, lay.prior_mask, out=b.log_p)
+        torch.mul(log_p, -2.0, out=b.inv_var_p).exp_()
         torch.sub(b.mu_q, b.mu_p, out=b.diff)
         torch.mul(b.sig_q, b.sig_q, out=b.var_q)
         torch.addcmul(b.var_q, b.diff, b.diff, out=b.ratio).mul_(b.inv_var_p)
-        torch.sub(b.log_p, b.log_q, out=b.kl).add_(b.ratio, alpha=0.5).sub_(0.5)
+        torch.sub(log_p, b.log_q, out=b.kl).add_(b.ratio, alpha=0.5).sub_(0.5)
         per_seq = (b.kl * lay.kl_w).sum((0, 1))
-        rec, g_raw = self.likelihood(b.read_out)  # (T, B), (T, O, B)
+        rec, g_raw = self.likelihood(b.read_out, out=b.g_read_out)  # (T, B), (T, O, B)
         return WindowPass(per_seq=per_seq + rec.sum(0), rec=rec, p=p, eps=eps, g_raw=g_raw)
 
     def backward(self, f: WindowPass, scale: float | Tensor, weight_grads: bool = False
@@ -296,13 +301,14 @@ class WindowKernel:
         if lay.prior_mask is not None:
             g_pre_mu.mul_(lay.prior_mask)
             g_log_p.mul_(lay.prior_mask)
-        torch.mul(f.g_raw, scale, out=b.g_read_out)
+        if not (isinstance(scale, float) and scale == 1.0):
+            f.g_raw.mul_(scale)  # f.g_raw is b.g_read_out: one backward per forward
         grs, backs, back_rows, deltas, ss = b.grs, b.backs, b.back_rows, b.delta_rows, b.s_rows
-        for j in range(n_k, -1, -1):  # back[j] = [c ∂F/∂S_j; ∂F/∂z_j] from tick j's outputs
+        for j in range(n_k, -1, -1):  # back[j] = [∂F/∂P_j; ∂F/∂z_j] from tick j's outputs
             torch.mm(w.backward, grs[j + 1], out=backs[j])
             if j == 0:
                 break
-            _tanh_grad(back_rows[j], ss[j], out=deltas[j]).addcmul_(deltas[j + 1], w.keep)
+            _sigmoid_grad(back_rows[j], ss[j], out=deltas[j]).addcmul_(deltas[j + 1], w.keep)
             held = lay.held_cols[j - 1]
             if held:  # held cells are constants: no gradient flows through them
                 deltas[j][:held] = 0.0
@@ -311,7 +317,9 @@ class WindowKernel:
         _tanh_grad(b.g_mu_q.add_(g_z), b.mu_q, out=grad[0])  # (∂/∂μq) (1 − μq²)
         torch.mul(b.var_q, b.inv_var_p, out=grad[1]).sub_(1.0).mul_(k_w)
         grad[1].addcmul_(g_z.mul_(f.eps), b.sig_q)  # + ∂z/∂log σq
-        grad[1].masked_fill_(b.log_q != f.p[1], 0.0)  # 0 where the clip is active
+        # 0 where the clip is active (one call: hardtanh's backward is that mask)
+        torch.ops.aten.hardtanh_backward.grad_input(grad[1], f.p[1], self.log_lo, self.log_hi,
+                                                    grad_input=grad[1])
         if not weight_grads:
             return grad, None
         return grad, self._weight_grads()
@@ -320,9 +328,12 @@ class WindowKernel:
         """Σ over ticks and batch of input rowᵀ × output-gradient row, per weight block."""
         lay, b = self.layout, self.buf
         n_t, n_k = lay.steps, lay.ticks
-        delta, g_mu, g_sig, g_raw = b.g_delta, b.g_pre_mu, b.g_log_p, b.g_read_out
-        low = b.inputs[n_k + 1 - n_t:, :lay.d_low]
-        s_prev, z = b.states[:n_k], b.z_in
+        g_mu, g_sig, g_raw = b.g_pre_mu, b.g_log_p, b.g_read_out
+        # back from the logistic domain: S = 2P − 1, and c ⊙ ∂F/∂H = 2c ⊙ ∂F/∂U, the
+        # gradient of the c-scaled weights of the H rows
+        delta = b.g_delta * (2.0 * self.weights.gain)
+        states = 2.0 * b.states - 1.0
+        s_prev, low, z = states[:n_k], states[n_k + 1 - n_t:, :lay.d_low], b.z_in
 
         def outer(a: Tensor, g: Tensor) -> Tensor:  # Σ_k a_k g_kᵀ over ticks and batch
             return torch.einsum("kan,kbn->ab", a, g)
@@ -358,6 +369,19 @@ def _tanh_grad(grad: Tensor, y: Tensor, out: Tensor) -> Tensor:
     return torch.ops.aten.tanh_backward.grad_input(grad, y, grad_input=out)
 
 
+def _sigmoid_grad(grad: Tensor, y: Tensor, out: Tensor) -> Tensor:
+    """out = grad ⊙ y (1 − y), y = σ(x): the derivative through a logistic, in one call."""
+    return torch.ops.aten.sigmoid_backward.grad_input(grad, y, grad_input=out)
+
+
+def _tanh(x: Tensor, out: Tensor) -> Tensor:
+    """out = tanh(x) as 2σ(2x) − 1: torch's CPU tanh is about 3 ns an element on AVX2
+    machines, its logistic under 1 ns, so four passes of the latter take half the time."""
+    torch.mul(x, 2.0, out=out)
+    torch.sigmoid(out, out=out)
+    return out.mul_(2.0).sub_(1.0)
+
+
 class _Likelihood:
     """−log p(x_t | d_t) of read-outs against fixed targets, and its gradient (SPEC §1):
     linear heads Gaussian with σ² = 1, softmax heads categorical. Adjacent linear heads are
@@ -386,9 +410,10 @@ class _Likelihood:
             want = target[:, sl].reshape(shape)
             self.softmax.append((sl, shape, want, -want, want.sum(2, keepdim=True)))
 
-    def __call__(self, raw: Tensor) -> tuple[Tensor, Tensor]:
-        """raw (T, O, B) → (−log p (T, B), ∂/∂raw (T, O, B)), weighted by rec_weight."""
-        g_raw = raw - self.target  # the linear heads' gradient; softmax heads overwrite theirs
+    def __call__(self, raw: Tensor, out: Tensor) -> tuple[Tensor, Tensor]:
+        """raw (T, O, B) → (−log p (T, B), ∂/∂raw (T, O, B) written to `out`), weighted by
+        rec_weight."""
+        g_raw = torch.sub(raw, self.target, out=out)  # linear heads; softmax heads overwrite
         rec = raw.new_zeros((raw.shape[0], raw.shape[2]))
         for sl in self.linear:
             err = g_raw[:, sl]
