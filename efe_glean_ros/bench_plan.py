@@ -40,17 +40,22 @@ def flops_per_sample_step(config: ModelConfig) -> float:
     return 2 * forward
 
 
-def matmul_roofline(n: int, d: int, seconds: float = 0.5) -> float:
-    """GFLOP/s of (n × d) @ (d × d) float32 matmuls on the current threads."""
+def matmul_roofline(n: int, d: int, seconds: float = 0.5, blocks: int = 5) -> float:
+    """GFLOP/s of (n × d) @ (d × d) float32 matmuls on the current threads: the best of
+    `blocks` timed blocks (a roofline is what the machine can reach; the best block is the
+    stable statistic on a shared machine, and the stricter one)."""
     a, w = torch.randn(n, d), torch.randn(d, d)
     for _ in range(20):
         a @ w
-    count, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        for _ in range(50):
-            a @ w
-        count += 50
-    return 2 * n * d * d * count / (time.perf_counter() - t0) / 1e9
+    best = 0.0
+    for _ in range(blocks):
+        count, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < seconds / blocks:
+            for _ in range(50):
+                a @ w
+            count += 50
+        best = max(best, 2 * n * d * d * count / (time.perf_counter() - t0) / 1e9)
+    return best
 
 
 class _PerceptTap:
@@ -118,7 +123,10 @@ def bench_plan(exp: int, samples: int = 100, iterations: int = 100, repeats: int
     flops = np.array([per_step * (er * (points[p] + 1) + plan * width)
                       for p, runs in per_point.items() for _, er, plan in runs])
     roofline = matmul_roofline(samples, model.layers[0].d)
-    gflops = float(np.median(flops / (times / 1e3)) / 1e9)
+    rates = flops / (times / 1e3) / 1e9
+    gflops = float(np.median(rates))
+    at = np.array([p for p, runs in per_point.items() for _ in runs])
+    gflops_full = float(np.median(rates[at == max(per_point, key=points.get)]))
     ran = np.array([er + plan for runs in per_point.values() for _, er, plan in runs])
     return {
         "exp": exp, "samples": samples, "iterations": iterations, "threads": threads,
@@ -130,6 +138,7 @@ def bench_plan(exp: int, samples: int = 100, iterations: int = 100, repeats: int
         "iterations_per_s": float(np.median(ran / (times / 1e3))),
         "gflop_per_step_full": float(per_step * iterations * (len(percepts) + width) / 1e9),
         "gflops": gflops, "roofline_gflops": roofline, "roofline_share": gflops / roofline,
+        "gflops_full": gflops_full, "roofline_share_full": gflops_full / roofline,
     }
 
 
@@ -146,4 +155,5 @@ def format_bench(r: dict) -> str:
             f"{r['gflops']:.1f} GFLOP/s achieved "
             f"against a {r['roofline_gflops']:.1f} GFLOP/s matmul roofline "
             f"({100 * r['roofline_share']:.0f} %); full-window step "
-            f"{r['gflop_per_step_full']:.2f} GFLOP")
+            f"{r['gflop_per_step_full']:.2f} GFLOP at {r['gflops_full']:.1f} GFLOP/s "
+            f"({100 * r['roofline_share_full']:.0f} % of the roofline)")

@@ -25,7 +25,7 @@ def test_bench_plan_prints_its_figures_as_json():
     assert done.returncode == 0, done.stderr
     r = json.loads(done.stdout)
     for key in ("step_ms_median", "step_ms_p90", "gflops", "roofline_gflops", "samples",
-                "iterations"):
+                "iterations", "gflops_full", "roofline_share_full"):
         assert r[key] > 0, key
     assert r["samples"] == 3 and r["iterations"] == 2
     assert r["points"] == {"early": 2, "mid": 12, "full": 24}
