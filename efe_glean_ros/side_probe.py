@@ -1,6 +1,7 @@
 """`efe-glean side-probe`: does the agent's belief follow the CS to the junction?
 
-    efe-glean side-probe --exp 3 [--model FILE] [--samples 30] [--seeds 2] [--obstacle]
+    efe-glean side-probe --exp 3 [--model FILE] [--samples 30] [--seeds 2]
+                         [--obstacle | --obstacle-side left|right|goal|other]
 
 The teacher drives a CS-then-goal run ('cs-goal') while the EFE-GLean agent plans at every
 step and its waypoints are ignored. The probe prints, per step, the share of the agent's
@@ -8,7 +9,11 @@ candidate plans that end in the goal's arm: 0.5 before the CS is expected (nothi
 the arms apart yet), near 1 after it if the model carries the CS colour forward. The
 runs are world seeds 100, 101, … with each goal side, agent seeds 0, 1, … (paper
 iterations, 100 + 100). This measures the world model and the error regression directly,
-without the agent's own choice of whether to visit the CS.
+without the agent's own choice of whether to visit the CS. `--obstacle` places the obstacle
+where the world's seed draws it; `--obstacle-side` puts it in one arm (the middle of that
+arm's range, `geometry.OBSTACLE_X0_RANGES`), or in the goal's arm or the other one, which
+is where Exp. 3's belief about the hidden side is tested hardest: the range sensors see the
+obstacle at the junction, about 10 steps after the CS.
 """
 
 from __future__ import annotations
@@ -23,11 +28,26 @@ from maze_sim import geometry as g
 
 PROBE_STEPS = 34  # through the junction (about step 26 for the teacher) and into the arm
 WORLD_SEED0 = 100  # world seeds of the probe runs: 100, 101, …
+OBSTACLE_SIDES = ("left", "right", "goal", "other")
+
+
+def obstacle_for(placement: bool | str, goal_side: str) -> bool | g.Rect:
+    """The world's `obstacle` argument for a probe run: a bool (none, or where the seed
+    draws it) or the rectangle in the arm `placement` names, relative to the goal's."""
+    if isinstance(placement, bool):
+        return placement
+    if placement not in OBSTACLE_SIDES:
+        raise ValueError(f"obstacle side must be one of {OBSTACLE_SIDES}, got {placement!r}")
+    other = g.GOAL_SIDES[1 - g.GOAL_SIDES.index(goal_side)]
+    arm = {"goal": goal_side, "other": other}.get(placement, placement)
+    lo, hi = g.OBSTACLE_X0_RANGES[g.GOAL_SIDES.index(arm)]
+    return g.obstacle_rect((lo + hi) / 2)
 
 
 def goal_arm_shares(exp: int, model: str | None, samples: int, seeds: int,
-                    obstacle: bool, iterations: int = 100) -> dict[str, list[list[float]]]:
-    """{'left': [[share per step] per seed], 'right': …} for teacher-driven runs."""
+                    obstacle: bool | str, iterations: int = 100) -> dict[str, list[list[float]]]:
+    """{'left': [[share per step] per seed], 'right': …} for teacher-driven runs; `obstacle`
+    as `obstacle_for` takes it (Exp. 3 only)."""
     from efe_glean_ros.controller_law import KP_REFERENCE, ControlLaw
     from efe_glean_ros.inprocess_trial import percept_of
     from efe_glean_ros.planning.agent import load_agent
@@ -43,7 +63,7 @@ def goal_arm_shares(exp: int, model: str | None, samples: int, seeds: int,
         for side in g.GOAL_SIDES:
             world = TMazeWorld(params)
             obs = world.reset(seed=WORLD_SEED0 + seed, goal_side=side,
-                              obstacle=obstacle if exp == 3 else None)
+                              obstacle=obstacle_for(obstacle, side) if exp == 3 else None)
             teacher = TeacherPolicy(exp, "cs-goal")
             teacher.reset(side)
             agent.reset(seed)
@@ -68,22 +88,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--samples", type=int, default=30, help="N (default 30)")
     p.add_argument("--seeds", type=int, default=2, help="runs per goal side (default 2)")
     p.add_argument("--iterations", type=int, default=100, help="Adam iterations (100)")
-    p.add_argument("--obstacle", action="store_true", help="Exp. 3: with an obstacle")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--obstacle", action="store_true",
+                       help="Exp. 3: with an obstacle where the world's seed puts it")
+    where.add_argument("--obstacle-side", choices=OBSTACLE_SIDES, default=None,
+                       help="Exp. 3: with an obstacle in this arm (goal: the goal's arm)")
     args = p.parse_args(argv)
+    if args.exp != 3 and (args.obstacle or args.obstacle_side):
+        p.error("only Exp. 3 has an obstacle")
     for name in ("samples", "seeds", "iterations"):
         if getattr(args, name) < 1:
             p.error(f"--{name} must be >= 1")
     try:
         shares = goal_arm_shares(args.exp, args.model, args.samples, args.seeds,
-                                 args.obstacle, args.iterations)
+                                 args.obstacle_side or args.obstacle, args.iterations)
     except (OSError, ValueError) as exc:
         print(f"efe-glean side-probe: {exc}", file=sys.stderr)
         return 2
     rows = np.array([s for side in shares.values() for s in side])  # (runs, steps)
     mean = rows.mean(0)
-    print("step  goal-arm share of the plans (mean over runs)")
+    by_side = {side: np.array(runs).mean(0) for side, runs in shares.items()}
+    print("step  goal-arm share of the plans (mean over runs): all, goal "
+          + ", goal ".join(by_side))
     for step in range(len(mean)):
-        print(f"{step:4d}  {mean[step]:.2f}")
+        print(f"{step:4d}  {mean[step]:.2f}  " + "  ".join(f"{m[step]:.2f}"
+                                                       for m in by_side.values()))
     return 0
 
 

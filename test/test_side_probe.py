@@ -4,21 +4,24 @@ from __future__ import annotations
 
 import subprocess
 
+import pytest
 from ros_harness import VENV_BIN
 
 
 def test_side_probe_prints_one_share_per_step() -> None:
     done = subprocess.run([str(VENV_BIN / "efe-glean"), "side-probe", "--exp", "3",
-                           "--samples", "2", "--seeds", "1", "--iterations", "2"],
+                           "--samples", "2", "--seeds", "1", "--iterations", "2",
+                           "--obstacle-side", "goal"],
                           capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
-    rows = [line.split() for line in done.stdout.splitlines()[1:]]
+    rows = [[float(x) for x in line.split()] for line in done.stdout.splitlines()[1:]]
     assert [int(r[0]) for r in rows] == list(range(34))
-    shares = [float(r[1]) for r in rows]
-    assert all(0.0 <= s <= 1.0 for s in shares)
+    for _, both, left, right in rows:  # all runs, goal-left runs, goal-right runs
+        assert all(0.0 <= s <= 1.0 for s in (both, left, right))
+        assert both == pytest.approx((left + right) / 2, abs=0.006)  # printed to 2 places
     # at START both goal sides look the same (same seeds, nothing seen yet): the same plans,
     # so the shares of the left and the right run add up to 1
-    assert shares[0] == 0.5
+    assert rows[0][1] == 0.5 and rows[0][2] + rows[0][3] == pytest.approx(1.0)
     assert "goal left, seed 0" in done.stderr and "goal right, seed 0" in done.stderr
 
 
@@ -26,3 +29,23 @@ def test_side_probe_refuses_bad_counts() -> None:
     done = subprocess.run([str(VENV_BIN / "efe-glean"), "side-probe", "--seeds", "0"],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 2 and "--seeds" in done.stderr
+
+
+def test_obstacle_side_names_an_arm_relative_to_the_goal() -> None:
+    from efe_glean_ros.side_probe import obstacle_for
+    from maze_sim import geometry as g
+
+    left, right = (g.obstacle_rect(sum(r) / 2) for r in g.OBSTACLE_X0_RANGES)
+    assert obstacle_for("goal", "right") == right and obstacle_for("goal", "left") == left
+    assert obstacle_for("other", "right") == left and obstacle_for("other", "left") == right
+    assert obstacle_for("left", "right") == left and obstacle_for("right", "left") == right
+    assert obstacle_for(True, "left") is True and obstacle_for(False, "left") is False
+    # each rectangle lies on its own side of the stem's centre line
+    assert (left.x0 + left.x1) / 2 < g.STEM_X < (right.x0 + right.x1) / 2
+
+
+def test_side_probe_refuses_an_obstacle_in_exp_2() -> None:
+    done = subprocess.run([str(VENV_BIN / "efe-glean"), "side-probe", "--exp", "2",
+                           "--obstacle-side", "goal"], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 2 and "only Exp. 3 has an obstacle" in done.stderr
