@@ -1,7 +1,7 @@
 """`efe-glean side-probe`: does the agent's belief follow the CS to the junction?
 
     efe-glean side-probe --exp 3 [--model FILE] [--samples 30] [--seeds 2]
-                         [--obstacle | --obstacle-side left|right|goal|other]
+                         [--obstacle | --obstacle-side left|right|goal|other] [--explain]
 
 The teacher drives a CS-then-goal run ('cs-goal') while the EFE-GLean agent plans at every
 step and its waypoints are ignored. The probe prints, per step, the share of the agent's
@@ -44,10 +44,41 @@ def obstacle_for(placement: bool | str, goal_side: str) -> bool | g.Rect:
     return g.obstacle_rect((lo + hi) / 2)
 
 
+def posterior_reading(agent, cs_step: int) -> tuple[np.ndarray, np.ndarray]:
+    """What the agent's belief holds, means over its samples in data units: the colour its
+    posterior reconstructs at model step `cs_step` (the CS visit), and the goal block it
+    predicts at the latest step. Why: when the plans leave the goal's arm, these tell a
+    belief that lost the CS (wrong colour or goal) from one that kept both and whose
+    dynamics still turn the other way."""
+    import torch
+
+    from efe_glean_ros.planning.error_regression import zeros_eps
+
+    model, window = agent.model, agent.window
+    steps = len(agent.observations) - window.start
+    with torch.no_grad():
+        out = model([a[:, :steps] for a in window.a_mu], [a[:, :steps] for a in window.a_sigma],
+                    zeros_eps(model, window.samples, steps), state=window.held,
+                    first_step=window.start == 0)
+    pred = model.denormalise(out.pred).mean(0)  # (P, D)
+    heads = model.config
+    return (pred[cs_step - window.start, heads.head("colour").channels].numpy(),
+            pred[-1, heads.head("goal").channels].numpy())
+
+
+def _is_cs(rgb: np.ndarray) -> bool:
+    """Whether a sensed floor colour is one of the CS colours (nearest named colour)."""
+    names = list(g.COLOUR_RGB)
+    nearest = names[int(np.argmin([np.abs(rgb - g.COLOUR_RGB[n]).sum() for n in names]))]
+    return nearest in g.CS_COLOURS.values()
+
+
 def goal_arm_shares(exp: int, model: str | None, samples: int, seeds: int,
-                    obstacle: bool | str, iterations: int = 100) -> dict[str, list[list[float]]]:
+                    obstacle: bool | str, iterations: int = 100,
+                    explain: bool = False) -> dict[str, list[list[float]]]:
     """{'left': [[share per step] per seed], 'right': …} for teacher-driven runs; `obstacle`
-    as `obstacle_for` takes it (Exp. 3 only)."""
+    as `obstacle_for` takes it (Exp. 3 only). `explain` prints, at every step after the
+    CS, what the belief holds (`posterior_reading`)."""
     from efe_glean_ros.controller_law import KP_REFERENCE, ControlLaw
     from efe_glean_ros.inprocess_trial import percept_of
     from efe_glean_ros.planning.agent import load_agent
@@ -67,12 +98,20 @@ def goal_arm_shares(exp: int, model: str | None, samples: int, seeds: int,
             teacher = TeacherPolicy(exp, "cs-goal")
             teacher.reset(side)
             agent.reset(seed)
-            shares = []
-            for _ in range(min(PROBE_STEPS, params.steps)):
+            shares, cs_step = [], None
+            for step in range(min(PROBE_STEPS, params.steps)):
                 percept = percept_of(obs)
                 ends = agent.step(percept).candidates[:, -1, 0]
                 in_arm = ends < g.STEM_X if side == "left" else ends >= g.STEM_X
                 shares.append(float(np.mean(in_arm)))
+                if cs_step is None and exp == 3 and _is_cs(percept.rgb):
+                    cs_step = step
+                if explain and cs_step is not None:
+                    colour, goal = posterior_reading(agent, cs_step)
+                    print(f"[side-probe] goal {side}, seed {seed}, step {step}: share "
+                          f"{shares[-1]:.2f}; the belief's CS colour (step {cs_step}) "
+                          f"{np.array2string(colour, precision=2)}, goal block "
+                          f"{np.array2string(goal, precision=2)}", file=sys.stderr, flush=True)
                 obs = world.step(law.velocity(obs.position, teacher.step(percept).waypoint))
             out[side].append(shares)
             print(f"[side-probe] goal {side}, seed {seed}: " +
@@ -93,15 +132,19 @@ def main(argv: Sequence[str] | None = None) -> int:
                        help="Exp. 3: with an obstacle where the world's seed puts it")
     where.add_argument("--obstacle-side", choices=OBSTACLE_SIDES, default=None,
                        help="Exp. 3: with an obstacle in this arm (goal: the goal's arm)")
+    p.add_argument("--explain", action="store_true",
+                   help="Exp. 3: after the CS, print the colour the belief reconstructs there "
+                   "and the goal it predicts, step by step")
     args = p.parse_args(argv)
-    if args.exp != 3 and (args.obstacle or args.obstacle_side):
-        p.error("only Exp. 3 has an obstacle")
+    if args.exp != 3 and (args.obstacle or args.obstacle_side or args.explain):
+        p.error("--obstacle, --obstacle-side and --explain are for Exp. 3")
     for name in ("samples", "seeds", "iterations"):
         if getattr(args, name) < 1:
             p.error(f"--{name} must be >= 1")
     try:
         shares = goal_arm_shares(args.exp, args.model, args.samples, args.seeds,
-                                 args.obstacle_side or args.obstacle, args.iterations)
+                                 args.obstacle_side or args.obstacle, args.iterations,
+                                 args.explain)
     except (OSError, ValueError) as exc:
         print(f"efe-glean side-probe: {exc}", file=sys.stderr)
         return 2

@@ -11,7 +11,7 @@ from ros_harness import VENV_BIN
 def test_side_probe_prints_one_share_per_step() -> None:
     done = subprocess.run([str(VENV_BIN / "efe-glean"), "side-probe", "--exp", "3",
                            "--samples", "2", "--seeds", "1", "--iterations", "2",
-                           "--obstacle-side", "goal"],
+                           "--obstacle-side", "goal", "--explain"],
                           capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     rows = [[float(x) for x in line.split()] for line in done.stdout.splitlines()[1:]]
@@ -23,6 +23,9 @@ def test_side_probe_prints_one_share_per_step() -> None:
     # so the shares of the left and the right run add up to 1
     assert rows[0][1] == 0.5 and rows[0][2] + rows[0][3] == pytest.approx(1.0)
     assert "goal left, seed 0" in done.stderr and "goal right, seed 0" in done.stderr
+    # --explain: from the CS visit on, one line per step with what the belief holds there
+    explained = [line for line in done.stderr.splitlines() if "the belief's CS colour" in line]
+    assert explained and all("goal block [" in line for line in explained)
 
 
 def test_side_probe_refuses_bad_counts() -> None:
@@ -46,6 +49,6 @@ def test_obstacle_side_names_an_arm_relative_to_the_goal() -> None:
 
 def test_side_probe_refuses_an_obstacle_in_exp_2() -> None:
     done = subprocess.run([str(VENV_BIN / "efe-glean"), "side-probe", "--exp", "2",
-                           "--obstacle-side", "goal"], capture_output=True, text=True,
+                           "--obstacle-side", "goal", "--explain"], capture_output=True, text=True,
                           timeout=120)
-    assert done.returncode == 2 and "only Exp. 3 has an obstacle" in done.stderr
+    assert done.returncode == 2 and "are for Exp. 3" in done.stderr
