@@ -66,6 +66,10 @@ def posterior_reading(agent, cs_step: int) -> tuple[np.ndarray, np.ndarray]:
             pred[-1, heads.head("goal").channels].numpy())
 
 
+def _fixed(values: np.ndarray) -> str:
+    return " ".join(f"{v:.2f}" for v in values)
+
+
 def _is_cs(rgb: np.ndarray) -> bool:
     """Whether a sensed floor colour is one of the CS colours (nearest named colour)."""
     names = list(g.COLOUR_RGB)
@@ -110,8 +114,8 @@ def goal_arm_shares(exp: int, model: str | None, samples: int, seeds: int,
                     colour, goal = posterior_reading(agent, cs_step)
                     print(f"[side-probe] goal {side}, seed {seed}, step {step}: share "
                           f"{shares[-1]:.2f}; the belief's CS colour (step {cs_step}) "
-                          f"{np.array2string(colour, precision=2)}, goal block "
-                          f"{np.array2string(goal, precision=2)}", file=sys.stderr, flush=True)
+                          f"[{_fixed(colour)}], goal block [{_fixed(goal)}]", file=sys.stderr,
+                          flush=True)
                 obs = world.step(law.velocity(obs.position, teacher.step(percept).waypoint))
             out[side].append(shares)
             print(f"[side-probe] goal {side}, seed {seed}: " +
