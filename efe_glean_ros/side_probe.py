@@ -55,6 +55,9 @@ def posterior_reading(agent, cs_step: int) -> tuple[np.ndarray, np.ndarray]:
     from efe_glean_ros.planning.error_regression import zeros_eps
 
     model, window = agent.model, agent.window
+    if cs_step < window.start:
+        raise ValueError(f"the CS visit (step {cs_step}) has left the past window, which "
+                         f"starts at step {window.start}")
     steps = len(agent.observations) - window.start
     with torch.no_grad():
         out = model([a[:, :steps] for a in window.a_mu], [a[:, :steps] for a in window.a_sigma],

@@ -173,7 +173,7 @@ class PackedWeights:
 
 
 class _Buffers:
-    """The kernel's working tensors, allocated once (index j of the state S_j):
+    """The kernel's working tensors, allocated once (index j of the state P_j):
 
     inputs (K + 1, D + Z + 1, B): [k] = [P_k; z_k; 1], the input of tick k;
     outputs (K + 2, D + 2Z + O, B): [k + 1] = what tick k produced ([0] holds U_0 = 2 h0);
