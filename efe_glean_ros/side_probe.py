@@ -74,10 +74,10 @@ def _fixed(values: np.ndarray) -> str:
 
 
 def _is_cs(rgb: np.ndarray) -> bool:
-    """Whether a sensed floor colour is one of the CS colours (nearest named colour)."""
-    names = list(g.COLOUR_RGB)
-    nearest = names[int(np.argmin([np.abs(rgb - g.COLOUR_RGB[n]).sum() for n in names]))]
-    return nearest in g.CS_COLOURS.values()
+    """Whether a sensed floor colour is one of the CS colours (the nearest named colour)."""
+    from efe_glean_ros.planning.agent import colour_one_hot
+
+    return g.COLOUR_NAMES[int(np.argmax(colour_one_hot(rgb)))] in g.CS_COLOURS.values()
 
 
 def goal_arm_shares(exp: int, model: str | None, samples: int, seeds: int,
