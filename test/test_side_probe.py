@@ -52,3 +52,25 @@ def test_side_probe_refuses_an_obstacle_in_exp_2() -> None:
                            "--obstacle-side", "goal", "--explain"], capture_output=True, text=True,
                           timeout=120)
     assert done.returncode == 2 and "are for Exp. 3" in done.stderr
+
+
+def test_posterior_reading_refuses_a_cs_step_that_left_the_past_window() -> None:
+    """With τ_p = 2, after 4 steps the window starts at step 2: step 0 is no longer held."""
+    from efe_glean_ros.inprocess_trial import percept_of
+    from efe_glean_ros.planning.agent import load_agent
+    from efe_glean_ros.side_probe import posterior_reading
+    from maze_sim.world import TMazeWorld, WorldParams
+
+    agent = load_agent(3, "efe-glean", samples=2, er_iterations=1, plan_iterations=1,
+                       past_window=2)
+    agent.reset(0)
+    world = TMazeWorld(WorldParams(exp=3))
+    obs = world.reset(seed=0)
+    for _ in range(4):  # the disc stays at START: the observations are all the model needs
+        agent.step(percept_of(obs))
+        obs = world.step((0.0, 0.0))
+    assert agent.window.start == 2
+    colour, goal = posterior_reading(agent, 2)  # still inside: read
+    assert colour.shape == (3,) and goal.shape == (3,)
+    with pytest.raises(ValueError, match="left the past window"):
+        posterior_reading(agent, 1)
