@@ -190,3 +190,21 @@ def test_benchmark_reports_timing():
     result = benchmark(1, epochs=10, warmup=2)
     assert result["ms_per_epoch"] > 0 and result["epochs_per_s"] > 0
     assert result["projected_h_200k"] == pytest.approx(200_000 * result["ms_per_epoch"] / 3.6e6)
+
+
+def test_per_layer_options_reach_the_checkpoint_and_bad_values_are_refused(tmp_path, capsys):
+    from efe_glean_ros.data_collection import collect, save_dataset
+
+    save_dataset(tmp_path / "exp1.npz", collect(1, 0))
+    base = ["--exp", "1", "--epochs", "3", "--data", str(tmp_path / "exp1.npz"), "--quiet"]
+    assert train_main(base + ["--out", str(tmp_path / "a.pt"), "--tau", "3",
+                              "--meta-prior", "0.2"]) == 0
+    layer = load_checkpoint(tmp_path / "a.pt")["config"]["layers"][0]
+    assert layer["tau"] == 3.0 and layer["w"] == 0.2
+    capsys.readouterr()
+    for option, value, message in (("--tau", "2,4", "--tau needs 1 values"),
+                                   ("--tau", "0.5", "tau must be >= 1"),
+                                   ("--meta-prior", "x", "--meta-prior: 'x' is not a number")):
+        assert train_main(base + ["--out", str(tmp_path / "b.pt"), option, value]) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "b.pt").exists()

@@ -99,14 +99,20 @@ class ModelConfig:
                 return head
         raise KeyError(f"no head named {name!r}; heads: {[h.name for h in self.heads]}")
 
+    def with_layer_values(self, field: str, values: tuple[float, ...]) -> ModelConfig:
+        """This config with one per-layer field ('w' or 'tau', bottom-up) replaced by
+        `values`; the option names in the error are the training command's."""
+        option = {"w": "--meta-prior", "tau": "--tau"}[field]
+        if len(values) != self.n_layers:
+            raise ValueError(f"{option} needs {self.n_layers} values (one per layer, "
+                             f"bottom-up), got {len(values)}")
+        layers = tuple(replace(lay, **{field: float(v)})
+                       for lay, v in zip(self.layers, values, strict=True))
+        return replace(self, layers=layers)
+
     def with_meta_prior(self, weights: tuple[float, ...]) -> ModelConfig:
         """This config with meta-prior w per layer (bottom-up) replaced by `weights`."""
-        if len(weights) != self.n_layers:
-            raise ValueError(f"--meta-prior needs {self.n_layers} values (one per layer, "
-                             f"bottom-up), got {len(weights)}")
-        layers = tuple(replace(lay, w=float(w))
-                       for lay, w in zip(self.layers, weights, strict=True))
-        return replace(self, layers=layers)
+        return self.with_layer_values("w", weights)
 
     def continuous_mask(self) -> list[bool]:
         """(obs_dim,) True for channels of linear heads (the normalised ones)."""

@@ -338,6 +338,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--meta-prior", default=None, metavar="W1,W2",
                    help="meta-prior w per layer, bottom-up (default: Table 1 of the paper, "
                    "as the shipped models)")
+    p.add_argument("--tau", default=None, metavar="T1,T2",
+                   help="time constant τ per layer, bottom-up (default: Table 1 of the paper)")
     p.add_argument("--checkpoint-every", type=int, default=5000)
     p.add_argument("--log-every", type=int, default=100)
     p.add_argument("--threads", type=int, default=1)
@@ -345,6 +347,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue from --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
+
+
+def _number(text: str, field: str) -> float:
+    """One comma-separated value of --meta-prior / --tau, or a ValueError that names it."""
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"{'--meta-prior' if field == 'w' else '--tau'}: {text!r} is not "
+                         f"a number") from None
 
 
 def train_main(argv: Sequence[str] | None = None) -> int:
@@ -358,9 +369,10 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         if meta.get("exp", args.exp) != args.exp:
             raise ValueError(f"{args.data} holds Exp. {meta['exp']} data, not Exp. {args.exp}")
         config = recommended_config(args.exp)
-        if args.meta_prior:
-            config = preset(args.exp).with_meta_prior(
-                tuple(float(w) for w in args.meta_prior.split(",")))
+        for field, option in (("w", args.meta_prior), ("tau", args.tau)):
+            if option:
+                config = config.with_layer_values(
+                    field, tuple(_number(v, field) for v in option.split(",")))
         result = train(data, config, epochs, args.seed, args.out, lr=lr,
                        weight_decay=args.weight_decay, checkpoint_every=args.checkpoint_every,
                        resume=args.resume, progress=not args.quiet, log_every=args.log_every,
