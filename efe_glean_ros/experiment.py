@@ -44,6 +44,7 @@ from efe_glean_ros.planning.profiles import (
     SYNC_MODES,
     resolve_profile,
 )
+from efe_glean_ros.pvrnn import native_kernel
 
 AGENTS = ("efe-glean", "habituation", "t-glean")
 RESULT_KEYS = ("trial_index", "goal_side", "cs_seen", "success", "steps", "positions",
@@ -312,7 +313,8 @@ def experiment_main(argv: Sequence[str] | None = None) -> int:
         status = 130
     summary = summarise([t for i, t in done.items() if i < args.trials], config, args.trials,
                         {"command": command, "workers": args.workers,
-                         "elapsed_s": time.monotonic() - started})
+                         "elapsed_s": time.monotonic() - started,
+                         "tick_elementwise": native_kernel.status()})
     write_summary(out, summary)
     r = summary["results"]
     if args.exp == 1:

@@ -43,7 +43,10 @@ Gaussian KL gives ∂/∂μq = (μq − μp)/σp², ∂/∂log σq = σq²/σp²
 ∂/∂log σp = 1 − (σq² + (μq − μp)²)/σp². No gradient reaches the held state (SPEC §3).
 
 It computes exactly `PVRNN.forward` + `free_energy.evidence_free_energy` (tests compare
-values and gradients with autograd), on any device.
+values and gradients with autograd), on any device. On the CPU in float32 the leak and the
+logistic of a tick (and their derivatives) run as one C call each when the small kernel of
+`native_kernel` compiles here (`native=None`, the default); `native=False` keeps torch's
+calls, which give the same values to float rounding.
 """
 
 from __future__ import annotations
@@ -55,6 +58,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from efe_glean_ros.pvrnn import native_kernel
 from efe_glean_ros.pvrnn.config import ModelConfig
 from efe_glean_ros.pvrnn.free_energy import meta_prior_weights
 from efe_glean_ros.pvrnn.model import PVRNN, LayerState
@@ -241,7 +245,7 @@ class WindowKernel:
     """
 
     def __init__(self, model: PVRNN, target: Tensor, first_step: bool,
-                 rec_weight: Tensor | None = None) -> None:
+                 rec_weight: Tensor | None = None, native: bool | None = None) -> None:
         self.config = model.config
         ref = model.w_out
         steps, batch = target.shape[0], target.shape[2]
@@ -252,6 +256,7 @@ class WindowKernel:
         self.log_lo = math.log(model.config.sigma_min)
         self.log_hi = math.log(model.config.sigma_max)
         self._one = ref.new_ones(())
+        self.native = _NativeTicks.of(self, native)
 
     def forward(self, p: Tensor, eps: Tensor, h0: Tensor, d0: Tensor) -> WindowPass:
         """p (2, K, Z, B) packed A; eps (K, Z, B); h0, d0 (D, B) the held state."""
@@ -264,10 +269,14 @@ class WindowKernel:
         xs, outs, hs, ss = b.xs, b.outs, b.h_rows, b.s_rows
         torch.add(d0, 1.0, out=ss[0]).mul_(0.5)  # P = (S + 1) / 2
         torch.mul(h0, 2.0, out=hs[0])  # U = 2H
-        for k in range(n_k):  # the only sequential part: 3 calls per tick, all layers
+        nat = self.native
+        for k in range(n_k):  # the only sequential part: 2–3 calls per tick, all layers
             torch.mm(w.forward, xs[k], out=outs[k + 1])
-            hs[k + 1].addcmul_(hs[k], w.keep)
-            torch.sigmoid(hs[k + 1], out=ss[k + 1])
+            if nat is not None:
+                nat.forward(k)
+            else:
+                hs[k + 1].addcmul_(hs[k], w.keep)
+                torch.sigmoid(hs[k + 1], out=ss[k + 1])
             held = lay.held_cols[k]
             if held:  # lower layers not started: keep the state before the window
                 hs[k + 1][:held] = hs[0][:held]
@@ -304,11 +313,16 @@ class WindowKernel:
         if not (isinstance(scale, float) and scale == 1.0):
             f.g_raw.mul_(scale)  # f.g_raw is b.g_read_out: one backward per forward
         grs, backs, back_rows, deltas, ss = b.grs, b.backs, b.back_rows, b.delta_rows, b.s_rows
+        nat = self.native
         for j in range(n_k, -1, -1):  # back[j] = [∂F/∂P_j; ∂F/∂z_j] from tick j's outputs
             torch.mm(w.backward, grs[j + 1], out=backs[j])
             if j == 0:
                 break
-            _sigmoid_grad(back_rows[j], ss[j], out=deltas[j]).addcmul_(deltas[j + 1], w.keep)
+            if nat is not None:
+                nat.backward(j)
+            else:
+                _sigmoid_grad(back_rows[j], ss[j], out=deltas[j]).addcmul_(deltas[j + 1],
+                                                                            w.keep)
             held = lay.held_cols[j - 1]
             if held:  # held cells are constants: no gradient flows through them
                 deltas[j][:held] = 0.0
@@ -362,6 +376,53 @@ class WindowKernel:
         lay, kl = self.layout, self.buf.kl
         return torch.stack([kl[lay.span(i), lay.zcols(i)].sum() / self.buf.batch
                             for i in range(lay.n_layers)])
+
+
+class _NativeTicks:
+    """The kernel's elementwise tick calls through `native_kernel`. A tick's rows sit at a
+    fixed stride in the kernel's buffers (allocated once, contiguous), so each call's
+    addresses are a base plus a multiple of the stride: one ctypes dispatch per call and no
+    per-row setup (a training epoch builds a new kernel). Only for float32 CPU buffers."""
+
+    def __init__(self, tick: native_kernel.NativeTick, kernel: WindowKernel) -> None:
+        b = kernel.buf
+        self._fwd, self._bwd = tick.leak_logistic, tick.logistic_leak_grad
+        self._keep = kernel.weights.keep.data_ptr()
+        self._rows, self._cols = kernel.layout.d, b.batch
+        size = b.outputs.element_size()
+        self._u, self._du = b.outputs.data_ptr(), b.outputs.stride(0) * size  # U_j rows
+        self._p, self._dp = b.inputs.data_ptr(), b.inputs.stride(0) * size  # P_j rows
+        self._delta, self._dd = b.grads.data_ptr(), b.grads.stride(0) * size  # δ_j rows
+        self._g, self._dg = b.back.data_ptr(), b.back.stride(0) * size  # ∂F/∂P_j rows
+
+    @classmethod
+    def of(cls, kernel: WindowKernel, wanted: bool | None) -> _NativeTicks | None:
+        """The native calls if `wanted` (None: whenever possible) and they apply here."""
+        if wanted is False:
+            return None
+        b, keep = kernel.buf, kernel.weights.keep
+        fits = keep.device.type == "cpu" and keep.dtype == torch.float32 and all(
+            x.is_contiguous() for x in (keep, b.inputs, b.outputs, b.grads, b.back))
+        tick = native_kernel.available() if fits else None
+        if tick is None:
+            if wanted:
+                raise RuntimeError("the native tick kernel was asked for but cannot run: "
+                                   + (native_kernel.status() if fits else
+                                      "it needs contiguous float32 CPU tensors"))
+            return None
+        return cls(tick, kernel)
+
+    def forward(self, k: int) -> None:
+        """U_{k+1} += a ⊙ U_k; P_{k+1} = σ(U_{k+1})."""
+        u = self._u + (k + 1) * self._du
+        self._fwd(u, u - self._du, self._keep, self._p + (k + 1) * self._dp, self._rows,
+                  self._cols)
+
+    def backward(self, j: int) -> None:
+        """δ_j = (∂F/∂P_j) ⊙ P_j (1 − P_j) + a ⊙ δ_{j+1}."""
+        delta = self._delta + j * self._dd
+        self._bwd(delta, self._g + j * self._dg, self._p + j * self._dp, self._keep,
+                  delta + self._dd, self._rows, self._cols)
 
 
 def _tanh_grad(grad: Tensor, y: Tensor, out: Tensor) -> Tensor:

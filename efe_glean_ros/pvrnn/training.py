@@ -32,6 +32,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from efe_glean_ros.pvrnn import native_kernel
 from efe_glean_ros.pvrnn.checkpoint import (
     data_sha256,
     export_model,
@@ -305,7 +306,8 @@ def benchmark(exp: int, epochs: int = 300, warmup: int = 30, threads: int = 1,
     ms = float(np.median(blocks)) * 1e3
     return {"exp": exp, "ms_per_epoch": ms, "epochs_per_s": 1e3 / ms,
             "projected_h_200k": 200_000 * ms / 1e3 / 3600, "threads": threads, "fused": fused,
-            "epochs_timed": 5 * per_block}
+            "epochs_timed": 5 * per_block,
+            "tick_elementwise": native_kernel.status() if fused else "autograd"}
 
 
 # --------------------------------------------------------------------------- entry point

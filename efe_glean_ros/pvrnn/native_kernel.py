@@ -1,0 +1,130 @@
+"""The tick's elementwise half as a small C kernel, compiled on first use (issue 5).
+
+Why: after a tick's matmul, `tick_kernel.WindowKernel` runs a leak and a logistic forward
+and their derivatives backward, two torch calls each way over a (D, B) block. On the AMD
+EPYC (Zen 3) machine torch's logistic costs about 1 ns an element, so these calls are a
+quarter of a forward tick; `native/tick_elementwise.c` does each direction in one pass with
+a vectorised exp (`efe-glean bench plan` / `bench train` show the effect; README).
+
+How: the C file ships with the package; on first use it is compiled with the machine's C
+compiler (`$CC`, else `cc`) into a cache folder and loaded with ctypes. The library's name
+carries a digest of the source, the flags, the compiler and the CPU, so a cache shared by
+two machines, or an edited source, never loads a stale build. Nothing here is required:
+without a compiler, on another device or dtype, or with `EFE_GLEAN_NATIVE=0`, the kernel
+uses torch's calls and computes the same thing to float rounding (`available()` says why).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+ENV_SWITCH = "EFE_GLEAN_NATIVE"  # "0" / "off" / "false": use torch's calls
+ENV_CACHE = "EFE_GLEAN_CACHE"  # where the compiled library goes (default ~/.cache/efe_glean_ros)
+SOURCE = "tick_elementwise.c"
+# -fno-trapping-math lets gcc if-convert the exp's clamp, so the loops vectorise; the exp's
+# rounding trick needs IEEE arithmetic, so no -ffast-math (see the C file)
+FLAGS = ("-O3", "-march=native", "-fno-trapping-math", "-shared", "-fPIC")
+COMPILE_TIMEOUT_S = 120
+
+_P = ctypes.c_void_p
+_N = ctypes.c_int64
+
+
+@dataclass(frozen=True)
+class NativeTick:
+    """The loaded library's two functions (row-major float32 (rows, cols) blocks, pointers
+    as ints): `leak_logistic(u, u_prev, keep, p, rows, cols)`: u += keep ⊙ u_prev,
+    p = σ(u); `logistic_leak_grad(delta, g, p, keep, delta_next, rows, cols)`:
+    delta = g ⊙ p (1 − p) + keep ⊙ delta_next."""
+
+    path: Path
+    leak_logistic: ctypes._CFuncPtr
+    logistic_leak_grad: ctypes._CFuncPtr
+
+
+def enabled_by_environment() -> bool:
+    return os.environ.get(ENV_SWITCH, "1").strip().lower() not in ("0", "off", "false", "no")
+
+
+def cache_dir() -> Path:
+    if os.environ.get(ENV_CACHE):
+        return Path(os.environ[ENV_CACHE])
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "efe_glean_ros"
+
+
+def _cpu_signature() -> str:
+    """The CPU's model and flags (what -march=native compiles for)."""
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return platform.processor() or platform.machine()
+    keep = [line for line in info.splitlines()
+            if line.startswith(("model name", "flags", "Features", "CPU part"))]
+    return "\n".join(sorted(set(keep)))
+
+
+def _compiler() -> str | None:
+    return shutil.which(os.environ.get("CC", "cc"))
+
+
+def _build(source: str, compiler: str) -> Path:
+    """Compile `source` into the cache (atomically: a half-written library is never loaded)."""
+    version = subprocess.run([compiler, "--version"], capture_output=True, text=True,
+                             timeout=30).stdout
+    key = hashlib.sha256("\0".join((source, " ".join(FLAGS), version,
+                                    _cpu_signature())).encode()).hexdigest()[:16]
+    folder = cache_dir()
+    target = folder / f"tick_elementwise-{key}.so"
+    if target.exists():
+        return target
+    folder.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=folder) as tmp:
+        src, out = Path(tmp) / SOURCE, Path(tmp) / target.name
+        src.write_text(source)
+        done = subprocess.run([compiler, *FLAGS, "-o", str(out), str(src)],
+                              capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S)
+        if done.returncode != 0:
+            raise RuntimeError(f"{compiler} failed on {SOURCE}: {done.stderr.strip()[:500]}")
+        os.replace(out, target)
+    return target
+
+
+@functools.lru_cache(maxsize=1)
+def _load() -> tuple[NativeTick | None, str]:
+    if not enabled_by_environment():
+        return None, f"{ENV_SWITCH}={os.environ.get(ENV_SWITCH)}"
+    compiler = _compiler()
+    if compiler is None:
+        return None, f"no C compiler ({os.environ.get('CC', 'cc')}) on PATH"
+    try:
+        source = resources.files("efe_glean_ros.pvrnn").joinpath("native", SOURCE).read_text()
+        path = _build(source, compiler)
+        lib = ctypes.CDLL(str(path))
+    except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
+        return None, f"native kernel unavailable: {exc}"
+    fwd, bwd = lib.leak_logistic, lib.logistic_leak_grad
+    fwd.argtypes, fwd.restype = [_P, _P, _P, _P, _N, _N], None
+    bwd.argtypes, bwd.restype = [_P, _P, _P, _P, _P, _N, _N], None
+    return NativeTick(path=path, leak_logistic=fwd, logistic_leak_grad=bwd), str(path)
+
+
+def available() -> NativeTick | None:
+    """The compiled kernel, or None (then `status()` says why); built once per process."""
+    return _load()[0]
+
+
+def status() -> str:
+    """'native' or 'torch', and the library's path or the reason it is not used."""
+    tick, detail = _load()
+    return f"{'native' if tick else 'torch'} ({detail})"

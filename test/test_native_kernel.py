@@ -1,0 +1,134 @@
+"""The compiled elementwise tick (`pvrnn.native_kernel`): the window kernel gives the same
+free energy and gradients with it as with torch's calls (float32, to float rounding), it is
+used by default where it applies, and it falls back to torch's calls with a reason when it
+is switched off, cannot compile, or does not apply."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from efe_glean_ros.pvrnn import native_kernel
+from efe_glean_ros.pvrnn.config import preset
+from efe_glean_ros.pvrnn.model import PVRNN, LayerState
+from efe_glean_ros.pvrnn.tick_kernel import WindowKernel
+
+needs_compiler = pytest.mark.skipif(native_kernel._compiler() is None,
+                                    reason="no C compiler here: the torch path is the only one")
+
+
+@pytest.fixture
+def fresh_loader(monkeypatch, tmp_path):
+    """A loader that forgets its cached result, with a private build cache."""
+    monkeypatch.setenv(native_kernel.ENV_CACHE, str(tmp_path / "cache"))
+    native_kernel._load.cache_clear()
+    yield monkeypatch
+    native_kernel._load.cache_clear()
+
+
+def window_case(exp: int, batch: int, steps: int, first: bool, seed: int = 0):
+    """A float32 model with perturbed weights and a random window (A, ε, state, target)."""
+    g = torch.Generator().manual_seed(seed)
+    config = preset(exp)
+    model = PVRNN(config, g)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(0.3 * torch.randn(p.shape, generator=g))
+    a_mu = [torch.randn((batch, steps, lay.z), generator=g) for lay in config.layers]
+    a_sigma = [torch.randn((batch, steps, lay.z), generator=g) for lay in config.layers]
+    eps = [torch.randn((batch, steps, lay.z), generator=g) for lay in config.layers]
+    state = model.initial_state(batch) if first else [
+        LayerState(0.5 * torch.randn((batch, lay.d), generator=g),
+                   torch.tanh(torch.randn((batch, lay.d), generator=g)))
+        for lay in config.layers]
+    target = torch.rand((steps, config.obs_dim, batch), generator=g)
+    return model, a_mu, a_sigma, eps, state, target
+
+
+def run_kernel(case, first: bool, native: bool):
+    model, a_mu, a_sigma, eps, state, target = case
+    kernel = WindowKernel(model, target, first, native=native)
+    lay = kernel.layout
+    p = lay.pack_adaptive(a_mu, a_sigma)
+    f = kernel.forward(p, lay.pack(eps, p.new_zeros((lay.ticks, lay.z, p.shape[-1]))),
+                       *lay.pack_state(state))
+    grad, weights = kernel.backward(f, 1.0, weight_grads=True)
+    return kernel, f.per_seq.clone(), grad.clone(), {k: v.clone() for k, v in weights.items()}
+
+
+def as_double(case):
+    model, *tensors, state, target = case
+    return (model.double(), *[[t.double() for t in part] for part in tensors],
+            [LayerState(s.h.double(), s.d.double()) for s in state], target.double())
+
+
+def worst_error(result, exact) -> float:
+    """The largest error of a float32 run against the float64 one, relative to the size of
+    each output (free energy, A gradient, every weight gradient)."""
+    _, per_seq, grad, weights = result
+    _, x_per_seq, x_grad, x_weights = exact
+    pairs = [(per_seq, x_per_seq), (grad, x_grad)] + [(weights[k], x_weights[k])
+                                                       for k in x_weights]
+    return max(float((a.double() - b).abs().max() / b.abs().max().clamp_min(1e-12))
+               for a, b in pairs)
+
+
+@needs_compiler
+@pytest.mark.parametrize("exp", [1, 2, 3])
+@pytest.mark.parametrize("first", [True, False])
+def test_native_ticks_are_as_exact_as_torchs_calls(exp, first, fresh_loader):
+    """Both float32 paths against the float64 kernel: the native one's error is of the
+    size of torch's own float32 error (the C exp is good to a few ulp), not larger."""
+    case = window_case(exp, batch=37, steps=9, first=first)
+    exact = run_kernel(as_double(window_case(exp, batch=37, steps=9, first=first)), first,
+                       native=False)
+    fast = run_kernel(case, first, native=True)
+    ref = run_kernel(case, first, native=False)
+    assert fast[0].native is not None and ref[0].native is None
+    native_error, torch_error = worst_error(fast, exact), worst_error(ref, exact)
+    assert native_error < 1e-4
+    assert native_error <= 4 * torch_error + 1e-6, (native_error, torch_error)
+
+
+@needs_compiler
+def test_native_is_the_default_on_cpu_float32_and_the_library_is_reused(fresh_loader):
+    case = window_case(2, batch=4, steps=3, first=False)
+    kernel = WindowKernel(case[0], case[5], False)
+    assert kernel.native is not None
+    assert native_kernel.status().startswith("native (")
+    built = sorted((native_kernel.cache_dir()).glob("tick_elementwise-*.so"))
+    assert len(built) == 1
+    native_kernel._load.cache_clear()
+    assert native_kernel.available() is not None  # loads the cached build, no new one
+    assert sorted(native_kernel.cache_dir().glob("tick_elementwise-*.so")) == built
+
+
+def test_switched_off_by_the_environment(fresh_loader):
+    fresh_loader.setenv(native_kernel.ENV_SWITCH, "0")
+    case = window_case(2, batch=4, steps=3, first=False)
+    assert WindowKernel(case[0], case[5], False).native is None
+    assert native_kernel.status() == f"torch ({native_kernel.ENV_SWITCH}=0)"
+    with pytest.raises(RuntimeError, match="native tick kernel was asked for"):
+        WindowKernel(case[0], case[5], False, native=True)
+
+
+def test_a_compiler_that_fails_leaves_the_torch_path_with_its_message(fresh_loader, tmp_path):
+    broken = tmp_path / "broken-cc"
+    broken.write_text("#!/bin/sh\necho 'cc: error: this compiler is broken' >&2\nexit 1\n")
+    broken.chmod(0o755)
+    fresh_loader.setenv("CC", str(broken))
+    assert native_kernel.available() is None
+    assert "this compiler is broken" in native_kernel.status()
+    fresh_loader.setenv("CC", str(tmp_path / "no-such-cc"))
+    native_kernel._load.cache_clear()
+    assert "no C compiler" in native_kernel.status()
+    case = window_case(1, batch=2, steps=3, first=True)
+    assert WindowKernel(case[0], case[5], True).native is None
+
+
+def test_float64_kernels_keep_torchs_calls(fresh_loader):
+    model, *_, target = window_case(1, batch=2, steps=3, first=True)
+    model = model.double()
+    assert WindowKernel(model, target.double(), True).native is None
+    with pytest.raises(RuntimeError, match="contiguous float32 CPU"):
+        WindowKernel(model, target.double(), True, native=True)
