@@ -14,7 +14,7 @@ import torch
 from efe_glean_ros.pvrnn.checkpoint import load_checkpoint, load_model
 from efe_glean_ros.pvrnn.config import HeadConfig, LayerConfig, ModelConfig, preset
 from efe_glean_ros.pvrnn.free_energy import evidence_free_energy
-from efe_glean_ros.pvrnn.fused import fused_free_energy
+from efe_glean_ros.pvrnn.fused import fused_free_energy, window_kernel
 from efe_glean_ros.pvrnn.model import PVRNN, LayerState
 from efe_glean_ros.pvrnn.training import benchmark, train, train_main
 
@@ -208,3 +208,29 @@ def test_per_layer_options_reach_the_checkpoint_and_bad_values_are_refused(tmp_p
         assert train_main(base + ["--out", str(tmp_path / "b.pt"), option, value]) == 2
         assert message in capsys.readouterr().err
     assert not (tmp_path / "b.pt").exists()
+
+
+def test_a_reused_training_kernel_follows_the_weights():
+    """The trainer keeps one kernel for the run: after an optimiser step it must give what a
+    fresh kernel gives for the new weights, bit for bit (values and all gradients)."""
+    g = torch.Generator().manual_seed(4)
+    model = PVRNN(preset(3), g)
+    model.set_normalisation(np.random.default_rng(0).uniform(0, 3, (5, 7, 12)))
+    target = torch.rand((5, 7, 12), generator=g)
+    a_mu, a_sigma = model.zero_adaptive(5, 7)
+    eps = model.sample_eps(5, 7, g)
+    kernel = window_kernel(model, target)
+    fused_free_energy(model, a_mu, a_sigma, eps, target, kernel=kernel).total.backward()
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(0.1 * torch.randn(p.shape, generator=g))
+    results = []
+    for reuse in (kernel, None):
+        model.zero_grad(set_to_none=True)
+        mu = [a.clone().requires_grad_() for a in a_mu]
+        fe = fused_free_energy(model, mu, a_sigma, eps, target, kernel=reuse)
+        fe.total.backward()
+        results.append([fe.total.detach(), *[m.grad for m in mu],
+                        *[p.grad.clone() for p in model.parameters() if p.grad is not None]])
+    for mine, fresh in zip(*results, strict=True):
+        assert torch.equal(mine, fresh)

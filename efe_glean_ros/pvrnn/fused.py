@@ -67,24 +67,38 @@ class _KernelFreeEnergy(torch.autograd.Function):
         return (None,) * 4 + tuple(out)
 
 
-def fused_free_energy(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Tensor],
-                      eps: Sequence[Tensor], target: Tensor, *,
-                      state: Sequence[LayerState] | None = None, first_step: bool = True,
-                      rec_weight: Tensor | None = None) -> FreeEnergy:
-    """Eq. 6 over a window, like `model(...)` + `evidence_free_energy`, with a fast backward.
-
-    a_mu, a_sigma, eps: per layer (B, T, z); target (B, T, D) normalised; state: (h, d)
-    per layer before the window (None: zeros); rec_weight: optional (T,) or (B, T).
-    `total` is differentiable w.r.t. the weights and A (not ε, target or state).
-    """
-    batch, steps = model._check(a_mu, a_sigma)
-    if state is None:
-        state = model.initial_state(batch)
+def window_kernel(model: PVRNN, target: Tensor, first_step: bool = True,
+                  rec_weight: Tensor | None = None) -> WindowKernel:
+    """The kernel `fused_free_energy` runs for target (B, T, D) and rec_weight (T,) or
+    (B, T): make it once to reuse it over many calls on the same target."""
+    batch, steps = target.shape[:2]
     rw = None
     if rec_weight is not None:
         rw = torch.as_tensor(rec_weight, dtype=target.dtype)
         rw = (rw[:, None].expand(steps, batch) if rw.dim() == 1 else rw.T).contiguous()
-    kernel = WindowKernel(model, target.detach().permute(1, 2, 0).contiguous(), first_step, rw)
+    return WindowKernel(model, target.detach().permute(1, 2, 0).contiguous(), first_step, rw)
+
+
+def fused_free_energy(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Tensor],
+                      eps: Sequence[Tensor], target: Tensor, *,
+                      state: Sequence[LayerState] | None = None, first_step: bool = True,
+                      rec_weight: Tensor | None = None,
+                      kernel: WindowKernel | None = None) -> FreeEnergy:
+    """Eq. 6 over a window, like `model(...)` + `evidence_free_energy`, with a fast backward.
+
+    a_mu, a_sigma, eps: per layer (B, T, z); target (B, T, D) normalised; state: (h, d)
+    per layer before the window (None: zeros); rec_weight: optional (T,) or (B, T).
+    kernel: one from `window_kernel` for this target, first_step and rec_weight, reused
+    call after call (a trainer's epochs); its weights are repacked from `model` here.
+    `total` is differentiable w.r.t. the weights and A (not ε, target or state).
+    """
+    batch, _ = model._check(a_mu, a_sigma)
+    if state is None:
+        state = model.initial_state(batch)
+    if kernel is None:
+        kernel = window_kernel(model, target, first_step, rec_weight)
+    else:
+        kernel.reload_weights(model)
     layout = kernel.layout
     noise = layout.pack(eps, target.new_zeros((layout.ticks, layout.z, batch)))
     h0, d0 = layout.pack_state(state)

@@ -258,6 +258,14 @@ class WindowKernel:
         self._one = ref.new_ones(())
         self.native = _NativeTicks.of(self, native)
 
+    def reload_weights(self, model: PVRNN) -> None:
+        """Repack `model`'s current weights (an optimiser step changed them), keeping the
+        layout, the buffers and the targets: a trainer holds one kernel for a whole run,
+        because allocating an Exp. 3 kernel's buffers every epoch costs page faults."""
+        self.weights = PackedWeights.of(model, self.layout)
+        if self.native is not None:
+            self.native.use_keep(self.weights.keep)
+
     def forward(self, p: Tensor, eps: Tensor, h0: Tensor, d0: Tensor) -> WindowPass:
         """p (2, K, Z, B) packed A; eps (K, Z, B); h0, d0 (D, B) the held state."""
         lay, w, b = self.layout, self.weights, self.buf
@@ -411,6 +419,10 @@ class _NativeTicks:
                                       "it needs contiguous float32 CPU tensors"))
             return None
         return cls(tick, kernel)
+
+    def use_keep(self, keep: Tensor) -> None:
+        """Read a = 1 − 1/τ from `keep` (D, 1) from now on (repacked weights)."""
+        self._keep = keep.data_ptr()
 
     def forward(self, k: int) -> None:
         """U_{k+1} += a ⊙ U_k; P_{k+1} = σ(U_{k+1})."""

@@ -41,8 +41,9 @@ from efe_glean_ros.pvrnn.checkpoint import (
 )
 from efe_glean_ros.pvrnn.config import ModelConfig, preset
 from efe_glean_ros.pvrnn.free_energy import FreeEnergy, evidence_free_energy
-from efe_glean_ros.pvrnn.fused import fused_free_energy
+from efe_glean_ros.pvrnn.fused import fused_free_energy, window_kernel
 from efe_glean_ros.pvrnn.model import PVRNN
+from efe_glean_ros.pvrnn.tick_kernel import WindowKernel
 
 DATA_SHAPES = {1: (20, 3), 2: (80, 25), 3: (64, 60)}  # (sequences, steps) of SPEC §4
 
@@ -149,10 +150,12 @@ def _hms(seconds: float) -> str:
 
 # --------------------------------------------------------------------------- training
 def free_energy_of(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Tensor],
-                   eps: Sequence[Tensor], target: Tensor, fused: bool) -> FreeEnergy:
-    """The training loss of one epoch: F_e of whole sequences from their first step."""
+                   eps: Sequence[Tensor], target: Tensor, fused: bool,
+                   kernel: WindowKernel | None = None) -> FreeEnergy:
+    """The training loss of one epoch: F_e of whole sequences from their first step.
+    kernel: the run's `window_kernel(model, target)`, reused every epoch (fused only)."""
     if fused:
-        return fused_free_energy(model, a_mu, a_sigma, eps, target)
+        return fused_free_energy(model, a_mu, a_sigma, eps, target, kernel=kernel)
     out = model(a_mu, a_sigma, eps)
     return evidence_free_energy(out.raw, target, out.kl, model.config, first_step=True)
 
@@ -216,9 +219,10 @@ def train(data: np.ndarray, config: ModelConfig, epochs: int, seed: int,
     bar = Progress(epochs, start, (stream or sys.stderr) if progress else None)
     t0 = time.perf_counter()
     parts = {"loss": math.nan, "rec": math.nan, "kl": math.nan}
+    kernel = window_kernel(model, target) if fused else None
     for epoch in range(start + 1, epochs + 1):
         eps = model.sample_eps(n_seq, steps, noise)
-        fe = free_energy_of(model, a_mu, a_sigma, eps, target, fused)
+        fe = free_energy_of(model, a_mu, a_sigma, eps, target, fused, kernel)
         optimizer.zero_grad(set_to_none=True)
         fe.total.backward()
         optimizer.step()
@@ -291,13 +295,14 @@ def benchmark(exp: int, epochs: int = 300, warmup: int = 30, threads: int = 1,
     adaptive = [a.requires_grad_() for a in (*a_mu, *a_sigma)]
     optimizer = _optimizer(model, adaptive, TrainSettings())
     noise = torch.Generator().manual_seed(seed)
+    kernel = window_kernel(model, target) if fused else None
     blocks = []
     per_block = max(1, epochs // 5)
     for k in range(warmup + 5 * per_block):
         if k >= warmup and (k - warmup) % per_block == 0:
             t0 = time.perf_counter()
         eps = model.sample_eps(*data.shape[:2], noise)
-        fe = free_energy_of(model, a_mu, a_sigma, eps, target, fused)
+        fe = free_energy_of(model, a_mu, a_sigma, eps, target, fused, kernel)
         optimizer.zero_grad(set_to_none=True)
         fe.total.backward()
         optimizer.step()
