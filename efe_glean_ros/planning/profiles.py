@@ -24,7 +24,7 @@ PROFILES: dict[str, dict[int, dict[str, int | float]]] = {
               for exp in (1, 2, 3)},
     "realtime": {1: {"samples": 100, "iterations": 100, "convergence_tol": 0.0},
                  2: {"samples": 100, "iterations": 60, "convergence_tol": 0.01},
-                 3: {"samples": 20, "iterations": 40, "convergence_tol": 0.01}},
+                 3: {"samples": 20, "iterations": 30, "convergence_tol": 0.01}},
 }
 PROFILE_NAMES = tuple(PROFILES)
 SYNC_MODES = ("plan", "all")  # AgentConfig.sync (here, with the other planner choices that
