@@ -47,16 +47,17 @@ class NativeTick:
     p = σ(u); `logistic_leak_grad(delta, g, p, keep, delta_next, rows, cols)`:
     delta = g ⊙ p (1 − p) + keep ⊙ delta_next."""
 
-    path: Path
     leak_logistic: ctypes._CFuncPtr
     logistic_leak_grad: ctypes._CFuncPtr
 
 
 def enabled_by_environment() -> bool:
+    """False when `EFE_GLEAN_NATIVE` says off."""
     return os.environ.get(ENV_SWITCH, "1").strip().lower() not in ("0", "off", "false", "no")
 
 
 def cache_dir() -> Path:
+    """`EFE_GLEAN_CACHE`, else `$XDG_CACHE_HOME/efe_glean_ros` or `~/.cache/efe_glean_ros`."""
     if os.environ.get(ENV_CACHE):
         return Path(os.environ[ENV_CACHE])
     base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
@@ -111,12 +112,12 @@ def _load() -> tuple[NativeTick | None, str]:
         source = resources.files("efe_glean_ros.pvrnn").joinpath("native", SOURCE).read_text()
         path = _build(source, compiler)
         lib = ctypes.CDLL(str(path))
-    except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
+        fwd, bwd = lib.leak_logistic, lib.logistic_leak_grad
+    except (OSError, AttributeError, RuntimeError, subprocess.SubprocessError) as exc:
         return None, f"native kernel unavailable: {exc}"
-    fwd, bwd = lib.leak_logistic, lib.logistic_leak_grad
     fwd.argtypes, fwd.restype = [_P, _P, _P, _P, _N, _N], None
     bwd.argtypes, bwd.restype = [_P, _P, _P, _P, _P, _N, _N], None
-    return NativeTick(path=path, leak_logistic=fwd, logistic_leak_grad=bwd), str(path)
+    return NativeTick(leak_logistic=fwd, logistic_leak_grad=bwd), str(path)
 
 
 def available() -> NativeTick | None:
