@@ -100,19 +100,14 @@ class ModelConfig:
         raise KeyError(f"no head named {name!r}; heads: {[h.name for h in self.heads]}")
 
     def with_layer_values(self, field: str, values: tuple[float, ...]) -> ModelConfig:
-        """This config with one per-layer field ('w' or 'tau', bottom-up) replaced by
-        `values`; the option names in the error are the training command's."""
-        option = {"w": "--meta-prior", "tau": "--tau"}[field]
+        """This config with one per-layer field ('w' or 'tau'), bottom-up, replaced by
+        `values` (each layer validates its own value)."""
         if len(values) != self.n_layers:
-            raise ValueError(f"{option} needs {self.n_layers} values (one per layer, "
+            raise ValueError(f"{field} needs {self.n_layers} values (one per layer, "
                              f"bottom-up), got {len(values)}")
         layers = tuple(replace(lay, **{field: float(v)})
                        for lay, v in zip(self.layers, values, strict=True))
         return replace(self, layers=layers)
-
-    def with_meta_prior(self, weights: tuple[float, ...]) -> ModelConfig:
-        """This config with meta-prior w per layer (bottom-up) replaced by `weights`."""
-        return self.with_layer_values("w", weights)
 
     def continuous_mask(self) -> list[bool]:
         """(obs_dim,) True for channels of linear heads (the normalised ones)."""

@@ -390,7 +390,7 @@ class _NativeTicks:
     """The kernel's elementwise tick calls through `native_kernel`. A tick's rows sit at a
     fixed stride in the kernel's buffers (allocated once, contiguous), so each call's
     addresses are a base plus a multiple of the stride: one ctypes dispatch per call and no
-    per-row setup (a training epoch builds a new kernel). Only for float32 CPU buffers."""
+    per-row setup. Only for float32 CPU buffers."""
 
     def __init__(self, tick: native_kernel.NativeTick, kernel: WindowKernel) -> None:
         b = kernel.buf

@@ -356,13 +356,22 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _number(text: str, field: str) -> float:
-    """One comma-separated value of --meta-prior / --tau, or a ValueError that names it."""
-    try:
-        return float(text)
-    except ValueError:
-        raise ValueError(f"{'--meta-prior' if field == 'w' else '--tau'}: {text!r} is not "
-                         f"a number") from None
+LAYER_OPTIONS = {"w": "--meta-prior", "tau": "--tau"}  # per-layer config field → option
+
+
+def _layer_values(field: str, text: str, n_layers: int) -> tuple[float, ...]:
+    """The comma-separated values of a per-layer option, or a ValueError that names it."""
+    option, parts = LAYER_OPTIONS[field], text.split(",")
+    if len(parts) != n_layers:
+        raise ValueError(f"{option} needs {n_layers} values (one per layer, bottom-up), "
+                         f"got {len(parts)}")
+    values = []
+    for v in parts:
+        try:
+            values.append(float(v))
+        except ValueError:
+            raise ValueError(f"{option}: {v!r} is not a number") from None
+    return tuple(values)
 
 
 def train_main(argv: Sequence[str] | None = None) -> int:
@@ -376,10 +385,10 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         if meta.get("exp", args.exp) != args.exp:
             raise ValueError(f"{args.data} holds Exp. {meta['exp']} data, not Exp. {args.exp}")
         config = recommended_config(args.exp)
-        for field, option in (("w", args.meta_prior), ("tau", args.tau)):
-            if option:
+        for field, text in (("w", args.meta_prior), ("tau", args.tau)):
+            if text:
                 config = config.with_layer_values(
-                    field, tuple(_number(v, field) for v in option.split(",")))
+                    field, _layer_values(field, text, config.n_layers))
         result = train(data, config, epochs, args.seed, args.out, lr=lr,
                        weight_decay=args.weight_decay, checkpoint_every=args.checkpoint_every,
                        resume=args.resume, progress=not args.quiet, log_every=args.log_every,
