@@ -39,7 +39,7 @@ def bench_train(args: argparse.Namespace) -> int:
               f"{result['ms_per_epoch']:.2f} ms/epoch (median of 5 blocks of "
               f"{result['epochs_timed'] // 5}), {result['epochs_per_s']:.0f} epochs/s; "
               f"200,000 epochs would take {result['projected_h_200k']:.2f} h; tick "
-              f"elementwise: {result['tick_elementwise'].split(' ')[0]}")
+              f"loops: {result['tick_loops'].split(' ')[0]}")
     return 0
 
 

@@ -140,7 +140,7 @@ def bench_plan(exp: int, samples: int = 100, iterations: int = 100, repeats: int
         "gflop_per_step_full": float(per_step * iterations * (len(percepts) + width) / 1e9),
         "gflops": gflops, "roofline_gflops": roofline, "roofline_share": gflops / roofline,
         "gflops_full": gflops_full, "roofline_share_full": gflops_full / roofline,
-        "tick_elementwise": native_kernel.status(),
+        "tick_loops": native_kernel.status(),
     }
 
 
@@ -158,5 +158,5 @@ def format_bench(r: dict) -> str:
             f"against a {r['roofline_gflops']:.1f} GFLOP/s matmul roofline "
             f"({100 * r['roofline_share']:.0f} %); full-window step "
             f"{r['gflop_per_step_full']:.2f} GFLOP at {r['gflops_full']:.1f} GFLOP/s "
-            f"({100 * r['roofline_share_full']:.0f} % of the roofline); tick elementwise: "
-            f"{r['tick_elementwise'].split(' ')[0]}")
+            f"({100 * r['roofline_share_full']:.0f} % of the roofline); tick loops: "
+            f"{r['tick_loops'].split(' ')[0]}")

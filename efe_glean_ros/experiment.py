@@ -314,7 +314,7 @@ def experiment_main(argv: Sequence[str] | None = None) -> int:
     summary = summarise([t for i, t in done.items() if i < args.trials], config, args.trials,
                         {"command": command, "workers": args.workers,
                          "elapsed_s": time.monotonic() - started,
-                         "tick_elementwise": native_kernel.status()})
+                         "tick_loops": native_kernel.status()})
     write_summary(out, summary)
     r = summary["results"]
     if args.exp == 1:

@@ -1,4 +1,4 @@
-"""The compiled elementwise tick (`pvrnn.native_kernel`): the window kernel gives the same
+"""The compiled tick loops (`pvrnn.native_kernel`): the window kernel gives the same
 free energy and gradients with it as with torch's calls (float32, to float rounding), it is
 used by default where it applies, and it falls back to torch's calls with a reason when it
 is switched off, cannot compile, or does not apply."""
@@ -8,7 +8,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from efe_glean_ros.pvrnn import native_kernel
+from efe_glean_ros.pvrnn import native_kernel, tick_kernel
 from efe_glean_ros.pvrnn.config import preset
 from efe_glean_ros.pvrnn.model import PVRNN, LayerState
 from efe_glean_ros.pvrnn.tick_kernel import WindowKernel
@@ -96,11 +96,11 @@ def test_native_is_the_default_on_cpu_float32_and_the_library_is_reused(fresh_lo
     kernel = WindowKernel(case[0], case[5], False)
     assert kernel.native is not None
     assert native_kernel.status().startswith("native (")
-    built = sorted((native_kernel.cache_dir()).glob("tick_elementwise-*.so"))
+    built = sorted((native_kernel.cache_dir()).glob("window_ticks-*.so"))
     assert len(built) == 1
     native_kernel._load.cache_clear()
     assert native_kernel.available() is not None  # loads the cached build, no new one
-    assert sorted(native_kernel.cache_dir().glob("tick_elementwise-*.so")) == built
+    assert sorted(native_kernel.cache_dir().glob("window_ticks-*.so")) == built
 
 
 def test_switched_off_by_the_environment(fresh_loader):
@@ -132,3 +132,31 @@ def test_float64_kernels_keep_torchs_calls(fresh_loader):
     assert WindowKernel(model, target.double(), True).native is None
     with pytest.raises(RuntimeError, match="contiguous float32 CPU"):
         WindowKernel(model, target.double(), True, native=True)
+
+
+def test_tile_plan_covers_every_possible_non_zero_and_skips_zero_blocks():
+    """The product's plan: every row once, rows of one pattern together, each tile's
+    segments cover its rows' non-zero columns, and only gaps under MIN_SKIP are filled."""
+    mask = torch.zeros((15, 40), dtype=torch.bool)
+    mask[:8, :30] = True  # a layer's block and its top-down input
+    mask[8:13, 25:35] = True
+    mask[13:, 36:] = True
+    mask[13:, 33] = True  # a gap of 2 to the block at 36: filled
+    plan = tick_kernel._tile_plan(mask).tolist()
+    tiles, at, seen, segments = plan[0], 1, [], {}
+    for _ in range(tiles):
+        n, rows = plan[at], plan[at + 1:at + 1 + tick_kernel.TILE_ROWS]
+        n_seg = plan[at + 1 + tick_kernel.TILE_ROWS]
+        segs = plan[at + 2 + tick_kernel.TILE_ROWS:at + 2 + tick_kernel.TILE_ROWS + 2 * n_seg]
+        at += 2 + tick_kernel.TILE_ROWS + 2 * n_seg
+        covered = torch.zeros(40, dtype=torch.bool)
+        for lo, hi in zip(segs[::2], segs[1::2], strict=True):
+            covered[lo:hi] = True
+        assert bool((mask[rows[:n]].any(0) <= covered).all())
+        assert len({tuple(mask[r].tolist()) for r in rows[:n]}) == 1
+        seen += rows[:n]
+        segments[tuple(rows[:n])] = segs
+    assert at == len(plan) and sorted(seen) == list(range(15))
+    assert tiles == 4  # rows 0–5, 6–7, 8–12, 13–14
+    assert segments[(13, 14)] == [33, 40]  # the 2-column gap is multiplied, not skipped
+    assert segments[(8, 9, 10, 11, 12)] == [25, 35]

@@ -39,7 +39,7 @@ def test_colcon_builds_an_ament_python_package_with_ros2_run_executables(tmp_pat
     assert (share / "efe_glean_ros" / "launch" / "stack.launch.py").is_file()
     assert (share / "efe_glean_ros" / "config" / "exp2.yaml").is_file()
     package = next((prefix / "lib").glob("python3*/site-packages/efe_glean_ros"))
-    for data in ("models/exp3.pt", "pvrnn/native/tick_elementwise.c"):
+    for data in ("models/exp3.pt", "pvrnn/native/window_ticks.c"):
         assert (package / data).is_file(), data  # package data: the checkpoints, the C kernel
 
 

@@ -1,10 +1,11 @@
-"""The tick's elementwise half as a small C kernel, compiled on first use (issue 5).
+"""The tick loops of the window kernel as a small C library, compiled on first use (issue 5).
 
-Why: after a tick's matmul, `tick_kernel.WindowKernel` runs a leak and a logistic forward
-and their derivatives backward, two torch calls each way over a (D, B) block. On the AMD
-EPYC (Zen 3) machine torch's logistic costs about 1 ns an element, so these calls are a
-quarter of a forward tick; `native/tick_elementwise.c` does each direction in one pass with
-a vectorised exp (`efe-glean bench plan` / `bench train` show the effect; README).
+Why: `tick_kernel.WindowKernel` runs a window as K ticks, each a matmul, a leak and a
+logistic (backward: the transposed matmul and their derivatives). As torch calls from a
+Python loop each tick pays for its dispatch, and the dense matmul multiplies the packed
+matrices' structural zeros (a fifth of them). `native/window_ticks.c` runs all ticks of a
+direction in one call, with a register-tiled product that skips the zero blocks and a
+vectorised exp (`efe-glean bench plan` / `bench train` show the effect; README).
 
 How: the C file ships with the package; on first use it is compiled with the machine's C
 compiler (`$CC`, else `cc`) into a cache folder and loaded with ctypes. The library's name
@@ -30,7 +31,7 @@ from pathlib import Path
 
 ENV_SWITCH = "EFE_GLEAN_NATIVE"  # "0" / "off" / "false": use torch's calls
 ENV_CACHE = "EFE_GLEAN_CACHE"  # where the compiled library goes (default ~/.cache/efe_glean_ros)
-SOURCE = "tick_elementwise.c"
+SOURCE = "window_ticks.c"
 # -fno-trapping-math lets gcc if-convert the exp's clamp, so the loops vectorise; the exp's
 # rounding trick needs IEEE arithmetic, so no -ffast-math (see the C file)
 FLAGS = ("-O3", "-march=native", "-fno-trapping-math", "-shared", "-fPIC")
@@ -41,14 +42,13 @@ _N = ctypes.c_int64
 
 
 @dataclass(frozen=True)
-class NativeTick:
-    """The loaded library's two functions (row-major float32 (rows, cols) blocks, pointers
-    as ints): `leak_logistic(u, u_prev, keep, p, rows, cols)`: u += keep ⊙ u_prev,
-    p = σ(u); `logistic_leak_grad(delta, g, p, keep, delta_next, rows, cols)`:
-    delta = g ⊙ p (1 − p) + keep ⊙ delta_next."""
+class NativeWindow:
+    """The loaded library's two functions (pointers as ints; their arguments are documented
+    in the C file): `window_forward` runs every forward tick of a window,
+    `window_backward` every backward tick."""
 
-    leak_logistic: ctypes._CFuncPtr
-    logistic_leak_grad: ctypes._CFuncPtr
+    window_forward: ctypes._CFuncPtr
+    window_backward: ctypes._CFuncPtr
 
 
 def enabled_by_environment() -> bool:
@@ -86,7 +86,7 @@ def _build(source: str, compiler: str) -> Path:
     key = hashlib.sha256("\0".join((source, " ".join(FLAGS), version,
                                     _cpu_signature())).encode()).hexdigest()[:16]
     folder = cache_dir()
-    target = folder / f"tick_elementwise-{key}.so"
+    target = folder / f"{Path(SOURCE).stem}-{key}.so"
     if target.exists():
         return target
     folder.mkdir(parents=True, exist_ok=True)
@@ -102,7 +102,7 @@ def _build(source: str, compiler: str) -> Path:
 
 
 @functools.lru_cache(maxsize=1)
-def _load() -> tuple[NativeTick | None, str]:
+def _load() -> tuple[NativeWindow | None, str]:
     if not enabled_by_environment():
         return None, f"{ENV_SWITCH}={os.environ.get(ENV_SWITCH)}"
     compiler = _compiler()
@@ -112,15 +112,15 @@ def _load() -> tuple[NativeTick | None, str]:
         source = resources.files("efe_glean_ros.pvrnn").joinpath("native", SOURCE).read_text()
         path = _build(source, compiler)
         lib = ctypes.CDLL(str(path))
-        fwd, bwd = lib.leak_logistic, lib.logistic_leak_grad
+        fwd, bwd = lib.window_forward, lib.window_backward
     except (OSError, AttributeError, RuntimeError, subprocess.SubprocessError) as exc:
         return None, f"native kernel unavailable: {exc}"
-    fwd.argtypes, fwd.restype = [_P, _P, _P, _P, _N, _N], None
-    bwd.argtypes, bwd.restype = [_P, _P, _P, _P, _P, _N, _N], None
-    return NativeTick(leak_logistic=fwd, logistic_leak_grad=bwd), str(path)
+    fwd.argtypes, fwd.restype = [_P, _P, _N, _P, _P, _P, _N, _P, _N, _P, _N, _N, _N], None
+    bwd.argtypes, bwd.restype = [_P, _P, _N, _P, _P, _N, _P, _N, _P, _N, _P, _N, _N, _N], None
+    return NativeWindow(window_forward=fwd, window_backward=bwd), str(path)
 
 
-def available() -> NativeTick | None:
+def available() -> NativeWindow | None:
     """The compiled kernel, or None (then `status()` says why); built once per process."""
     return _load()[0]
 

@@ -43,14 +43,16 @@ Gaussian KL gives ∂/∂μq = (μq − μp)/σp², ∂/∂log σq = σq²/σp²
 ∂/∂log σp = 1 − (σq² + (μq − μp)²)/σp². No gradient reaches the held state (SPEC §3).
 
 It computes exactly `PVRNN.forward` + `free_energy.evidence_free_energy` (tests compare
-values and gradients with autograd), on any device. On the CPU in float32 the leak and the
-logistic of a tick (and their derivatives) run as one C call each when the small kernel of
-`native_kernel` compiles here (`native=None`, the default); `native=False` keeps torch's
-calls, which give the same values to float rounding.
+values and gradients with autograd), on any device. On the CPU in float32 all ticks of a
+direction run in one C call (`native_kernel`: the matmul skips the packed matrices' zero
+blocks, the leak and the logistic follow in the same pass over a tick) when it compiles
+here (`native=None`, the default); `native=False` keeps torch's calls, which give the
+same values to float rounding.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -175,6 +177,18 @@ class PackedWeights:
         return cls(forward=fwd.contiguous(), backward=fwd[:, :one].T.contiguous(),
                    keep=(1.0 - gain)[:, None], gain=gain[:, None])
 
+    @classmethod
+    def structure(cls, model: PVRNN, layout: TickLayout) -> tuple[Tensor, Tensor]:
+        """Where `forward` (without its bias column) and `backward` can be non-zero for
+        any weights of this model's shapes: the pattern of a packing of all-one weights
+        (every block is written by assignment, so nothing cancels)."""
+        ones = copy.deepcopy(model)
+        with torch.no_grad():
+            for param in ones.parameters():
+                param.fill_(1.0)
+        packed = cls.of(ones, layout)
+        return packed.forward[:, :-1] != 0, packed.backward != 0
+
 
 class _Buffers:
     """The kernel's working tensors, allocated once (index j of the state P_j):
@@ -256,7 +270,7 @@ class WindowKernel:
         self.log_lo = math.log(model.config.sigma_min)
         self.log_hi = math.log(model.config.sigma_max)
         self._one = ref.new_ones(())
-        self.native = _NativeTicks.of(self, native)
+        self.native = _NativeWindow.of(self, model, native)
 
     def reload_weights(self, model: PVRNN) -> None:
         """Repack `model`'s current weights (an optimiser step changed them), keeping the
@@ -264,7 +278,7 @@ class WindowKernel:
         because allocating an Exp. 3 kernel's buffers every epoch costs page faults."""
         self.weights = PackedWeights.of(model, self.layout)
         if self.native is not None:
-            self.native.use_keep(self.weights.keep)
+            self.native.use_weights(self.weights)
 
     def forward(self, p: Tensor, eps: Tensor, h0: Tensor, d0: Tensor) -> WindowPass:
         """p (2, K, Z, B) packed A; eps (K, Z, B); h0, d0 (D, B) the held state."""
@@ -277,19 +291,18 @@ class WindowKernel:
         xs, outs, hs, ss = b.xs, b.outs, b.h_rows, b.s_rows
         torch.add(d0, 1.0, out=ss[0]).mul_(0.5)  # P = (S + 1) / 2
         torch.mul(h0, 2.0, out=hs[0])  # U = 2H
-        nat = self.native
-        for k in range(n_k):  # the only sequential part: 2–3 calls per tick, all layers
-            torch.mm(w.forward, xs[k], out=outs[k + 1])
-            if nat is not None:
-                nat.forward(k)
-            else:
+        if self.native is not None:
+            self.native.forward()
+        else:
+            for k in range(n_k):  # the only sequential part: 3 calls per tick, all layers
+                torch.mm(w.forward, xs[k], out=outs[k + 1])
                 hs[k + 1].addcmul_(hs[k], w.keep)
                 torch.sigmoid(hs[k + 1], out=ss[k + 1])
-            held = lay.held_cols[k]
-            if held:  # lower layers not started: keep the state before the window
-                hs[k + 1][:held] = hs[0][:held]
-                ss[k + 1][:held] = ss[0][:held]
-        torch.mm(w.forward, xs[n_k], out=outs[n_k + 1])  # the last step's read-out
+                held = lay.held_cols[k]
+                if held:  # lower layers not started: keep the state before the window
+                    hs[k + 1][:held] = hs[0][:held]
+                    ss[k + 1][:held] = ss[0][:held]
+            torch.mm(w.forward, xs[n_k], out=outs[n_k + 1])  # the last step's read-out
         _tanh(b.prior_mu, out=b.mu_p)
         log_p = b.prior_log
         if lay.prior_mask is not None:
@@ -308,8 +321,7 @@ class WindowKernel:
                  ) -> tuple[Tensor, dict[str, Tensor] | None]:
         """(∂/∂p (2, K, Z, B), weight grads by name or None) of scale · Σ_b per_seq_b, for
         the pass of the kernel's latest forward."""
-        lay, w, b = self.layout, self.weights, self.buf
-        n_k = lay.ticks
+        lay, b = self.layout, self.buf
         k_w = lay.kl_w if isinstance(scale, float) and scale == 1.0 else lay.kl_w * scale
         g_pre_mu, g_log_p = b.g_pre_mu, b.g_log_p  # (K, Z, B)
         torch.mul(b.diff, b.inv_var_p, out=b.g_mu_q).mul_(k_w)
@@ -320,20 +332,10 @@ class WindowKernel:
             g_log_p.mul_(lay.prior_mask)
         if not (isinstance(scale, float) and scale == 1.0):
             f.g_raw.mul_(scale)  # f.g_raw is b.g_read_out: one backward per forward
-        grs, backs, back_rows, deltas, ss = b.grs, b.backs, b.back_rows, b.delta_rows, b.s_rows
-        nat = self.native
-        for j in range(n_k, -1, -1):  # back[j] = [∂F/∂P_j; ∂F/∂z_j] from tick j's outputs
-            torch.mm(w.backward, grs[j + 1], out=backs[j])
-            if j == 0:
-                break
-            if nat is not None:
-                nat.backward(j)
-            else:
-                _sigmoid_grad(back_rows[j], ss[j], out=deltas[j]).addcmul_(deltas[j + 1],
-                                                                            w.keep)
-            held = lay.held_cols[j - 1]
-            if held:  # held cells are constants: no gradient flows through them
-                deltas[j][:held] = 0.0
+        if self.native is not None:
+            self.native.backward()
+        else:
+            self._backward_ticks()
         g_z = b.g_z
         grad = b.grad
         _tanh_grad(b.g_mu_q.add_(g_z), b.mu_q, out=grad[0])  # (∂/∂μq) (1 − μq²)
@@ -345,6 +347,20 @@ class WindowKernel:
         if not weight_grads:
             return grad, None
         return grad, self._weight_grads()
+
+    def _backward_ticks(self) -> None:
+        """The backward loop with torch's calls: back[j] = [∂F/∂P_j; ∂F/∂z_j] from tick
+        j's output gradients, then δ_j through the logistic and the leak."""
+        lay, w, b = self.layout, self.weights, self.buf
+        grs, backs, back_rows, deltas, ss = b.grs, b.backs, b.back_rows, b.delta_rows, b.s_rows
+        for j in range(lay.ticks, -1, -1):
+            torch.mm(w.backward, grs[j + 1], out=backs[j])
+            if j == 0:
+                break
+            _sigmoid_grad(back_rows[j], ss[j], out=deltas[j]).addcmul_(deltas[j + 1], w.keep)
+            held = lay.held_cols[j - 1]
+            if held:  # held cells are constants: no gradient flows through them
+                deltas[j][:held] = 0.0
 
     def _weight_grads(self) -> dict[str, Tensor]:
         """Σ over ticks and batch of input rowᵀ × output-gradient row, per weight block."""
@@ -386,55 +402,88 @@ class WindowKernel:
                             for i in range(lay.n_layers)])
 
 
-class _NativeTicks:
-    """The kernel's elementwise tick calls through `native_kernel`. A tick's rows sit at a
-    fixed stride in the kernel's buffers (allocated once, contiguous), so each call's
-    addresses are a base plus a multiple of the stride: one ctypes dispatch per call and no
-    per-row setup. Only for float32 CPU buffers."""
+class _NativeWindow:
+    """The kernel's tick loops through `native_kernel`: one C call runs every forward tick,
+    one every backward tick. A tick's block sits at a fixed stride in the kernel's buffers
+    (allocated once, contiguous), so the C side needs only base pointers and strides. Each
+    product follows a tile plan (`_tile_plan`) of the packed matrix's structural zeros,
+    made once per kernel from the model's shapes, so repacked weights keep it. Only for
+    float32 CPU buffers."""
 
-    def __init__(self, tick: native_kernel.NativeTick, kernel: WindowKernel) -> None:
-        b = kernel.buf
-        self._fwd, self._bwd = tick.leak_logistic, tick.logistic_leak_grad
-        self._keep = kernel.weights.keep.data_ptr()
-        self._rows, self._cols = kernel.layout.d, b.batch
-        size = b.outputs.element_size()
-        self._u, self._du = b.outputs.data_ptr(), b.outputs.stride(0) * size  # U_j rows
-        self._p, self._dp = b.inputs.data_ptr(), b.inputs.stride(0) * size  # P_j rows
-        self._delta, self._dd = b.grads.data_ptr(), b.grads.stride(0) * size  # δ_j rows
-        self._g, self._dg = b.back.data_ptr(), b.back.stride(0) * size  # ∂F/∂P_j rows
+    def __init__(self, lib: native_kernel.NativeWindow, kernel: WindowKernel,
+                 structure: tuple[Tensor, Tensor]) -> None:
+        b, lay = kernel.buf, kernel.layout
+        self._fwd, self._bwd = lib.window_forward, lib.window_backward
+        self._plan_fwd, self._plan_bwd = (_tile_plan(mask) for mask in structure)
+        self._held = torch.tensor(lay.held_cols, dtype=torch.int32)
+        self._d, self._ticks, self._batch = lay.d, lay.ticks, b.batch
+        self._inputs, self._outputs, self._grads, self._back = \
+            b.inputs, b.outputs, b.grads, b.back
+        self.use_weights(kernel.weights)
 
     @classmethod
-    def of(cls, kernel: WindowKernel, wanted: bool | None) -> _NativeTicks | None:
-        """The native calls if `wanted` (None: whenever possible) and they apply here."""
+    def of(cls, kernel: WindowKernel, model: PVRNN, wanted: bool | None) -> _NativeWindow | None:
+        """The native loops if `wanted` (None: whenever possible) and they apply here."""
         if wanted is False:
             return None
         b, keep = kernel.buf, kernel.weights.keep
         fits = keep.device.type == "cpu" and keep.dtype == torch.float32 and all(
             x.is_contiguous() for x in (keep, b.inputs, b.outputs, b.grads, b.back))
-        tick = native_kernel.available() if fits else None
-        if tick is None:
+        lib = native_kernel.available() if fits else None
+        if lib is None:
             if wanted:
                 raise RuntimeError("the native tick kernel was asked for but cannot run: "
                                    + (native_kernel.status() if fits else
                                       "it needs contiguous float32 CPU tensors"))
             return None
-        return cls(tick, kernel)
+        return cls(lib, kernel, PackedWeights.structure(model, kernel.layout))
 
-    def use_keep(self, keep: Tensor) -> None:
-        """Read a = 1 − 1/τ from `keep` (D, 1) from now on (repacked weights)."""
-        self._keep = keep.data_ptr()
+    def use_weights(self, weights: PackedWeights) -> None:
+        """Multiply by `weights` from now on (repacked weights of the same model)."""
+        self._w = weights
+        self._bias = weights.forward[:, -1].contiguous()  # the column of the input's 1
 
-    def forward(self, k: int) -> None:
-        """U_{k+1} += a ⊙ U_k; P_{k+1} = σ(U_{k+1})."""
-        u = self._u + (k + 1) * self._du
-        self._fwd(u, u - self._du, self._keep, self._p + (k + 1) * self._dp, self._rows,
-                  self._cols)
+    def forward(self) -> None:
+        """Every forward tick and the read-out tick (the loop of `WindowKernel.forward`)."""
+        w, x, y = self._w.forward, self._inputs, self._outputs
+        self._fwd(self._plan_fwd.data_ptr(), w.data_ptr(), w.stride(0), self._bias.data_ptr(),
+                  self._w.keep.data_ptr(), x.data_ptr(), x.stride(0), y.data_ptr(), y.stride(0),
+                  self._held.data_ptr(), self._d, self._ticks, self._batch)
 
-    def backward(self, j: int) -> None:
-        """δ_j = (∂F/∂P_j) ⊙ P_j (1 − P_j) + a ⊙ δ_{j+1}."""
-        delta = self._delta + j * self._dd
-        self._bwd(delta, self._g + j * self._dg, self._p + j * self._dp, self._keep,
-                  delta + self._dd, self._rows, self._cols)
+    def backward(self) -> None:
+        """Every backward tick (the loop of `WindowKernel.backward`)."""
+        w, g, back, x = self._w.backward, self._grads, self._back, self._inputs
+        self._bwd(self._plan_bwd.data_ptr(), w.data_ptr(), w.stride(0), self._w.keep.data_ptr(),
+                  g.data_ptr(), g.stride(0), back.data_ptr(), back.stride(0), x.data_ptr(),
+                  x.stride(0), self._held.data_ptr(), self._d, self._ticks, self._batch)
+
+
+TILE_ROWS = 6  # TM of the C file's micro-kernel
+MIN_SKIP = 4  # a gap of fewer zero columns is multiplied rather than skipped
+
+
+def _tile_plan(mask: Tensor) -> Tensor:
+    """The C product's plan (its format is in `window_ticks.c`) for a matrix whose
+    non-zero entries may lie where `mask` (M × N, bool) is True. Rows with the same pattern
+    go into the same tiles of up to TILE_ROWS rows, so that a tile's column segments (the
+    union of its rows' non-zero columns, gaps under MIN_SKIP filled) skip whole zero blocks."""
+    groups: dict[bytes, list[int]] = {}
+    for row, pattern in enumerate(mask.to(torch.uint8).numpy()):
+        groups.setdefault(pattern.tobytes(), []).append(row)
+    plan: list[int] = [0]
+    for rows in groups.values():
+        for start in range(0, len(rows), TILE_ROWS):
+            tile = rows[start:start + TILE_ROWS]
+            runs: list[list[int]] = []
+            for col in mask[tile].any(0).nonzero().flatten().tolist():
+                if runs and col - runs[-1][1] < MIN_SKIP:
+                    runs[-1][1] = col + 1
+                else:
+                    runs.append([col, col + 1])
+            plan += [len(tile), *tile, *[tile[-1]] * (TILE_ROWS - len(tile)), len(runs)]
+            plan += [c for run in runs for c in run]
+            plan[0] += 1
+    return torch.tensor(plan, dtype=torch.int32)
 
 
 def _tanh_grad(grad: Tensor, y: Tensor, out: Tensor) -> Tensor:

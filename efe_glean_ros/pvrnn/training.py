@@ -312,7 +312,7 @@ def benchmark(exp: int, epochs: int = 300, warmup: int = 30, threads: int = 1,
     return {"exp": exp, "ms_per_epoch": ms, "epochs_per_s": 1e3 / ms,
             "projected_h_200k": 200_000 * ms / 1e3 / 3600, "threads": threads, "fused": fused,
             "epochs_timed": 5 * per_block,
-            "tick_elementwise": native_kernel.status() if fused else "autograd"}
+            "tick_loops": native_kernel.status() if fused else "autograd"}
 
 
 # --------------------------------------------------------------------------- entry point
