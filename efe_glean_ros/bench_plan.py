@@ -123,7 +123,9 @@ def bench_plan(exp: int, samples: int = 100, iterations: int = 100, repeats: int
     times = np.array([ms for runs in per_point.values() for ms, _, _ in runs])
     flops = np.array([per_step * (er * (points[p] + 1) + plan * width)
                       for p, runs in per_point.items() for _, er, plan in runs])
-    roofline = matmul_roofline(samples, model.layers[0].d)
+    torch.set_num_threads(threads)  # the roofline: torch's matmul on all `threads`, while
+    roofline = matmul_roofline(samples, model.layers[0].d)  # the step's native loops ran
+    native_kernel.use_threads(threads)  # on them and torch's ops on one (use_threads)
     rates = flops / (times / 1e3) / 1e9
     gflops = float(np.median(rates))
     at = np.array([p for p, runs in per_point.items() for _ in runs])

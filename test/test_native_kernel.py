@@ -160,3 +160,23 @@ def test_tile_plan_covers_every_possible_non_zero_and_skips_zero_blocks():
     assert tiles == 4  # rows 0–5, 6–7, 8–12, 13–14
     assert segments[(13, 14)] == [33, 40]  # the 2-column gap is multiplied, not skipped
     assert segments[(8, 9, 10, 11, 12)] == [25, 35]
+
+
+@needs_compiler
+@pytest.mark.parametrize("batch", [37, 100])
+def test_threads_split_the_batch_without_changing_a_bit(batch, fresh_loader):
+    """Each sample's columns run the same instructions whichever thread has them (the split
+    falls on the micro-kernel's 16-column boundaries), so the result is bit-identical."""
+    case = window_case(3, batch=batch, steps=7, first=False)
+    threads = torch.get_num_threads()
+    try:
+        native_kernel.use_threads(1)
+        one = run_kernel(case, False, native=True)
+        native_kernel.use_threads(3)
+        assert native_kernel.loop_threads() == 3 and torch.get_num_threads() == 1
+        three = run_kernel(case, False, native=True)
+    finally:
+        native_kernel.use_threads(1)
+        torch.set_num_threads(threads)
+    assert torch.equal(one[1], three[1]) and torch.equal(one[2], three[2])
+    assert all(torch.equal(one[3][k], three[3][k]) for k in one[3])

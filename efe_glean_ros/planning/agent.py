@@ -91,6 +91,7 @@ from efe_glean_ros.planning.plan_generation import (
     rollout_prior,
 )
 from efe_glean_ros.planning.profiles import SELECTION_CHOICES, SYNC_MODES, resolve_profile
+from efe_glean_ros.pvrnn import native_kernel
 from efe_glean_ros.pvrnn.checkpoint import load_model
 from efe_glean_ros.pvrnn.model import PVRNN
 
@@ -138,8 +139,9 @@ class AgentConfig:
     seed: int = 0  # seeds the agent's noise generator when reset() gets none
     device: str = "cpu"  # torch device ('cuda' when present: the same kernel runs there)
     dtype: str = "float32"  # the model was trained in float32; 'float64' for checks
-    threads: int | None = 1  # torch intra-op threads (process-wide; None: leave it). 1: a
-    # second thread speeds the step by 8–17 % on 2 cores (README) but contends with the nodes
+    threads: int | None = 1  # threads of the planning arithmetic (process-wide, see
+    # native_kernel.use_threads; None: leave it). 1: a second one speeds the step on 2 cores
+    # (README, planning speed) but contends with the nodes
     fused: bool = True  # the tick kernel of pvrnn.tick_kernel (hand-written backward, all
     # layers per matmul): same values as autograd, ~4× faster (README, planning speed)
     resample_eps: bool = True  # fresh ε per Adam iteration (stochastic VI); see
@@ -293,7 +295,7 @@ class EfeGleanAgent:
             raise ValueError(f"model {model.config.name!r} has {model.config.obs_dim} "
                              f"channels, Exp. {config.exp} observations have {want}")
         if config.threads is not None:
-            torch.set_num_threads(config.threads)
+            native_kernel.use_threads(config.threads)
         self.config = config
         self.device = torch_device(config.device)
         self.model = model.to(device=self.device, dtype=config.torch_dtype).eval()

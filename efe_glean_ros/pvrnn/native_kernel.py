@@ -29,12 +29,14 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+import torch
+
 ENV_SWITCH = "EFE_GLEAN_NATIVE"  # "0" / "off" / "false": use torch's calls
 ENV_CACHE = "EFE_GLEAN_CACHE"  # where the compiled library goes (default ~/.cache/efe_glean_ros)
 SOURCE = "window_ticks.c"
 # -fno-trapping-math lets gcc if-convert the exp's clamp, so the loops vectorise; the exp's
 # rounding trick needs IEEE arithmetic, so no -ffast-math (see the C file)
-FLAGS = ("-O3", "-march=native", "-fno-trapping-math", "-shared", "-fPIC")
+FLAGS = ("-O3", "-march=native", "-fno-trapping-math", "-shared", "-fPIC", "-pthread")
 COMPILE_TIMEOUT_S = 120
 
 _P = ctypes.c_void_p
@@ -115,9 +117,37 @@ def _load() -> tuple[NativeWindow | None, str]:
         fwd, bwd = lib.window_forward, lib.window_backward
     except (OSError, AttributeError, RuntimeError, subprocess.SubprocessError) as exc:
         return None, f"native kernel unavailable: {exc}"
-    fwd.argtypes, fwd.restype = [_P, _P, _N, _P, _P, _P, _N, _P, _N, _P, _N, _N, _N], None
-    bwd.argtypes, bwd.restype = [_P, _P, _N, _P, _P, _N, _P, _N, _P, _N, _P, _N, _N, _N], None
+    fwd.argtypes, fwd.restype = [_P, _P, _N, _P, _P, _P, _N, _P, _N, _P, _N, _N, _N, _N], None
+    bwd.argtypes, bwd.restype = [_P, _P, _N, _P, _P, _N, _P, _N, _P, _N, _P, _N, _N, _N, _N], None
     return NativeWindow(window_forward=fwd, window_backward=bwd), str(path)
+
+
+_loop_threads = 1
+
+
+def use_threads(threads: int) -> None:
+    """Run the planner's and the trainer's arithmetic on `threads` threads (process-wide).
+
+    With the native loops, they split the batch over `threads` threads and torch's own ops
+    stay on one: those ops are small, and torch's OpenMP pool keeps spinning after each of
+    them, taking a core from the loops (measured on 2 cores: an Exp. 3 forward + backward
+    at 4.1 ms with both pools against 3.7 ms this way, 5.3 ms on one thread). Without them,
+    torch gets the `threads` (and so would a kernel on another dtype or device).
+    """
+    global _loop_threads
+    if threads < 1:
+        raise ValueError(f"threads must be >= 1, got {threads}")
+    if available() is not None:
+        _loop_threads = threads
+        torch.set_num_threads(1)
+    else:
+        _loop_threads = 1
+        torch.set_num_threads(threads)
+
+
+def loop_threads() -> int:
+    """How many threads the native loops split a batch over (`use_threads`)."""
+    return _loop_threads
 
 
 def available() -> NativeWindow | None:

@@ -407,8 +407,9 @@ class _NativeWindow:
     one every backward tick. A tick's block sits at a fixed stride in the kernel's buffers
     (allocated once, contiguous), so the C side needs only base pointers and strides. Each
     product follows a tile plan (`_tile_plan`) of the packed matrix's structural zeros,
-    made once per kernel from the model's shapes, so repacked weights keep it. Only for
-    float32 CPU buffers."""
+    made once per kernel from the model's shapes, so repacked weights keep it. The C side
+    splits the batch over `native_kernel.use_threads`' count. Only for float32 CPU
+    buffers."""
 
     def __init__(self, lib: native_kernel.NativeWindow, kernel: WindowKernel,
                  structure: tuple[Tensor, Tensor]) -> None:
@@ -448,14 +449,16 @@ class _NativeWindow:
         w, x, y = self._w.forward, self._inputs, self._outputs
         self._fwd(self._plan_fwd.data_ptr(), w.data_ptr(), w.stride(0), self._bias.data_ptr(),
                   self._w.keep.data_ptr(), x.data_ptr(), x.stride(0), y.data_ptr(), y.stride(0),
-                  self._held.data_ptr(), self._d, self._ticks, self._batch)
+                  self._held.data_ptr(), self._d, self._ticks, self._batch,
+                  native_kernel.loop_threads())
 
     def backward(self) -> None:
         """Every backward tick (the loop of `WindowKernel.backward`)."""
         w, g, back, x = self._w.backward, self._grads, self._back, self._inputs
         self._bwd(self._plan_bwd.data_ptr(), w.data_ptr(), w.stride(0), self._w.keep.data_ptr(),
                   g.data_ptr(), g.stride(0), back.data_ptr(), back.stride(0), x.data_ptr(),
-                  x.stride(0), self._held.data_ptr(), self._d, self._ticks, self._batch)
+                  x.stride(0), self._held.data_ptr(), self._d, self._ticks, self._batch,
+                  native_kernel.loop_threads())
 
 
 TILE_ROWS = 6  # TM of the C file's micro-kernel

@@ -191,7 +191,7 @@ def train(data: np.ndarray, config: ModelConfig, epochs: int, seed: int,
                          f"{config.name!r}, got {data.shape}")
     if epochs < 0 or checkpoint_every < 1 or log_every < 1:
         raise ValueError("epochs must be >= 0, checkpoint_every and log_every >= 1")
-    torch.set_num_threads(threads)
+    native_kernel.use_threads(threads)
     sha = data_sha256(data)
     init_seed, noise_seed = _seeds(seed)
     model = PVRNN(config, torch.Generator().manual_seed(init_seed))
@@ -283,7 +283,7 @@ def benchmark(exp: int, epochs: int = 300, warmup: int = 30, threads: int = 1,
     hours for the reference's 200,000 epochs.
     """
     config = preset(exp)
-    torch.set_num_threads(threads)
+    native_kernel.use_threads(threads)
     if data is None:
         rng = np.random.default_rng(seed)
         s, t = DATA_SHAPES[exp]

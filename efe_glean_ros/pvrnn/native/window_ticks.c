@@ -12,6 +12,7 @@
  * tick k's block sits at base + k · stride. keep (D,) = 1 − 1/τ per unit.
  * Compiled by `native_kernel.py` with the machine's C compiler and loaded with ctypes.
  */
+#include <pthread.h>
 #include <stdint.h>
 #include <string.h>
 
@@ -35,16 +36,19 @@ static inline float exp_approx(float x) {
 
 static inline float logistic(float u) { return 1.0f / (1.0f + exp_approx(-u)); }
 
+/* Columns [c0, c1) of row-major blocks of row length ld. */
+typedef struct { int64_t ld, c0, c1; } Cols;
+
 /* Forward elementwise half: U[d, b] += keep[d] · U_prev[d, b];  P[d, b] = σ(U[d, b]). */
 static void leak_logistic(float *restrict u, const float *restrict u_prev,
                           const float *restrict keep, float *restrict p, int64_t rows,
-                          int64_t cols) {
+                          Cols c) {
     for (int64_t d = 0; d < rows; ++d) {
         const float a = keep[d];
-        float *ud = u + d * cols;
-        const float *upd = u_prev + d * cols;
-        float *pd = p + d * cols;
-        for (int64_t b = 0; b < cols; ++b) {
+        float *ud = u + d * c.ld;
+        const float *upd = u_prev + d * c.ld;
+        float *pd = p + d * c.ld;
+        for (int64_t b = c.c0; b < c.c1; ++b) {
             const float v = ud[b] + a * upd[b];
             ud[b] = v;
             pd[b] = logistic(v);
@@ -55,11 +59,11 @@ static void leak_logistic(float *restrict u, const float *restrict u_prev,
 /* Backward elementwise half: δ[d, b] = g[d, b] · P[d, b] (1 − P[d, b]) + keep[d] · δ_next[d, b]. */
 static void logistic_leak_grad(float *restrict delta, const float *restrict g,
                                const float *restrict p, const float *restrict keep,
-                               const float *restrict delta_next, int64_t rows, int64_t cols) {
+                               const float *restrict delta_next, int64_t rows, Cols c) {
     for (int64_t d = 0; d < rows; ++d) {
         const float a = keep[d];
-        const int64_t o = d * cols;
-        for (int64_t b = 0; b < cols; ++b) {
+        const int64_t o = d * c.ld;
+        for (int64_t b = c.c0; b < c.c1; ++b) {
             const float s = p[o + b];
             delta[o + b] = g[o + b] * s * (1.0f - s) + a * delta_next[o + b];
         }
@@ -109,11 +113,12 @@ TILE(tile16, v8, v8u, 2, 8)
 TILE(tile8, v8, v8u, 1, 8)
 TILE(tile4, v4, v4u, 1, 4)
 
-/* Y = W X (+ bias per row if bias is not NULL); X (·, n) and Y (M, n) row-major, ld n.
+/* Columns c of Y = W X (+ bias per row if bias is not NULL); X and Y row-major, ld c.ld.
  * Never inlined: inlined into the backward loop, gcc turned the micro-kernel's two loads
  * of X per column step into twelve (one per multiply-add), which ran it at half speed. */
 __attribute__((noinline)) static void gemm_planned(const int32_t *plan, const float *w, int64_t ldw, const float *bias,
-                         const float *x, float *y, int64_t n) {
+                         const float *x, float *y, Cols cols) {
+    const int64_t n = cols.ld;
     const int32_t tiles = *plan++;
     for (int32_t t = 0; t < tiles; ++t) {
         const int rows = *plan++;
@@ -129,11 +134,12 @@ __attribute__((noinline)) static void gemm_planned(const int32_t *plan, const fl
         const int nseg = *plan++;
         const int32_t *seg = plan;
         plan += 2 * nseg;
-        int64_t c = 0;
-        for (; c + 16 <= n; c += 16) tile16(wr, rows, seg, nseg, x, n, yr, b, c);
-        if (c + 8 <= n) { tile8(wr, rows, seg, nseg, x, n, yr, b, c); c += 8; }
-        if (c + 4 <= n) { tile4(wr, rows, seg, nseg, x, n, yr, b, c); c += 4; }
-        for (; c < n; ++c)
+        int64_t c = cols.c0;
+        const int64_t end = cols.c1;
+        for (; c + 16 <= end; c += 16) tile16(wr, rows, seg, nseg, x, n, yr, b, c);
+        if (c + 8 <= end) { tile8(wr, rows, seg, nseg, x, n, yr, b, c); c += 8; }
+        if (c + 4 <= end) { tile4(wr, rows, seg, nseg, x, n, yr, b, c); c += 4; }
+        for (; c < end; ++c)
             for (int i = 0; i < rows; ++i) {
                 float a = b[i];
                 for (int s = 0; s < nseg; ++s)
@@ -144,40 +150,109 @@ __attribute__((noinline)) static void gemm_planned(const int32_t *plan, const fl
     }
 }
 
+/* Set the first `rows` rows of dst to those of src, in columns c. */
+static void copy_rows(float *dst, const float *src, int64_t rows, Cols c) {
+    for (int64_t r = 0; r < rows; ++r)
+        memcpy(dst + r * c.ld + c.c0, src + r * c.ld + c.c0, (size_t)(c.c1 - c.c0) * sizeof(float));
+}
+
+static void zero_rows(float *dst, int64_t rows, Cols c) {
+    for (int64_t r = 0; r < rows; ++r)
+        memset(dst + r * c.ld + c.c0, 0, (size_t)(c.c1 - c.c0) * sizeof(float));
+}
+
+/* One call's arguments: forward (wb == NULL) or backward, over columns c. */
+typedef struct {
+    const int32_t *plan;
+    const float *w, *bias, *keep;
+    int64_t ldw;
+    float *inputs, *outputs, *grads, *back;
+    int64_t in_stride, out_stride, g_stride, back_stride;
+    const int32_t *held;
+    int64_t d, ticks;
+    Cols c;
+} Window;
+
 /* All K ticks forward, then the read-out tick K. Tick k: outputs[k + 1] = W inputs[k] + bias
- * (W over the first `in_rows` rows of the input: [P_k; z_k]); U_{k+1} (its first D rows)
- * += keep ⊙ U_k; P_{k+1} (the first D rows of inputs[k + 1]) = σ(U_{k+1}); then the first
- * held[k] rows of U_{k+1} and P_{k+1} are reset to U_0 and P_0 (layers not started yet). */
+ * (W over the first rows of the input: [P_k; z_k]); U_{k+1} (its first D rows) += keep ⊙ U_k;
+ * P_{k+1} (the first D rows of inputs[k + 1]) = σ(U_{k+1}); then the first held[k] rows of
+ * U_{k+1} and P_{k+1} are reset to U_0 and P_0 (layers not started yet). */
+static void forward_ticks(const Window *a) {
+    for (int64_t k = 0; k < a->ticks; ++k) {
+        float *u = a->outputs + (k + 1) * a->out_stride, *p = a->inputs + (k + 1) * a->in_stride;
+        gemm_planned(a->plan, a->w, a->ldw, a->bias, a->inputs + k * a->in_stride, u, a->c);
+        leak_logistic(u, u - a->out_stride, a->keep, p, a->d, a->c);
+        if (a->held[k]) {
+            copy_rows(u, a->outputs, a->held[k], a->c);
+            copy_rows(p, a->inputs, a->held[k], a->c);
+        }
+    }
+    gemm_planned(a->plan, a->w, a->ldw, a->bias, a->inputs + a->ticks * a->in_stride,
+                 a->outputs + (a->ticks + 1) * a->out_stride, a->c);
+}
+
+/* All ticks backward, j = K … 0: back[j] = W grads[j + 1] ([∂F/∂P_j; ∂F/∂z_j]); for j > 0,
+ * δ_j (the first D rows of grads[j]) = ∂F/∂P_j ⊙ P_j (1 − P_j) + keep ⊙ δ_{j+1}, and its
+ * first held[j − 1] rows are 0 (held cells are constants). */
+static void backward_ticks(const Window *a) {
+    for (int64_t j = a->ticks; j >= 0; --j) {
+        float *g = a->back + j * a->back_stride;
+        gemm_planned(a->plan, a->w, a->ldw, NULL, a->grads + (j + 1) * a->g_stride, g, a->c);
+        if (j == 0) break;
+        float *delta = a->grads + j * a->g_stride;
+        logistic_leak_grad(delta, g, a->inputs + j * a->in_stride, a->keep, delta + a->g_stride,
+                           a->d, a->c);
+        if (a->held[j - 1]) zero_rows(delta, a->held[j - 1], a->c);
+    }
+}
+
+static void *run_window(void *arg) {
+    const Window *a = arg;
+    if (a->grads) backward_ticks(a);
+    else forward_ticks(a);
+    return NULL;
+}
+
+/* Samples are independent, so `threads` threads each run every tick on their own columns
+ * of the batch, in multiples of 16 (the micro-kernel's width), without syncing between
+ * ticks. The extra threads live for one call: creating and joining one costs about as much
+ * as a tenth of a tick, and nothing outlives the call (no pool to break across fork). */
+#define MAX_THREADS 16
+static void run_split(Window a, int64_t batch, int64_t threads) {
+    if (threads > MAX_THREADS) threads = MAX_THREADS;
+    int64_t chunk = (batch + threads - 1) / threads;
+    chunk = (chunk + 15) / 16 * 16;
+    Window part[MAX_THREADS];
+    pthread_t tid[MAX_THREADS];
+    int started[MAX_THREADS] = {0};
+    int64_t n = 0;
+    for (int64_t c0 = 0; c0 < batch; c0 += chunk, ++n) {
+        part[n] = a;
+        part[n].c = (Cols){batch, c0, c0 + chunk < batch ? c0 + chunk : batch};
+    }
+    for (int64_t i = 1; i < n; ++i)  /* a thread that cannot start leaves its part to us */
+        started[i] = pthread_create(&tid[i], NULL, run_window, &part[i]) == 0;
+    run_window(&part[0]);
+    for (int64_t i = 1; i < n; ++i) {
+        if (started[i]) pthread_join(tid[i], NULL);
+        else run_window(&part[i]);
+    }
+}
+
 void window_forward(const int32_t *plan, const float *w, int64_t ldw, const float *bias,
                     const float *keep, float *inputs, int64_t in_stride, float *outputs,
                     int64_t out_stride, const int32_t *held, int64_t d, int64_t ticks,
-                    int64_t batch) {
-    for (int64_t k = 0; k < ticks; ++k) {
-        float *u = outputs + (k + 1) * out_stride, *p = inputs + (k + 1) * in_stride;
-        gemm_planned(plan, w, ldw, bias, inputs + k * in_stride, u, batch);
-        leak_logistic(u, u - out_stride, keep, p, d, batch);
-        if (held[k]) {
-            memcpy(u, outputs, (size_t)(held[k] * batch) * sizeof(float));
-            memcpy(p, inputs, (size_t)(held[k] * batch) * sizeof(float));
-        }
-    }
-    gemm_planned(plan, w, ldw, bias, inputs + ticks * in_stride,
-                 outputs + (ticks + 1) * out_stride, batch);
+                    int64_t batch, int64_t threads) {
+    Window a = {plan, w, bias, keep, ldw, inputs, outputs, NULL, NULL, in_stride, out_stride,
+                0, 0, held, d, ticks, {batch, 0, batch}};
+    run_split(a, batch, threads);
 }
 
-/* All ticks backward, j = K … 0: back[j] = Wb grads[j + 1] ([∂F/∂P_j; ∂F/∂z_j]); for j > 0,
- * δ_j (the first D rows of grads[j]) = ∂F/∂P_j ⊙ P_j (1 − P_j) + keep ⊙ δ_{j+1}, and its
- * first held[j − 1] rows are 0 (held cells are constants). */
 void window_backward(const int32_t *plan, const float *wb, int64_t ldwb, const float *keep,
                      float *grads, int64_t g_stride, float *back, int64_t back_stride,
                      const float *inputs, int64_t in_stride, const int32_t *held, int64_t d,
-                     int64_t ticks, int64_t batch) {
-    for (int64_t j = ticks; j >= 0; --j) {
-        float *g = back + j * back_stride;
-        gemm_planned(plan, wb, ldwb, NULL, grads + (j + 1) * g_stride, g, batch);
-        if (j == 0) break;
-        float *delta = grads + j * g_stride;
-        logistic_leak_grad(delta, g, inputs + j * in_stride, keep, delta + g_stride, d, batch);
-        if (held[j - 1]) memset(delta, 0, (size_t)(held[j - 1] * batch) * sizeof(float));
-    }
+                     int64_t ticks, int64_t batch, int64_t threads) {
+    Window a = {plan, wb, NULL, keep, ldwb, (float *)inputs, NULL, grads, back, in_stride, 0,
+                g_stride, back_stride, held, d, ticks, {batch, 0, batch}};
+    run_split(a, batch, threads);
 }
