@@ -180,3 +180,14 @@ def test_threads_split_the_batch_without_changing_a_bit(batch, fresh_loader):
         torch.set_num_threads(threads)
     assert torch.equal(one[1], three[1]) and torch.equal(one[2], three[2])
     assert all(torch.equal(one[3][k], three[3][k]) for k in one[3])
+
+
+def test_argument_types_come_from_the_c_declarations():
+    """ctypes passes an argument it has no type for as a C int: the types are read from the
+    C file itself, so a changed signature cannot be called with a stale list."""
+    import ctypes
+
+    source = ("void f(const float *restrict a, int64_t n,\n       float s, int32_t *b) {}\n"
+              "static void hidden(float *x) {}\n")
+    assert native_kernel._argtypes(source) == {
+        "f": [ctypes.c_void_p, ctypes.c_int64, ctypes.c_float, ctypes.c_void_p]}

@@ -22,10 +22,11 @@ import functools
 import hashlib
 import os
 import platform
+import re
 import shutil
 import subprocess
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
 
@@ -39,18 +40,36 @@ SOURCE = "window_ticks.c"
 FLAGS = ("-O3", "-march=native", "-fno-trapping-math", "-shared", "-fPIC", "-pthread")
 COMPILE_TIMEOUT_S = 120
 
-_P = ctypes.c_void_p
-_N = ctypes.c_int64
+_EXPORTED = re.compile(r"^void (\w+)\(([^)]*)\)", re.MULTILINE)
+
+
+def _argtypes(source: str) -> dict[str, list]:
+    """Each exported function's ctypes argument types, read from its C declaration (so the
+    two can never disagree): pointers as void *, and the int64_t and float scalars."""
+    scalars = {"int64_t": ctypes.c_int64, "float": ctypes.c_float}
+    out = {}
+    for name, params in _EXPORTED.findall(source):
+        types = []
+        for param in params.split(","):
+            words = param.replace("*", " * ").split()
+            types.append(ctypes.c_void_p if "*" in words else scalars[words[-2]])
+        out[name] = types
+    return out
 
 
 @dataclass(frozen=True)
 class NativeWindow:
-    """The loaded library's two functions (pointers as ints; their arguments are documented
-    in the C file): `window_forward` runs every forward tick of a window,
-    `window_backward` every backward tick."""
+    """The loaded library's functions (pointers as ints; their arguments are documented in
+    the C file): `window_forward` runs every forward tick of a window, `window_backward`
+    every backward tick; the `latent_*` four the latent units' elementwise work around
+    them (posterior and z, the KL, the prior heads' gradients, the gradient of A)."""
 
     window_forward: ctypes._CFuncPtr
     window_backward: ctypes._CFuncPtr
+    latent_forward: ctypes._CFuncPtr
+    latent_kl: ctypes._CFuncPtr
+    latent_grad_prior: ctypes._CFuncPtr
+    latent_grad_a: ctypes._CFuncPtr
 
 
 def enabled_by_environment() -> bool:
@@ -114,12 +133,13 @@ def _load() -> tuple[NativeWindow | None, str]:
         source = resources.files("efe_glean_ros.pvrnn").joinpath("native", SOURCE).read_text()
         path = _build(source, compiler)
         lib = ctypes.CDLL(str(path))
-        fwd, bwd = lib.window_forward, lib.window_backward
-    except (OSError, AttributeError, RuntimeError, subprocess.SubprocessError) as exc:
-        return None, f"native kernel unavailable: {exc}"
-    fwd.argtypes, fwd.restype = [_P, _P, _N, _P, _P, _P, _N, _P, _N, _P, _N, _N, _N, _N], None
-    bwd.argtypes, bwd.restype = [_P, _P, _N, _P, _P, _N, _P, _N, _P, _N, _P, _N, _N, _N, _N], None
-    return NativeWindow(window_forward=fwd, window_backward=bwd), str(path)
+        argtypes = _argtypes(source)
+        functions = {field.name: getattr(lib, field.name) for field in fields(NativeWindow)}
+        for name, function in functions.items():
+            function.argtypes, function.restype = argtypes[name], None
+    except (OSError, AttributeError, KeyError, RuntimeError, subprocess.SubprocessError) as exc:
+        return None, f"native kernel unavailable: {exc!r}"
+    return NativeWindow(**functions), str(path)
 
 
 _loop_threads = 1

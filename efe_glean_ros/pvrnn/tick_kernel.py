@@ -282,27 +282,70 @@ class WindowKernel:
 
     def forward(self, p: Tensor, eps: Tensor, h0: Tensor, d0: Tensor) -> WindowPass:
         """p (2, K, Z, B) packed A; eps (K, Z, B); h0, d0 (D, B) the held state."""
-        lay, w, b = self.layout, self.weights, self.buf
-        n_k = lay.ticks
+        b, nat = self.buf, self.native
+        if nat is not None:
+            p, eps = p.contiguous(), eps.contiguous()
+            nat.latent_forward(p, eps, self.log_lo, self.log_hi)
+        else:
+            self._posterior(p, eps)
+        torch.add(d0, 1.0, out=b.s_rows[0]).mul_(0.5)  # P = (S + 1) / 2
+        torch.mul(h0, 2.0, out=b.h_rows[0])  # U = 2H
+        if nat is not None:
+            nat.forward()
+            per_seq = nat.latent_kl(self.layout)
+        else:
+            self._forward_ticks()
+            per_seq = self._kl()
+        rec, g_raw = self.likelihood(b.read_out, out=b.g_read_out)  # (T, B), (T, O, B)
+        return WindowPass(per_seq=per_seq + rec.sum(0), rec=rec, p=p, eps=eps, g_raw=g_raw)
+
+    def backward(self, f: WindowPass, scale: float | Tensor, weight_grads: bool = False
+                 ) -> tuple[Tensor, dict[str, Tensor] | None]:
+        """(∂/∂p (2, K, Z, B), weight grads by name or None) of scale · Σ_b per_seq_b, for
+        the pass of the kernel's latest forward."""
+        lay, nat = self.layout, self.native
+        unit = isinstance(scale, float) and scale == 1.0
+        if not unit:
+            f.g_raw.mul_(scale)  # f.g_raw is b.g_read_out: one backward per forward
+        if nat is not None:
+            nat.latent_grad_prior(float(scale), lay)
+            nat.backward()
+            grad = nat.latent_grad_a(float(scale), lay, f, self.log_lo, self.log_hi)
+        else:
+            k_w = lay.kl_w if unit else lay.kl_w * scale
+            self._grad_prior(k_w)
+            self._backward_ticks()
+            grad = self._grad_a(f, k_w)
+        if not weight_grads:
+            return grad, None
+        return grad, self._weight_grads()
+
+    # torch's calls, where the native ones do not apply (module docstring: the formulas)
+    def _posterior(self, p: Tensor, eps: Tensor) -> None:
+        """μq, log σq (clipped), σq and z = μq + σq ε into the tick inputs."""
+        b = self.buf
         _tanh(p[0], out=b.mu_q)
         torch.clamp(p[1], self.log_lo, self.log_hi, out=b.log_q)
         torch.exp(b.log_q, out=b.sig_q)
         torch.addcmul(b.mu_q, b.sig_q, eps, out=b.z_in)
+
+    def _forward_ticks(self) -> None:
+        """The forward loop, then the last step's read-out."""
+        lay, w, b = self.layout, self.weights, self.buf
         xs, outs, hs, ss = b.xs, b.outs, b.h_rows, b.s_rows
-        torch.add(d0, 1.0, out=ss[0]).mul_(0.5)  # P = (S + 1) / 2
-        torch.mul(h0, 2.0, out=hs[0])  # U = 2H
-        if self.native is not None:
-            self.native.forward()
-        else:
-            for k in range(n_k):  # the only sequential part: 3 calls per tick, all layers
-                torch.mm(w.forward, xs[k], out=outs[k + 1])
-                hs[k + 1].addcmul_(hs[k], w.keep)
-                torch.sigmoid(hs[k + 1], out=ss[k + 1])
-                held = lay.held_cols[k]
-                if held:  # lower layers not started: keep the state before the window
-                    hs[k + 1][:held] = hs[0][:held]
-                    ss[k + 1][:held] = ss[0][:held]
-            torch.mm(w.forward, xs[n_k], out=outs[n_k + 1])  # the last step's read-out
+        for k in range(lay.ticks):  # the only sequential part: 3 calls per tick, all layers
+            torch.mm(w.forward, xs[k], out=outs[k + 1])
+            hs[k + 1].addcmul_(hs[k], w.keep)
+            torch.sigmoid(hs[k + 1], out=ss[k + 1])
+            held = lay.held_cols[k]
+            if held:  # lower layers not started: keep the state before the window
+                hs[k + 1][:held] = hs[0][:held]
+                ss[k + 1][:held] = ss[0][:held]
+        torch.mm(w.forward, xs[lay.ticks], out=outs[lay.ticks + 1])
+
+    def _kl(self) -> Tensor:
+        """The prior from the tick outputs, every latent's KL, and (B,) Σ kl_w · KL."""
+        lay, b = self.layout, self.buf
         _tanh(b.prior_mu, out=b.mu_p)
         log_p = b.prior_log
         if lay.prior_mask is not None:
@@ -313,16 +356,11 @@ class WindowKernel:
         torch.mul(b.sig_q, b.sig_q, out=b.var_q)
         torch.addcmul(b.var_q, b.diff, b.diff, out=b.ratio).mul_(b.inv_var_p)
         torch.sub(log_p, b.log_q, out=b.kl).add_(b.ratio, alpha=0.5).sub_(0.5)
-        per_seq = (b.kl * lay.kl_w).sum((0, 1))
-        rec, g_raw = self.likelihood(b.read_out, out=b.g_read_out)  # (T, B), (T, O, B)
-        return WindowPass(per_seq=per_seq + rec.sum(0), rec=rec, p=p, eps=eps, g_raw=g_raw)
+        return (b.kl * lay.kl_w).sum((0, 1))
 
-    def backward(self, f: WindowPass, scale: float | Tensor, weight_grads: bool = False
-                 ) -> tuple[Tensor, dict[str, Tensor] | None]:
-        """(∂/∂p (2, K, Z, B), weight grads by name or None) of scale · Σ_b per_seq_b, for
-        the pass of the kernel's latest forward."""
+    def _grad_prior(self, k_w: Tensor) -> None:
+        """∂F/∂μq of the KL, and the prior heads' gradients into the tick gradients."""
         lay, b = self.layout, self.buf
-        k_w = lay.kl_w if isinstance(scale, float) and scale == 1.0 else lay.kl_w * scale
         g_pre_mu, g_log_p = b.g_pre_mu, b.g_log_p  # (K, Z, B)
         torch.mul(b.diff, b.inv_var_p, out=b.g_mu_q).mul_(k_w)
         _tanh_grad(b.g_mu_q, b.mu_p, out=g_pre_mu).neg_()  # −∂/∂μq (1 − μp²)
@@ -330,23 +368,18 @@ class WindowKernel:
         if lay.prior_mask is not None:
             g_pre_mu.mul_(lay.prior_mask)
             g_log_p.mul_(lay.prior_mask)
-        if not (isinstance(scale, float) and scale == 1.0):
-            f.g_raw.mul_(scale)  # f.g_raw is b.g_read_out: one backward per forward
-        if self.native is not None:
-            self.native.backward()
-        else:
-            self._backward_ticks()
-        g_z = b.g_z
-        grad = b.grad
+
+    def _grad_a(self, f: WindowPass, k_w: Tensor) -> Tensor:
+        """∂F/∂A from the KL's ∂/∂μq, ∂/∂σq and the backward's ∂F/∂z."""
+        b = self.buf
+        g_z, grad = b.g_z, b.grad
         _tanh_grad(b.g_mu_q.add_(g_z), b.mu_q, out=grad[0])  # (∂/∂μq) (1 − μq²)
         torch.mul(b.var_q, b.inv_var_p, out=grad[1]).sub_(1.0).mul_(k_w)
         grad[1].addcmul_(g_z.mul_(f.eps), b.sig_q)  # + ∂z/∂log σq
         # 0 where the clip is active (one call: hardtanh's backward is that mask)
         torch.ops.aten.hardtanh_backward.grad_input(grad[1], f.p[1], self.log_lo, self.log_hi,
                                                     grad_input=grad[1])
-        if not weight_grads:
-            return grad, None
-        return grad, self._weight_grads()
+        return grad
 
     def _backward_ticks(self) -> None:
         """The backward loop with torch's calls: back[j] = [∂F/∂P_j; ∂F/∂z_j] from tick
@@ -414,10 +447,13 @@ class _NativeWindow:
     def __init__(self, lib: native_kernel.NativeWindow, kernel: WindowKernel,
                  structure: tuple[Tensor, Tensor]) -> None:
         b, lay = kernel.buf, kernel.layout
+        self._lib, self._buf = lib, b
         self._fwd, self._bwd = lib.window_forward, lib.window_backward
         self._plan_fwd, self._plan_bwd = (_tile_plan(mask) for mask in structure)
         self._held = torch.tensor(lay.held_cols, dtype=torch.int32)
-        self._d, self._ticks, self._batch = lay.d, lay.ticks, b.batch
+        self._d, self._z, self._ticks, self._batch = lay.d, lay.z, lay.ticks, b.batch
+        self._mask = None if lay.prior_mask is None else lay.prior_mask.data_ptr()
+        self._per_seq = b.kl.new_empty(b.batch)
         self._inputs, self._outputs, self._grads, self._back = \
             b.inputs, b.outputs, b.grads, b.back
         self.use_weights(kernel.weights)
@@ -443,6 +479,42 @@ class _NativeWindow:
         """Multiply by `weights` from now on (repacked weights of the same model)."""
         self._w = weights
         self._bias = weights.forward[:, -1].contiguous()  # the column of the input's 1
+
+    def latent_forward(self, p: Tensor, eps: Tensor, lo: float, hi: float) -> None:
+        """`WindowKernel._posterior` (p and eps contiguous)."""
+        b, x = self._buf, self._inputs
+        self._lib.latent_forward(p.data_ptr(), eps.data_ptr(), b.mu_q.data_ptr(),
+                                 b.log_q.data_ptr(), b.sig_q.data_ptr(), x.data_ptr(),
+                                 x.stride(0), self._d, self._ticks, self._z, self._batch, lo, hi)
+
+    def latent_kl(self, lay: TickLayout) -> Tensor:
+        """`WindowKernel._kl` (the returned (B,) tensor is a buffer)."""
+        b, y = self._buf, self._outputs
+        self._lib.latent_kl(y.data_ptr(), y.stride(0), self._d, self._mask, lay.kl_w.data_ptr(),
+                            b.mu_q.data_ptr(), b.log_q.data_ptr(), b.sig_q.data_ptr(),
+                            b.mu_p.data_ptr(), b.inv_var_p.data_ptr(), b.diff.data_ptr(),
+                            b.var_q.data_ptr(), b.ratio.data_ptr(), b.kl.data_ptr(),
+                            self._per_seq.data_ptr(), self._ticks, self._z, self._batch)
+        return self._per_seq
+
+    def latent_grad_prior(self, scale: float, lay: TickLayout) -> None:
+        """`WindowKernel._grad_prior` with k_w = scale · kl_w."""
+        b, g = self._buf, self._grads
+        self._lib.latent_grad_prior(scale, lay.kl_w.data_ptr(), self._mask, b.diff.data_ptr(),
+                                    b.inv_var_p.data_ptr(), b.mu_p.data_ptr(),
+                                    b.ratio.data_ptr(), b.g_mu_q.data_ptr(), g.data_ptr(),
+                                    g.stride(0), self._d, self._ticks, self._z, self._batch)
+
+    def latent_grad_a(self, scale: float, lay: TickLayout, f: WindowPass, lo: float,
+                      hi: float) -> Tensor:
+        """`WindowKernel._grad_a` with k_w = scale · kl_w, into the kernel's gradient."""
+        b, back = self._buf, self._back
+        self._lib.latent_grad_a(scale, lay.kl_w.data_ptr(), back.data_ptr(), back.stride(0),
+                                self._d, b.g_mu_q.data_ptr(), b.mu_q.data_ptr(),
+                                b.var_q.data_ptr(), b.inv_var_p.data_ptr(), f.eps.data_ptr(),
+                                b.sig_q.data_ptr(), f.p.data_ptr(), b.grad.data_ptr(),
+                                self._ticks, self._z, self._batch, lo, hi)
+        return b.grad
 
     def forward(self) -> None:
         """Every forward tick and the read-out tick (the loop of `WindowKernel.forward`)."""

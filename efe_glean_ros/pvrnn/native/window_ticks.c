@@ -116,7 +116,8 @@ TILE(tile4, v4, v4u, 1, 4)
 /* Columns c of Y = W X (+ bias per row if bias is not NULL); X and Y row-major, ld c.ld.
  * Never inlined: inlined into the backward loop, gcc turned the micro-kernel's two loads
  * of X per column step into twelve (one per multiply-add), which ran it at half speed. */
-__attribute__((noinline)) static void gemm_planned(const int32_t *plan, const float *w, int64_t ldw, const float *bias,
+__attribute__((noinline))
+static void gemm_planned(const int32_t *plan, const float *w, int64_t ldw, const float *bias,
                          const float *x, float *y, Cols cols) {
     const int64_t n = cols.ld;
     const int32_t tiles = *plan++;
@@ -153,7 +154,8 @@ __attribute__((noinline)) static void gemm_planned(const int32_t *plan, const fl
 /* Set the first `rows` rows of dst to those of src, in columns c. */
 static void copy_rows(float *dst, const float *src, int64_t rows, Cols c) {
     for (int64_t r = 0; r < rows; ++r)
-        memcpy(dst + r * c.ld + c.c0, src + r * c.ld + c.c0, (size_t)(c.c1 - c.c0) * sizeof(float));
+        memcpy(dst + r * c.ld + c.c0, src + r * c.ld + c.c0,
+               (size_t)(c.c1 - c.c0) * sizeof(float));
 }
 
 static void zero_rows(float *dst, int64_t rows, Cols c) {
@@ -255,4 +257,113 @@ void window_backward(const int32_t *plan, const float *wb, int64_t ldwb, const f
     Window a = {plan, wb, NULL, keep, ldwb, (float *)inputs, NULL, grads, back, in_stride, 0,
                 g_stride, back_stride, held, d, ticks, {batch, 0, batch}};
     run_split(a, batch, threads);
+}
+
+/* ---- The latent units' elementwise work (posterior, KL and their gradients), eq. 6.
+ * Why here: in torch it is about twenty calls per iteration over (K, Z, B) blocks, each
+ * paying its dispatch, a third of an Exp. 2 iteration once the tick loops were native.
+ * Blocks (K, Z, B) are contiguous; the latent rows inside a tick's input, output and
+ * gradient blocks start at row d (z; prior μ) and d + Z (prior log σ), with the tick
+ * strides of the loops above. kl_w and mask are (K, Z); mask may be NULL (no N(0, I)
+ * prior at any step). */
+
+static inline float tanh_approx(float x) { return 2.0f * logistic(2.0f * x) - 1.0f; }
+
+/* μq = tanh(A^μ), log σq = clip(A^σ), σq = e^{log σq}, z = μq + σq ε (into the inputs). */
+void latent_forward(const float *restrict a, const float *restrict eps,
+                    float *restrict mu_q, float *restrict log_q, float *restrict sig_q,
+                    float *restrict inputs, int64_t in_stride, int64_t d, int64_t ticks,
+                    int64_t z, int64_t batch, float lo, float hi) {
+    const int64_t n = ticks * z * batch;
+    for (int64_t k = 0; k < ticks; ++k)
+        for (int64_t i = 0; i < z; ++i) {
+            const int64_t o = (k * z + i) * batch;
+            float *restrict zin = inputs + k * in_stride + (d + i) * batch;
+            for (int64_t b = 0; b < batch; ++b) {
+                const float m = tanh_approx(a[o + b]);
+                float l = a[n + o + b];
+                l = l < lo ? lo : (l > hi ? hi : l);
+                const float s = exp_approx(l);
+                mu_q[o + b] = m, log_q[o + b] = l, sig_q[o + b] = s;
+                zin[b] = m + s * eps[o + b];
+            }
+        }
+}
+
+/* The prior from the outputs (μp = tanh(·), log σp, both 0 where mask is 0) and the KL of
+ * every latent, kl = log σp − log σq + ½ (σq² + (μq − μp)²) / σp² − ½, with what the
+ * backward needs; per_seq[b] = Σ_k,i kl_w · kl. */
+void latent_kl(const float *restrict outputs, int64_t out_stride, int64_t d,
+               const float *restrict mask, const float *restrict kl_w,
+               const float *restrict mu_q, const float *restrict log_q,
+               const float *restrict sig_q, float *restrict mu_p, float *restrict inv_var_p,
+               float *restrict diff, float *restrict var_q, float *restrict ratio,
+               float *restrict kl, float *restrict per_seq, int64_t ticks, int64_t z,
+               int64_t batch) {
+    for (int64_t b = 0; b < batch; ++b) per_seq[b] = 0.0f;
+    for (int64_t k = 0; k < ticks; ++k)
+        for (int64_t i = 0; i < z; ++i) {
+            const int64_t o = (k * z + i) * batch;
+            const float *restrict pm = outputs + (k + 1) * out_stride + (d + i) * batch;
+            const float *restrict pl = pm + z * batch;
+            const float keep = mask ? mask[k * z + i] : 1.0f, w = kl_w[k * z + i];
+            for (int64_t b = 0; b < batch; ++b) {
+                const float mp = tanh_approx(pm[b]) * keep, lp = pl[b] * keep;
+                const float iv = exp_approx(-2.0f * lp), df = mu_q[o + b] - mp;
+                const float vq = sig_q[o + b] * sig_q[o + b], r = (vq + df * df) * iv;
+                const float kv = lp - log_q[o + b] + 0.5f * r - 0.5f;
+                mu_p[o + b] = mp, inv_var_p[o + b] = iv, diff[o + b] = df;
+                var_q[o + b] = vq, ratio[o + b] = r, kl[o + b] = kv;
+                per_seq[b] += w * kv;
+            }
+        }
+}
+
+/* Before the backward ticks: ∂F/∂μq from the KL (scale · kl_w · (μq − μp) / σp²), and the
+ * prior heads' gradients into the gradient blocks: −∂F/∂μq (1 − μp²) for the pre-tanh
+ * prior μ, scale · kl_w · (1 − ratio) for log σp, both 0 where mask is 0. */
+void latent_grad_prior(float scale, const float *restrict kl_w, const float *restrict mask,
+                       const float *restrict diff, const float *restrict inv_var_p,
+                       const float *restrict mu_p, const float *restrict ratio,
+                       float *restrict g_mu_q, float *restrict grads, int64_t g_stride,
+                       int64_t d, int64_t ticks, int64_t z, int64_t batch) {
+    for (int64_t k = 0; k < ticks; ++k)
+        for (int64_t i = 0; i < z; ++i) {
+            const int64_t o = (k * z + i) * batch;
+            float *restrict gm = grads + (k + 1) * g_stride + (d + i) * batch;
+            float *restrict gl = gm + z * batch;
+            const float w = scale * kl_w[k * z + i], keep = mask ? mask[k * z + i] : 1.0f;
+            for (int64_t b = 0; b < batch; ++b) {
+                const float g = diff[o + b] * inv_var_p[o + b] * w;
+                g_mu_q[o + b] = g;
+                gm[b] = -g * (1.0f - mu_p[o + b] * mu_p[o + b]) * keep;
+                gl[b] = (1.0f - ratio[o + b]) * w * keep;
+            }
+        }
+}
+
+/* After the backward ticks: the gradient of A, from the KL's and from z's (∂F/∂z in the
+ * back blocks): ∂A^μ = (∂F/∂μq + ∂F/∂z)(1 − μq²); ∂A^σ = scale · kl_w (σq² / σp² − 1) +
+ * ∂F/∂z ε σq where lo < A^σ < hi, else 0 (the clip). grad is (2, K, Z, B). */
+void latent_grad_a(float scale, const float *restrict kl_w, const float *restrict back,
+                   int64_t back_stride, int64_t d, const float *restrict g_mu_q,
+                   const float *restrict mu_q, const float *restrict var_q,
+                   const float *restrict inv_var_p, const float *restrict eps,
+                   const float *restrict sig_q, const float *restrict a,
+                   float *restrict grad, int64_t ticks, int64_t z, int64_t batch, float lo,
+                   float hi) {
+    const int64_t n = ticks * z * batch;
+    for (int64_t k = 0; k < ticks; ++k)
+        for (int64_t i = 0; i < z; ++i) {
+            const int64_t o = (k * z + i) * batch;
+            const float *restrict gz = back + k * back_stride + (d + i) * batch;
+            const float w = scale * kl_w[k * z + i];
+            for (int64_t b = 0; b < batch; ++b) {
+                const float mq = mu_q[o + b], al = a[n + o + b];
+                grad[o + b] = (g_mu_q[o + b] + gz[b]) * (1.0f - mq * mq);
+                const float gs = (var_q[o + b] * inv_var_p[o + b] - 1.0f) * w
+                                 + gz[b] * eps[o + b] * sig_q[o + b];
+                grad[n + o + b] = (al > lo && al < hi) ? gs : 0.0f;
+            }
+        }
 }
