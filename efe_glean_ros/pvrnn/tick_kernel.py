@@ -396,23 +396,24 @@ class WindowKernel:
                 deltas[j][:held] = 0.0
 
     def _weight_grads(self) -> dict[str, Tensor]:
-        """Σ over ticks and batch of input rowᵀ × output-gradient row, per weight block."""
+        """The weight grads per block, from one contraction: tick j's input [P_j; z_j; 1]
+        meets the gradient of what it produced, grads[j + 1], so Σ_j,b grads[j + 1] ⊗
+        inputs[j] is the gradient of the whole packed forward matrix (one matmul over
+        ticks × batch; its structural-zero blocks are computed and dropped). Then back
+        from the logistic domain: S = 2P − 1 on the input side, and the H rows' gradient
+        2δ times c for the c-scaled weights."""
         lay, b = self.layout, self.buf
-        n_t, n_k = lay.steps, lay.ticks
-        g_mu, g_sig, g_raw = b.g_pre_mu, b.g_log_p, b.g_read_out
-        # back from the logistic domain: S = 2P − 1, and c ⊙ ∂F/∂H = 2c ⊙ ∂F/∂U, the
-        # gradient of the c-scaled weights of the H rows
-        delta = b.g_delta * (2.0 * self.weights.gain)
-        states = 2.0 * b.states - 1.0
-        s_prev, low, z = states[:n_k], states[n_k + 1 - n_t:, :lay.d_low], b.z_in
-
-        def outer(a: Tensor, g: Tensor) -> Tensor:  # Σ_k a_k g_kᵀ over ticks and batch
-            return torch.einsum("kan,kbn->ab", a, g)
-
-        return {"r": outer(s_prev, delta), "wz": outer(z, delta), "b_h": delta.sum((0, 2)),
-                "w_mu": outer(s_prev, g_mu), "w_sigma": outer(s_prev, g_sig),
-                "b_mu": g_mu.sum((0, 2)), "b_sigma": g_sig.sum((0, 2)),
-                "w_out": outer(g_raw, low), "b_out": g_raw.sum((0, 2))}
+        d, z, n_k = lay.d, lay.z, lay.ticks
+        x, y = b.inputs[:n_k + 1], b.grads[1:n_k + 2]
+        g = torch.mm(y.transpose(0, 1).reshape(y.shape[1], -1),
+                     x.transpose(0, 1).reshape(x.shape[1], -1).T)  # (D + 2Z + O, D + Z + 1)
+        one = d + z
+        g[:, :d].mul_(2.0).sub_(g[:, one:one + 1])  # Σ g ⊗ S = 2 Σ g ⊗ P − Σ g
+        g[:d].mul_(2.0 * self.weights.gain)
+        mu, sig, obs = slice(d, d + z), slice(d + z, d + 2 * z), slice(d + 2 * z, None)
+        return {"r": g[:d, :d].T, "wz": g[:d, d:one].T, "b_h": g[:d, one],
+                "w_mu": g[mu, :d].T, "w_sigma": g[sig, :d].T, "b_mu": g[mu, one],
+                "b_sigma": g[sig, one], "w_out": g[obs, :lay.d_low], "b_out": g[obs, one]}
 
     def model_grads(self, grads: dict[str, Tensor]) -> list[Tensor | None]:
         """The packed weight grads as per-parameter grads: per layer (w_dd, b_h, w_dz,
