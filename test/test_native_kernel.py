@@ -110,6 +110,14 @@ def test_switched_off_by_the_environment(fresh_loader):
     assert native_kernel.status() == f"torch ({native_kernel.ENV_SWITCH}=0)"
     with pytest.raises(RuntimeError, match="native tick kernel was asked for"):
         WindowKernel(case[0], case[5], False, native=True)
+    threads = torch.get_num_threads()
+    try:  # without the native loops the threads go to torch
+        native_kernel.use_threads(2)
+        assert torch.get_num_threads() == 2 and native_kernel.loop_threads() == 1
+    finally:
+        torch.set_num_threads(threads)
+    with pytest.raises(ValueError, match="threads must be >= 1"):
+        native_kernel.use_threads(0)
 
 
 def test_a_compiler_that_fails_leaves_the_torch_path_with_its_message(fresh_loader, tmp_path):

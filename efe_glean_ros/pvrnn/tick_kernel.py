@@ -52,7 +52,7 @@ same values to float rounding.
 
 from __future__ import annotations
 
-import copy
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -178,15 +178,15 @@ class PackedWeights:
                    keep=(1.0 - gain)[:, None], gain=gain[:, None])
 
     @classmethod
-    def structure(cls, model: PVRNN, layout: TickLayout) -> tuple[Tensor, Tensor]:
+    def structure(cls, config: ModelConfig) -> tuple[Tensor, Tensor]:
         """Where `forward` (without its bias column) and `backward` can be non-zero for
-        any weights of this model's shapes: the pattern of a packing of all-one weights
-        (every block is written by assignment, so nothing cancels)."""
-        ones = copy.deepcopy(model)
+        any weights of a model of these shapes: the pattern of a packing of all-one
+        weights (every block is written by assignment, so nothing cancels)."""
+        ones = PVRNN(config, torch.Generator().manual_seed(0))  # not the global generator
         with torch.no_grad():
             for param in ones.parameters():
                 param.fill_(1.0)
-        packed = cls.of(ones, layout)
+        packed = cls.of(ones, TickLayout(config, 1, False, torch.float32, torch.device("cpu")))
         return packed.forward[:, :-1] != 0, packed.backward != 0
 
 
@@ -270,7 +270,7 @@ class WindowKernel:
         self.log_lo = math.log(model.config.sigma_min)
         self.log_hi = math.log(model.config.sigma_max)
         self._one = ref.new_ones(())
-        self.native = _NativeWindow.of(self, model, native)
+        self.native = _NativeWindow.of(self, native)
 
     def reload_weights(self, model: PVRNN) -> None:
         """Repack `model`'s current weights (an optimiser step changed them), keeping the
@@ -441,16 +441,15 @@ class _NativeWindow:
     one every backward tick. A tick's block sits at a fixed stride in the kernel's buffers
     (allocated once, contiguous), so the C side needs only base pointers and strides. Each
     product follows a tile plan (`_tile_plan`) of the packed matrix's structural zeros,
-    made once per kernel from the model's shapes, so repacked weights keep it. The C side
+    made once per process from the model's shapes, so repacked weights keep it. The C side
     splits the batch over `native_kernel.use_threads`' count. Only for float32 CPU
     buffers."""
 
-    def __init__(self, lib: native_kernel.NativeWindow, kernel: WindowKernel,
-                 structure: tuple[Tensor, Tensor]) -> None:
+    def __init__(self, lib: native_kernel.NativeWindow, kernel: WindowKernel) -> None:
         b, lay = kernel.buf, kernel.layout
         self._lib, self._buf = lib, b
         self._fwd, self._bwd = lib.window_forward, lib.window_backward
-        self._plan_fwd, self._plan_bwd = (_tile_plan(mask) for mask in structure)
+        self._plan_fwd, self._plan_bwd = _tile_plans(kernel.config)
         self._held = torch.tensor(lay.held_cols, dtype=torch.int32)
         self._d, self._z, self._ticks, self._batch = lay.d, lay.z, lay.ticks, b.batch
         self._mask = None if lay.prior_mask is None else lay.prior_mask.data_ptr()
@@ -460,7 +459,7 @@ class _NativeWindow:
         self.use_weights(kernel.weights)
 
     @classmethod
-    def of(cls, kernel: WindowKernel, model: PVRNN, wanted: bool | None) -> _NativeWindow | None:
+    def of(cls, kernel: WindowKernel, wanted: bool | None) -> _NativeWindow | None:
         """The native loops if `wanted` (None: whenever possible) and they apply here."""
         if wanted is False:
             return None
@@ -474,7 +473,7 @@ class _NativeWindow:
                                    + (native_kernel.status() if fits else
                                       "it needs contiguous float32 CPU tensors"))
             return None
-        return cls(lib, kernel, PackedWeights.structure(model, kernel.layout))
+        return cls(lib, kernel)
 
     def use_weights(self, weights: PackedWeights) -> None:
         """Multiply by `weights` from now on (repacked weights of the same model)."""
@@ -532,6 +531,14 @@ class _NativeWindow:
                   g.data_ptr(), g.stride(0), back.data_ptr(), back.stride(0), x.data_ptr(),
                   x.stride(0), self._held.data_ptr(), self._d, self._ticks, self._batch,
                   native_kernel.loop_threads())
+
+
+@functools.lru_cache(maxsize=16)
+def _tile_plans(config: ModelConfig) -> tuple[Tensor, Tensor]:
+    """The forward and backward products' plans (`_tile_plan`) for a model of these shapes:
+    they depend on nothing else, so each process makes them once per model (read-only)."""
+    forward, backward = PackedWeights.structure(config)
+    return _tile_plan(forward), _tile_plan(backward)
 
 
 TILE_ROWS = 6  # TM of the C file's micro-kernel
