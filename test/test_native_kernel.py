@@ -45,9 +45,13 @@ def window_case(exp: int, batch: int, steps: int, first: bool, seed: int = 0):
     return model, a_mu, a_sigma, eps, state, target
 
 
-def run_kernel(case, first: bool, native: bool):
+def run_kernel(case, first: bool, native: bool, weighted: bool = False):
     model, a_mu, a_sigma, eps, state, target = case
-    kernel = WindowKernel(model, target, first, native=native)
+    weight = None  # a (T, B) factor on the accuracy term, fixed per case
+    if weighted:
+        weight = torch.rand(target[:, 0].shape, generator=torch.Generator().manual_seed(1))
+        weight = weight.to(target.dtype)
+    kernel = WindowKernel(model, target, first, rec_weight=weight, native=native)
     lay = kernel.layout
     p = lay.pack_adaptive(a_mu, a_sigma)
     f = kernel.forward(p, lay.pack(eps, p.new_zeros((lay.ticks, lay.z, p.shape[-1]))),
@@ -76,14 +80,15 @@ def worst_error(result, exact) -> float:
 @needs_compiler
 @pytest.mark.parametrize("exp", [1, 2, 3])
 @pytest.mark.parametrize("first", [True, False])
-def test_native_ticks_are_as_exact_as_torchs_calls(exp, first, fresh_loader):
+@pytest.mark.parametrize("weighted", [False, True])
+def test_native_ticks_are_as_exact_as_torchs_calls(exp, first, weighted, fresh_loader):
     """Both float32 paths against the float64 kernel: the native one's error is of the
     size of torch's own float32 error (the C exp is good to a few ulp), not larger."""
     case = window_case(exp, batch=37, steps=9, first=first)
     exact = run_kernel(as_double(window_case(exp, batch=37, steps=9, first=first)), first,
-                       native=False)
-    fast = run_kernel(case, first, native=True)
-    ref = run_kernel(case, first, native=False)
+                       native=False, weighted=weighted)
+    fast = run_kernel(case, first, native=True, weighted=weighted)
+    ref = run_kernel(case, first, native=False, weighted=weighted)
     assert fast[0].native is not None and ref[0].native is None
     native_error, torch_error = worst_error(fast, exact), worst_error(ref, exact)
     assert native_error < 1e-4

@@ -38,6 +38,7 @@ SOURCE = "window_ticks.c"
 # -fno-trapping-math lets gcc if-convert the exp's clamp, so the loops vectorise; the exp's
 # rounding trick needs IEEE arithmetic, so no -ffast-math (see the C file)
 FLAGS = ("-O3", "-march=native", "-fno-trapping-math", "-shared", "-fPIC", "-pthread")
+LIBS = ("-lm",)  # after the source, where the linker still needs them
 COMPILE_TIMEOUT_S = 120
 
 _EXPORTED = re.compile(r"^void (\w+)\(([^)]*)\)", re.MULTILINE)
@@ -62,7 +63,8 @@ class NativeWindow:
     """The loaded library's functions (pointers as ints; their arguments are documented in
     the C file): `window_forward` runs every forward tick of a window, `window_backward`
     every backward tick; the `latent_*` four the latent units' elementwise work around
-    them (posterior and z, the KL, the prior heads' gradients, the gradient of A)."""
+    them (posterior and z, the KL, the prior heads' gradients, the gradient of A), and
+    `likelihood` the read-outs' −log p and its gradient."""
 
     window_forward: ctypes._CFuncPtr
     window_backward: ctypes._CFuncPtr
@@ -70,6 +72,7 @@ class NativeWindow:
     latent_kl: ctypes._CFuncPtr
     latent_grad_prior: ctypes._CFuncPtr
     latent_grad_a: ctypes._CFuncPtr
+    likelihood: ctypes._CFuncPtr
 
 
 def enabled_by_environment() -> bool:
@@ -104,7 +107,7 @@ def _build(source: str, compiler: str) -> Path:
     """Compile `source` into the cache (atomically: a half-written library is never loaded)."""
     version = subprocess.run([compiler, "--version"], capture_output=True, text=True,
                              timeout=30).stdout
-    key = hashlib.sha256("\0".join((source, " ".join(FLAGS), version,
+    key = hashlib.sha256("\0".join((source, " ".join(FLAGS + LIBS), version,
                                     _cpu_signature())).encode()).hexdigest()[:16]
     folder = cache_dir()
     target = folder / f"{Path(SOURCE).stem}-{key}.so"
@@ -114,7 +117,7 @@ def _build(source: str, compiler: str) -> Path:
     with tempfile.TemporaryDirectory(dir=folder) as tmp:
         src, out = Path(tmp) / SOURCE, Path(tmp) / target.name
         src.write_text(source)
-        done = subprocess.run([compiler, *FLAGS, "-o", str(out), str(src)],
+        done = subprocess.run([compiler, *FLAGS, "-o", str(out), str(src), *LIBS],
                               capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S)
         if done.returncode != 0:
             raise RuntimeError(f"{compiler} failed on {SOURCE}: {done.stderr.strip()[:500]}")

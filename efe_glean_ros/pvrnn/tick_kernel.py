@@ -296,7 +296,10 @@ class WindowKernel:
         else:
             self._forward_ticks()
             per_seq = self._kl()
-        rec, g_raw = self.likelihood(b.read_out, out=b.g_read_out)  # (T, B), (T, O, B)
+        if nat is not None:
+            rec, g_raw = nat.likelihood(self.likelihood), b.g_read_out
+        else:
+            rec, g_raw = self.likelihood(b.read_out, out=b.g_read_out)  # (T, B), (T, O, B)
         return WindowPass(per_seq=per_seq + rec.sum(0), rec=rec, p=p, eps=eps, g_raw=g_raw)
 
     def backward(self, f: WindowPass, scale: float | Tensor, weight_grads: bool = False
@@ -454,6 +457,10 @@ class _NativeWindow:
         self._d, self._z, self._ticks, self._batch = lay.d, lay.z, lay.ticks, b.batch
         self._mask = None if lay.prior_mask is None else lay.prior_mask.data_ptr()
         self._per_seq = b.kl.new_empty(b.batch)
+        self._rec = b.kl.new_empty((lay.steps, b.batch))
+        self._heads = torch.tensor([v for head in kernel.config.heads for v in (
+            head.channels.start, head.size, 0 if head.kind == "linear" else 1)],
+            dtype=torch.int32)
         self._inputs, self._outputs, self._grads, self._back = \
             b.inputs, b.outputs, b.grads, b.back
         self.use_weights(kernel.weights)
@@ -515,6 +522,20 @@ class _NativeWindow:
                                 b.sig_q.data_ptr(), f.p.data_ptr(), b.grad.data_ptr(),
                                 self._ticks, self._z, self._batch, lo, hi)
         return b.grad
+
+    def likelihood(self, lik: _Likelihood) -> Tensor:
+        """`lik(read-outs, out=their gradient block)`: returns rec (T, B), a buffer."""
+        steps, at, b = lik.target.shape[0], self._d + 2 * self._z, self._batch
+        first = self._ticks + 2 - steps  # the output block of the first step's read-out
+        y, g = self._outputs, self._grads
+        offset = (first * y.stride(0) + at * b) * y.element_size()
+        weight = lik.rec_weight
+        self._lib.likelihood(y.data_ptr() + offset, y.stride(0), lik.target.data_ptr(),
+                             None if weight is None else weight.data_ptr(),
+                             g.data_ptr() + offset, g.stride(0), self._rec.data_ptr(),
+                             self._heads.data_ptr(), self._heads.shape[0] // 3, steps,
+                             lik.target.shape[1], b)
+        return self._rec
 
     def forward(self) -> None:
         """Every forward tick and the read-out tick (the loop of `WindowKernel.forward`)."""
@@ -594,7 +615,9 @@ class _Likelihood:
     colour and goal share their calls; what depends only on the targets is computed once."""
 
     def __init__(self, target: Tensor, config: ModelConfig, rec_weight: Tensor | None) -> None:
-        self.target, self.rec_weight = target, rec_weight
+        self.target = target.contiguous()  # the native path reads them as flat blocks
+        self.rec_weight = None if rec_weight is None else rec_weight.contiguous()
+        target, rec_weight = self.target, self.rec_weight
         self.linear: list[slice] = []
         groups: list[list[int]] = []  # [start, heads, size] of adjacent softmax heads
         for head in config.heads:

@@ -12,6 +12,7 @@
  * tick k's block sits at base + k · stride. keep (D,) = 1 − 1/τ per unit.
  * Compiled by `native_kernel.py` with the machine's C compiler and loaded with ctypes.
  */
+#include <math.h>
 #include <pthread.h>
 #include <stdint.h>
 #include <string.h>
@@ -366,4 +367,54 @@ void latent_grad_a(float scale, const float *restrict kl_w, const float *restric
                 grad[n + o + b] = (al > lo && al < hi) ? gs : 0.0f;
             }
         }
+}
+
+/* −log p(x_t | d_t) of the read-outs against the targets, and its gradient (SPEC §1), for
+ * T steps: linear heads Gaussian with σ² = 1 (½ err², gradient err), softmax heads
+ * categorical (−Σ want log p, gradient p Σ want − want), each step's and sample's value
+ * times weight[t, b] if weight is not NULL. heads: n_heads triples (first channel, size,
+ * kind: 0 linear, 1 softmax). The read-outs of step t sit at out + t · out_stride, their
+ * gradients at g + t · g_stride, both (O, B) row-major; target (T, O, B); rec (T, B). */
+void likelihood(const float *restrict out, int64_t out_stride, const float *restrict target,
+                const float *restrict weight, float *restrict g, int64_t g_stride,
+                float *restrict rec, const int32_t *restrict heads, int64_t n_heads,
+                int64_t steps, int64_t obs, int64_t batch) {
+    for (int64_t t = 0; t < steps; ++t) {
+        const float *raw = out + t * out_stride, *want = target + t * obs * batch;
+        float *grad = g + t * g_stride, *r = rec + t * batch;
+        for (int64_t b = 0; b < batch; ++b) r[b] = 0.0f;
+        for (int64_t h = 0; h < n_heads; ++h) {
+            const int64_t c0 = heads[3 * h], size = heads[3 * h + 1];
+            if (heads[3 * h + 2] == 0) {
+                for (int64_t c = c0; c < c0 + size; ++c)
+                    for (int64_t b = 0; b < batch; ++b) {
+                        const float e = raw[c * batch + b] - want[c * batch + b];
+                        grad[c * batch + b] = e;
+                        r[b] += 0.5f * e * e;
+                    }
+                continue;
+            }
+            for (int64_t b = 0; b < batch; ++b) {
+                float top = raw[c0 * batch + b], total = 0.0f, mass = 0.0f, dot = 0.0f;
+                for (int64_t c = c0 + 1; c < c0 + size; ++c)
+                    top = raw[c * batch + b] > top ? raw[c * batch + b] : top;
+                for (int64_t c = c0; c < c0 + size; ++c) {
+                    total += exp_approx(raw[c * batch + b] - top);
+                    mass += want[c * batch + b];
+                    dot += want[c * batch + b] * raw[c * batch + b];
+                }
+                const float lse = top + logf(total);
+                r[b] -= dot - mass * lse;  /* Σ want log p = Σ want raw − Σ want · lse */
+                for (int64_t c = c0; c < c0 + size; ++c)
+                    grad[c * batch + b] = exp_approx(raw[c * batch + b] - lse) * mass
+                                          - want[c * batch + b];
+            }
+        }
+        if (weight)
+            for (int64_t b = 0; b < batch; ++b) {
+                const float w = weight[t * batch + b];
+                r[b] *= w;
+                for (int64_t c = 0; c < obs; ++c) grad[c * batch + b] *= w;
+            }
+    }
 }
