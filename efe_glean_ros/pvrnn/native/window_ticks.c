@@ -6,7 +6,9 @@
  * per-call dispatch and the Python loop around it are a fifth of it; and a fifth of every
  * packed matrix is structural zeros (the blocks between layers that do not talk to each
  * other), which a dense BLAS call multiplies anyway. Here each direction is one call that
- * runs every tick, and each product skips the zero blocks (`gemm_planned`).
+ * runs every tick, and each product skips the zero blocks (`gemm_planned`). The latent
+ * units' and the read-outs' elementwise work around the loops is here too (end of file),
+ * about thirty small torch calls per iteration otherwise.
  *
  * Layout: every tick's block is row-major (rows, B) float32, B = the batch, contiguous, and
  * tick k's block sits at base + k · stride. keep (D,) = 1 − 1/τ per unit.
