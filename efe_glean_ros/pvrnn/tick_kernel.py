@@ -441,7 +441,9 @@ class WindowKernel:
 
 class _NativeWindow:
     """The kernel's tick loops through `native_kernel`: one C call runs every forward tick,
-    one every backward tick. A tick's block sits at a fixed stride in the kernel's buffers
+    one every backward tick, and a few more do the latent units' and the read-outs'
+    elementwise work around them (`WindowKernel`'s torch methods of the same names say
+    what each computes). A tick's block sits at a fixed stride in the kernel's buffers
     (allocated once, contiguous), so the C side needs only base pointers and strides. Each
     product follows a tile plan (`_tile_plan`) of the packed matrix's structural zeros,
     made once per process from the model's shapes, so repacked weights keep it. The C side
@@ -451,7 +453,6 @@ class _NativeWindow:
     def __init__(self, lib: native_kernel.NativeWindow, kernel: WindowKernel) -> None:
         b, lay = kernel.buf, kernel.layout
         self._lib, self._buf = lib, b
-        self._fwd, self._bwd = lib.window_forward, lib.window_backward
         self._plan_fwd, self._plan_bwd = _tile_plans(kernel.config)
         self._held = torch.tensor(lay.held_cols, dtype=torch.int32)
         self._d, self._z, self._ticks, self._batch = lay.d, lay.z, lay.ticks, b.batch
@@ -540,18 +541,20 @@ class _NativeWindow:
     def forward(self) -> None:
         """Every forward tick and the read-out tick (the loop of `WindowKernel.forward`)."""
         w, x, y = self._w.forward, self._inputs, self._outputs
-        self._fwd(self._plan_fwd.data_ptr(), w.data_ptr(), w.stride(0), self._bias.data_ptr(),
-                  self._w.keep.data_ptr(), x.data_ptr(), x.stride(0), y.data_ptr(), y.stride(0),
-                  self._held.data_ptr(), self._d, self._ticks, self._batch,
-                  native_kernel.loop_threads())
+        self._lib.window_forward(self._plan_fwd.data_ptr(), w.data_ptr(), w.stride(0),
+                                 self._bias.data_ptr(), self._w.keep.data_ptr(), x.data_ptr(),
+                                 x.stride(0), y.data_ptr(), y.stride(0), self._held.data_ptr(),
+                                 self._d, self._ticks, self._batch,
+                                 native_kernel.loop_threads())
 
     def backward(self) -> None:
         """Every backward tick (the loop of `WindowKernel.backward`)."""
         w, g, back, x = self._w.backward, self._grads, self._back, self._inputs
-        self._bwd(self._plan_bwd.data_ptr(), w.data_ptr(), w.stride(0), self._w.keep.data_ptr(),
-                  g.data_ptr(), g.stride(0), back.data_ptr(), back.stride(0), x.data_ptr(),
-                  x.stride(0), self._held.data_ptr(), self._d, self._ticks, self._batch,
-                  native_kernel.loop_threads())
+        self._lib.window_backward(self._plan_bwd.data_ptr(), w.data_ptr(), w.stride(0),
+                                  self._w.keep.data_ptr(), g.data_ptr(), g.stride(0),
+                                  back.data_ptr(), back.stride(0), x.data_ptr(), x.stride(0),
+                                  self._held.data_ptr(), self._d, self._ticks, self._batch,
+                                  native_kernel.loop_threads())
 
 
 @functools.lru_cache(maxsize=16)
