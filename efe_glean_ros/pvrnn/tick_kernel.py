@@ -285,14 +285,14 @@ class WindowKernel:
         b, nat = self.buf, self.native
         if nat is not None:
             p, eps = p.contiguous(), eps.contiguous()
-            nat.latent_forward(p, eps, self.log_lo, self.log_hi)
+            nat.latent_forward(p, eps)
         else:
             self._posterior(p, eps)
         torch.add(d0, 1.0, out=b.s_rows[0]).mul_(0.5)  # P = (S + 1) / 2
         torch.mul(h0, 2.0, out=b.h_rows[0])  # U = 2H
         if nat is not None:
             nat.forward()
-            per_seq = nat.latent_kl(self.layout)
+            per_seq = nat.latent_kl()
         else:
             self._forward_ticks()
             per_seq = self._kl()
@@ -311,9 +311,9 @@ class WindowKernel:
         if not unit:
             f.g_raw.mul_(scale)  # f.g_raw is b.g_read_out: one backward per forward
         if nat is not None:
-            nat.latent_grad_prior(float(scale), lay)
+            nat.latent_grad_prior(float(scale))
             nat.backward()
-            grad = nat.latent_grad_a(float(scale), lay, f, self.log_lo, self.log_hi)
+            grad = nat.latent_grad_a(float(scale), f)
         else:
             k_w = lay.kl_w if unit else lay.kl_w * scale
             self._grad_prior(k_w)
@@ -457,6 +457,8 @@ class _NativeWindow:
         self._held = torch.tensor(lay.held_cols, dtype=torch.int32)
         self._d, self._z, self._ticks, self._batch = lay.d, lay.z, lay.ticks, b.batch
         self._mask = None if lay.prior_mask is None else lay.prior_mask.data_ptr()
+        self._kl_w = lay.kl_w.data_ptr()
+        self._lo, self._hi = kernel.log_lo, kernel.log_hi  # A^σ's clip
         self._per_seq = b.kl.new_empty(b.batch)
         self._rec = b.kl.new_empty((lay.steps, b.batch))
         self._heads = torch.tensor([v for head in kernel.config.heads for v in (
@@ -488,40 +490,40 @@ class _NativeWindow:
         self._w = weights
         self._bias = weights.forward[:, -1].contiguous()  # the column of the input's 1
 
-    def latent_forward(self, p: Tensor, eps: Tensor, lo: float, hi: float) -> None:
+    def latent_forward(self, p: Tensor, eps: Tensor) -> None:
         """`WindowKernel._posterior` (p and eps contiguous)."""
         b, x = self._buf, self._inputs
         self._lib.latent_forward(p.data_ptr(), eps.data_ptr(), b.mu_q.data_ptr(),
                                  b.log_q.data_ptr(), b.sig_q.data_ptr(), x.data_ptr(),
-                                 x.stride(0), self._d, self._ticks, self._z, self._batch, lo, hi)
+                                 x.stride(0), self._d, self._ticks, self._z, self._batch, self._lo,
+                                 self._hi)
 
-    def latent_kl(self, lay: TickLayout) -> Tensor:
+    def latent_kl(self) -> Tensor:
         """`WindowKernel._kl` (the returned (B,) tensor is a buffer)."""
         b, y = self._buf, self._outputs
-        self._lib.latent_kl(y.data_ptr(), y.stride(0), self._d, self._mask, lay.kl_w.data_ptr(),
+        self._lib.latent_kl(y.data_ptr(), y.stride(0), self._d, self._mask, self._kl_w,
                             b.mu_q.data_ptr(), b.log_q.data_ptr(), b.sig_q.data_ptr(),
                             b.mu_p.data_ptr(), b.inv_var_p.data_ptr(), b.diff.data_ptr(),
                             b.var_q.data_ptr(), b.ratio.data_ptr(), b.kl.data_ptr(),
                             self._per_seq.data_ptr(), self._ticks, self._z, self._batch)
         return self._per_seq
 
-    def latent_grad_prior(self, scale: float, lay: TickLayout) -> None:
+    def latent_grad_prior(self, scale: float) -> None:
         """`WindowKernel._grad_prior` with k_w = scale · kl_w."""
         b, g = self._buf, self._grads
-        self._lib.latent_grad_prior(scale, lay.kl_w.data_ptr(), self._mask, b.diff.data_ptr(),
+        self._lib.latent_grad_prior(scale, self._kl_w, self._mask, b.diff.data_ptr(),
                                     b.inv_var_p.data_ptr(), b.mu_p.data_ptr(),
                                     b.ratio.data_ptr(), b.g_mu_q.data_ptr(), g.data_ptr(),
                                     g.stride(0), self._d, self._ticks, self._z, self._batch)
 
-    def latent_grad_a(self, scale: float, lay: TickLayout, f: WindowPass, lo: float,
-                      hi: float) -> Tensor:
+    def latent_grad_a(self, scale: float, f: WindowPass) -> Tensor:
         """`WindowKernel._grad_a` with k_w = scale · kl_w, into the kernel's gradient."""
         b, back = self._buf, self._back
-        self._lib.latent_grad_a(scale, lay.kl_w.data_ptr(), back.data_ptr(), back.stride(0),
+        self._lib.latent_grad_a(scale, self._kl_w, back.data_ptr(), back.stride(0),
                                 self._d, b.g_mu_q.data_ptr(), b.mu_q.data_ptr(),
                                 b.var_q.data_ptr(), b.inv_var_p.data_ptr(), f.eps.data_ptr(),
                                 b.sig_q.data_ptr(), f.p.data_ptr(), b.grad.data_ptr(),
-                                self._ticks, self._z, self._batch, lo, hi)
+                                self._ticks, self._z, self._batch, self._lo, self._hi)
         return b.grad
 
     def likelihood(self, lik: _Likelihood) -> Tensor:
