@@ -10,11 +10,13 @@ when it checks the CS at step 2 and then expects red at step 3 (SPEC §5,
 `maze_sim.discrete_env.is_preferred`; 2 of the 20 training sequences).
 
 Per trial: the N decoded policies, which are preferred, and their G, extrinsic and
-epistemic terms; the argmin pick. The summary gives Table 2 (share of trials whose argmin
-pick is preferred, share of all N × n samples that are preferred, G of preferred vs other
-samples, mean ± sd) and Table A1: for each β, the expected share of trials in which a
-softmax pick P ∝ exp(−β G) equals the argmin pick, and in which it is preferred — computed
-from the selection probabilities themselves, so without the noise of drawing.
+epistemic terms and unweighted future KL per step; the argmin pick. The summary gives
+Table 2 (share of trials whose argmin pick is preferred, share of all N × n samples that
+are preferred, G of preferred vs other samples, mean ± sd) and Table A1: for each β, the
+expected share of trials in which a softmax pick P ∝ exp(−β G) equals the argmin pick, and
+in which it is preferred — computed from the selection probabilities themselves, so
+without the noise of drawing. Then the samples grouped by decoded plan (`plan_classes`,
+the paper's Fig. 4b–e in numbers).
 
 The past target is the observation as sensed: in Exp. 1 the goal channels are an
 observation, "standing on red", not a standing goal (the final sensation) as in Exp. 2
@@ -75,6 +77,7 @@ def first_step(model, seed: int, index: int, samples: int, iterations: int,
             "preferred": [de.is_preferred(p, c) for p, c in zip(policies, colours, strict=True)],
             "efe": efe,
             "extrinsic": extrinsic.tolist(), "epistemic": plans.epistemic.tolist(),
+            "future_kl": plans.kl_future.sum(0).tolist(),  # (N, F) nats, unweighted
             "selected": int(np.argmin(efe)), "sigma2": float(plans.sigma2)}
 
 
@@ -109,6 +112,57 @@ def table2_and_a1(trials: Sequence[Mapping]) -> dict:
             "table_a1": a1}
 
 
+def plan_classes(trials: Sequence[Mapping], min_share: float = 0.01) -> list[dict]:
+    """The paper's Fig. 4b–e in numbers: every sample grouped by its decoded plan (the
+    places, and the colour it expects at the end), with the group's G, extrinsic term and
+    unweighted future KL per step, and how often the argmin picked it. Groups under
+    `min_share` of the samples are left out unless picked; sorted by mean G.
+
+    It shows what decides the argmin among the plans that all expect red: with the
+    extrinsic term near 0 for each of them, the future KL alone (README, "Exp. 1")."""
+    from maze_sim import discrete_env as de
+
+    groups: dict[str, dict] = {}
+    samples = 0
+    for t in trials:
+        kl = t.get("future_kl")  # absent from trials run before session 11
+        for k, (policy, colour) in enumerate(zip(t["policies"], t["final_colours"],
+                                                 strict=True)):
+            name = " → ".join(de.STATE_NAMES[s] for s in policy) + f", {colour}"
+            grp = groups.setdefault(name, {"plan": name, "g": [], "extrinsic": [], "kl": [],
+                                           "picks": 0})
+            grp["g"].append(t["efe"][k])
+            grp["extrinsic"].append(t["extrinsic"][k])
+            if kl is not None:
+                grp["kl"].append(kl[k])
+            grp["picks"] += k == t["selected"]
+            samples += 1
+    out = []
+    for grp in groups.values():
+        share = len(grp["g"]) / samples
+        if share < min_share and not grp["picks"]:
+            continue
+        out.append({"plan": grp["plan"], "samples": len(grp["g"]), "share": share,
+                    "picks": grp["picks"], "efe_mean_sd": list(mean_sd(grp["g"])),
+                    "extrinsic_mean": float(np.mean(grp["extrinsic"])),
+                    "future_kl_per_step": (np.mean(grp["kl"], axis=0).tolist()
+                                           if len(grp["kl"]) == len(grp["g"]) else None)})
+    return sorted(out, key=lambda c: c["efe_mean_sd"][0])
+
+
+def plan_classes_markdown(classes: Sequence[Mapping]) -> list[str]:
+    """summary.md's table of `plan_classes`."""
+    lines = ["| plan (places; colour expected at the end) | samples | argmin picks | G | "
+             "extrinsic | future KL per step, nats |", "|---|---|---|---|---|---|"]
+    for c in classes:
+        kl = c["future_kl_per_step"]
+        kl_text = " / ".join(f"{v:.2f}" for v in kl) if kl is not None else "—"
+        lines.append(f"| {c['plan']} | {100 * c['share']:.1f} % | {c['picks']} | "
+                     f"{c['efe_mean_sd'][0]:.2f} ± {c['efe_mean_sd'][1]:.2f} | "
+                     f"{c['extrinsic_mean']:.2f} | {kl_text} |")
+    return [*lines, ""]
+
+
 def table_markdown(r: Mapping) -> list[str]:
     """The Table 2 and Table A1 lines of summary.md."""
     lo, hi = r["preferred_selected_rate_ci95"]
@@ -122,8 +176,12 @@ def table_markdown(r: Mapping) -> list[str]:
              "| Table A1, β | P(pick = argmin) | P(pick preferred) |", "|---|---|---|"]
     lines += [f"| {beta} | {v['p_pick_is_argmin']:.2f} | {v['p_pick_is_preferred']:.2f} |"
               for beta, v in r["table_a1"].items()]
-    return lines + ["", "(paper, Table A1: P(= argmin) 0.03 / 0.18 / 0.43 / 0.74, "
-                    "P(preferred) 0.21 / 0.83 / 1.0 / 1.0 for β 0.1 / 1 / 10 / 100)", ""]
+    lines += ["", "(paper, Table A1: P(= argmin) 0.03 / 0.18 / 0.43 / 0.74, "
+              "P(preferred) 0.21 / 0.83 / 1.0 / 1.0 for β 0.1 / 1 / 10 / 100)", ""]
+    if r.get("plan_classes"):
+        lines += ["The samples by plan, lowest mean G first (plans of at least 1 % of the "
+                  "samples, or picked):", "", *plan_classes_markdown(r["plan_classes"])]
+    return lines
 
 
 def heatmap(trials: Sequence[Mapping], out: Path) -> Path:

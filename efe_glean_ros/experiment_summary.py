@@ -41,10 +41,11 @@ def summarise(trials: Sequence[Mapping], config: Mapping, planned: int, run: Map
     done = sorted(trials, key=lambda t: t["trial_index"])
     n = len(done)
     if config["exp"] == 1:
-        from efe_glean_ros.exp1_analysis import table2_and_a1
+        from efe_glean_ros.exp1_analysis import plan_classes, table2_and_a1
 
         results = {"trials": n, "trials_planned": planned, "complete": n >= planned,
-                   **(table2_and_a1(done) if done else {})}
+                   **({**table2_and_a1(done), "plan_classes": plan_classes(done)}
+                      if done else {})}
         return {"seed": config["seed"], "config": dict(config),
                 "git_revision": config.get("git_revision"), "results": results,
                 "run": {**run, "trial_wall_s_total": sum(t["wall_s"] for t in done)},

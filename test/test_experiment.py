@@ -140,6 +140,35 @@ def test_table2_and_a1_from_known_trials() -> None:
     assert 0.5 < r["table_a1"]["0.1"]["p_pick_is_argmin"] < 0.7
 
 
+def test_plan_classes_group_samples_by_decoded_plan() -> None:
+    from efe_glean_ros.exp1_analysis import plan_classes, plan_classes_markdown
+
+    cbl, cll = [0, 1, 2], [0, 2, 2]
+    trials = [{"policies": [cbl, cll, cll], "final_colours": ["red", "red", "white"],
+               "efe": [-1.0, -0.5, 7.0], "extrinsic": [0.0, 0.0, 8.0],
+               "future_kl": [[2.0, 1.0], [3.0, 0.0], [3.0, 0.5]], "selected": 0},
+              {"policies": [cbl, cll, cll], "final_colours": ["red", "red", "red"],
+               "efe": [-0.2, -0.4, -0.6], "extrinsic": [0.0, 0.0, 0.0],
+               "future_kl": [[1.0, 1.0], [4.0, 0.0], [2.0, 0.0]], "selected": 2}]
+    classes = plan_classes(trials)
+    assert [c["plan"] for c in classes] == ["centre → bottom → left, red",
+                                            "centre → left → left, red",
+                                            "centre → left → left, white"]
+    first, second, last = classes
+    assert first["samples"] == 2 and first["picks"] == 1 and first["share"] == pytest.approx(2 / 6)
+    assert first["efe_mean_sd"][0] == pytest.approx(-0.6)
+    assert first["future_kl_per_step"] == pytest.approx([1.5, 1.0])
+    assert second["samples"] == 3 and second["picks"] == 1
+    assert second["future_kl_per_step"] == pytest.approx([3.0, 0.0])
+    assert last["extrinsic_mean"] == pytest.approx(8.0) and last["picks"] == 0
+    # rare and never picked: left out; trials without future_kl (before session 11): no KL
+    assert [c["plan"] for c in plan_classes(trials, min_share=0.2)] == [
+        "centre → bottom → left, red", "centre → left → left, red"]
+    old = [{k: v for k, v in t.items() if k != "future_kl"} for t in trials]
+    assert all(c["future_kl_per_step"] is None for c in plan_classes(old))
+    assert "| centre → left → left, red | 50.0 % | 1 |" in "\n".join(plan_classes_markdown(classes))
+
+
 def test_auto_selection_is_recorded_as_the_rule_in_force() -> None:
     from efe_glean_ros.experiment import build_parser, selection_in_force
 
