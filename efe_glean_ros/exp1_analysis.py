@@ -123,7 +123,6 @@ def plan_classes(trials: Sequence[Mapping], min_share: float = 0.01) -> list[dic
     from maze_sim import discrete_env as de
 
     groups: dict[str, dict] = {}
-    samples = 0
     for t in trials:
         kl = t.get("future_kl")  # absent from trials run before session 11
         for k, (policy, colour) in enumerate(zip(t["policies"], t["final_colours"],
@@ -136,7 +135,7 @@ def plan_classes(trials: Sequence[Mapping], min_share: float = 0.01) -> list[dic
             if kl is not None:
                 grp["kl"].append(kl[k])
             grp["picks"] += k == t["selected"]
-            samples += 1
+    samples = sum(len(grp["g"]) for grp in groups.values())
     out = []
     for grp in groups.values():
         share = len(grp["g"]) / samples
