@@ -207,6 +207,19 @@ def red_endings(exp: int, data: np.ndarray) -> np.ndarray:
     return colour_names_of(exp, data)[:, -1] == "red"
 
 
+def cs_and_red_rows(exp: int, data: np.ndarray) -> tuple[float, float, float]:
+    """Medians over the runs that visit the CS: rows showing the CS, and the last such row;
+    and over the runs that reach red: the first red row. How long the teacher looks at the
+    CS, and how far it has to carry it (the authors' Exp. 3 set: README, Table 4)."""
+    colours = colour_names_of(exp, data)
+    on_cs = np.isin(colours, list(g.CS_COLOURS.values()))  # (S, T)
+    visits, red = on_cs.any(axis=1), (colours == "red")
+    last = data.shape[1] - 1 - np.argmax(on_cs[:, ::-1], axis=1)
+    first_red = np.argmax(red, axis=1)
+    return (float(np.median(on_cs.sum(axis=1)[visits])), float(np.median(last[visits])),
+            float(np.median(first_red[red.any(axis=1)])))
+
+
 def describe(dataset: Dataset) -> str:
     """A few lines: shape, pattern counts, goal-side balance, CS-visit and red-ending shares."""
     s, t, d = dataset.data.shape
@@ -222,6 +235,10 @@ def describe(dataset: Dataset) -> str:
         f"CS visited: {cs_visits(dataset.exp, dataset.data).mean():.3f}   "
         f"ends on red: {red_endings(dataset.exp, dataset.data).mean():.3f}",
     ]
+    if dataset.exp in (2, 3):
+        rows, last, red = cs_and_red_rows(dataset.exp, dataset.data)
+        lines.append(f"CS shown on {rows:g} rows (median of the runs visiting it, last at row "
+                     f"{last:g}); red first at row {red:g}")
     if dataset.exp == 3:
         with_obstacle = sum(x is not None for x in dataset.obstacles)
         lines.append(f"obstacle: {with_obstacle} with, {s - with_obstacle} without")
@@ -278,7 +295,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", required=True)
     p.add_argument("--cs-hold", type=int, default=0, metavar="STEPS",
                    help="steps the teacher stands on the CS before turning back (default 0; "
-                   "the authors' Exp. 3 set shows the CS on 7-11 rows, ours on 3 without it)")
+                   "the authors' Exp. 3 set shows the CS on a median of 8 rows, ours on 3 "
+                   "without it, 7 with 4)")
     args = p.parse_args(argv)
     if args.cs_hold < 0:
         p.error(f"--cs-hold must be >= 0, got {args.cs_hold}")

@@ -23,6 +23,7 @@ from efe_glean_ros.data_collection import (
     Dataset,
     channel_names,
     collect,
+    cs_and_red_rows,
     cs_visits,
     describe,
     load_dataset,
@@ -130,6 +131,16 @@ def test_collection_is_seeded(datasets):
     assert not np.array_equal(other.data, datasets[2].data)
 
 
+def test_cs_rows_ours_and_the_reference(datasets):
+    """Our teacher turns back off the CS at once (3 rows); the authors' looks at it for 8
+    (README, Table 4), and --cs-hold closes most of the gap."""
+    assert cs_and_red_rows(3, datasets[3].data) == (3.0, 11.0, 32.0)
+    assert cs_and_red_rows(3, reference(3)) == (8.0, 14.5, 31.0)
+    held = collect(3, seed=0, cs_hold=4).data
+    rows, last, red = cs_and_red_rows(3, held)
+    assert rows == 7.0 and last == 15.0 and red > 32.0
+
+
 def test_save_load_and_describe(datasets, tmp_path):
     ds = datasets[3]
     path = save_dataset(tmp_path / "d" / "exp3.npz", ds)
@@ -140,7 +151,7 @@ def test_save_load_and_describe(datasets, tmp_path):
         assert set(npz.files) == {"data", "meta"}
     text = describe(ds)
     for piece in ("64 sequences", "cs-left 16", "left 32, right 32", "CS visited: 0.500",
-                  "ends on red: 0.500", "32 with"):
+                  "ends on red: 0.500", "32 with", "CS shown on 3 rows"):
         assert piece in text, piece
     bad = tmp_path / "bad.npz"
     np.savez(bad, something=np.zeros(3))
