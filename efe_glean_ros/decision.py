@@ -76,3 +76,12 @@ def agent_seed(run_seed: int, trial: int) -> int:
 def ends_trial(step: int, red_streak: int, info: TrialInfo) -> bool:
     """True when the observation of `step` is the trial's last (no command answers it)."""
     return step >= info.trial_steps or (0 < info.stop_after_red <= red_streak)
+
+
+def is_backlog(published_ns: int, plan_ended_ns: int, now_ns: int, period_s: float) -> bool:
+    """In realtime, whether a step published at `published_ns` (wall time, as DDS source
+    stamps) should be skipped: it came out while the last plan ran (before `plan_ended_ns`)
+    and more than a control period ago, so a newer step is already on its way. Only a plan's
+    backlog is skipped: judged on age alone, every step would be stale on a machine whose
+    delivery lags by more than a period, and the agent would never plan again."""
+    return published_ns < plan_ended_ns and now_ns - published_ns > period_s * 1e9

@@ -8,6 +8,7 @@ import signal
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 
+from efe_glean_ros.decision import is_backlog
 from msg_defs import contract as c
 from msg_defs import conversions as conv
 from msg_defs.conversions import status_values
@@ -49,14 +50,18 @@ def test_planner_overrunning_the_wall_period_is_flagged(stack) -> None:
     stack.probe.node.create_subscription(
         DiagnosticStatus, c.TRIAL.name, lambda m: events.append(status_values(m)),
         c.TRIAL.qos.profile())
-    stack.probe.node.create_subscription(
+    status_sub = stack.probe.node.create_subscription(
         DiagnosticStatus, c.STATUS.name,
         lambda m: status.append((m.level[0], status_values(m))), c.STATUS.qos.profile())
-    stack.start("maze_sim", exp=2, step_mode="realtime", realtime_factor=10.0, seed=1,
-                trial_steps=40, wait_for_subscribers=1)
     stack.start("controller", exp=2, step_mode="realtime")
     agent = stack.start("agent", exp=2, policy="efe-glean", samples=100, iterations=100,
                         wait_for_subscribers=1)
+    # /agent/status is volatile and the agent's first decision comes ~0.3 s after the
+    # simulator starts: on a loaded machine (CI) the probe had not matched it yet and missed it.
+    stack.spin_until(lambda: status_sub.get_publisher_count() >= 1, 60.0,
+                     "the agent's /agent/status publisher")
+    stack.start("maze_sim", exp=2, step_mode="realtime", realtime_factor=10.0, seed=1,
+                trial_steps=40, wait_for_subscribers=1)
     stack.spin_until(lambda: any(e["event"] == "end" for e in events) and len(status) >= 2,
                      120.0, "the trial end and two decisions")
     start = next(e for e in events if e["event"] == "start")
@@ -68,3 +73,14 @@ def test_planner_overrunning_the_wall_period_is_flagged(stack) -> None:
     # the steps that passed while it planned were observed, not planned, and not fatal
     assert int(status[1][1]["step"]) > int(status[0][1]["step"]) + 1
     assert agent.proc.poll() is None and "Traceback" not in agent.log()
+
+
+def test_only_a_long_plans_backlog_is_skipped() -> None:
+    """A step that came out while the last plan ran and is over a period old is skipped; a
+    step published after the plan ended is answered however late it is delivered (CI once
+    starved the agent: on a loaded machine every step arrived over 50 ms late)."""
+    ms = 1_000_000
+    plan_ended, period = 1000 * ms, 0.05
+    assert is_backlog(900 * ms, plan_ended, 1010 * ms, period)
+    assert not is_backlog(990 * ms, plan_ended, 1010 * ms, period)  # the newest, still fresh
+    assert not is_backlog(1001 * ms, plan_ended, 1500 * ms, period)  # late, but no backlog

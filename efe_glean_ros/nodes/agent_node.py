@@ -12,9 +12,11 @@ simulator step by `PerceptAssembler`) and `/maze/trial`; for each new step it as
 for a decision and publishes `/agent/waypoint` (stamped with the observation it answers),
 `/agent/plan`, `/agent/candidates` and `/agent/status`. It never answers the observation
 that ends a trial (no command is due then), and a re-sent step is answered from the cache,
-never planned twice. In realtime a step published more than a control period ago is not
-planned for (a newer one is out; after a long plan the queue holds a backlog): the steps it
-skips reach the planner as observations when it plans for the next (`_catch_up`).
+never planned twice. In realtime a step that came out while the last plan ran, more than a
+control period ago, is not planned for (a newer one is out: the queue holds a backlog): the
+steps it skips reach the planner as observations when it plans for the next (`_catch_up`).
+A step published after the last plan ended is always answered, however late it arrives, so
+a slow machine whose delivery lags by more than a period still plans.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from sensor_msgs.msg import LaserScan
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import MarkerArray
 
-from efe_glean_ros.decision import Decision, Percept, TrialInfo, agent_seed, ends_trial
+from efe_glean_ros.decision import Decision, Percept, TrialInfo, agent_seed, ends_trial, is_backlog
 from efe_glean_ros.nodes.agent_views import decision_views
 from efe_glean_ros.nodes.node_params import Param, declare_params
 from efe_glean_ros.nodes.percept_assembler import PerceptAssembler
@@ -100,6 +102,7 @@ class AgentNode(Node):
         self.cached: tuple[int, Decision] | None = None
         self.red_streak = 0
         self.steps_seen = 0
+        self.plan_ended_ns = 0  # wall time (as DDS source stamps) the last plan ended
         self.pub_waypoint = self.create_publisher(PointStamped, c.WAYPOINT.name,
                                                   c.WAYPOINT.qos.profile())
         self.pub_plan = self.create_publisher(Path, c.PLAN.name, c.PLAN.qos.profile())
@@ -214,18 +217,20 @@ class AgentNode(Node):
             return
         self._catch_up(step)
         decision = self.policy.step(Percept(step=step, position=xy, rgb=rgb, ranges=ranges))
+        self.plan_ended_ns = time.time_ns()
         self.cached = (stamp, decision)
         self._publish_waypoint(stamp, decision)
         self._publish_views(stamp, step, xy, decision)
 
     def _superseded(self, stamp: int) -> bool:
-        """In realtime, whether the simulator published this step more than a control
-        period ago, so that a newer one is already on its way (its DDS source time is the
-        simulator's wall clock, as ours): planning for it would act on a stale position."""
+        """In realtime, whether this step is a long plan's backlog (`is_backlog`; its DDS
+        source time is the simulator's wall clock, as ours): planning for it would act on a
+        stale position."""
         if self.trial is None or self.trial.step_mode != "realtime":
             return False
         published = self.assembler.positions[stamp][0]
-        return time.time_ns() - published > self.trial.wall_period_s * 1e9
+        return is_backlog(published, self.plan_ended_ns, time.time_ns(),
+                          self.trial.wall_period_s)
 
     def _catch_up(self, step: int) -> None:
         """Before planning for `step`, give the policy the steps it has not seen: those
