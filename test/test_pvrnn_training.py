@@ -234,3 +234,14 @@ def test_a_reused_training_kernel_follows_the_weights():
                         *[p.grad.clone() for p in model.parameters() if p.grad is not None]])
     for mine, fresh in zip(*results, strict=True):
         assert torch.equal(mine, fresh)
+
+
+def test_table1_meta_prior_in_the_library_units() -> None:
+    """The authors' library divides the reconstruction by the D channels and each layer's
+    KL by its z units; in our units its w is w · D / z (Exp. 1: 0.1 · 10 / 2)."""
+    from efe_glean_ros.pvrnn.training import in_library_units, recommended_config
+
+    assert [lay.w for lay in in_library_units(preset(1)).layers] == [0.5]
+    assert [lay.w for lay in in_library_units(preset(3)).layers] == [0.01, 0.04]
+    assert recommended_config(1) == in_library_units(preset(1))
+    assert recommended_config(2) == preset(2) and recommended_config(3) == preset(3)

@@ -325,9 +325,27 @@ RECOMMENDED = {1: {"epochs": 500_000, "lr": 1e-3}, 2: {"epochs": 200_000, "lr": 
                3: {"epochs": 200_000, "lr": 1e-3}}
 
 
+def in_library_units(config: ModelConfig) -> ModelConfig:
+    """`config` with each layer's meta-prior w as the authors' library applies it, in the
+    units of our free energy (`free_energy`: reconstruction summed over the D channels, KL
+    summed over a layer's z units). The library divides the reconstruction by D and each
+    layer's KL by its z units, so its w weighs w · D / z here: Table 1's Exp. 1 w = 0.1
+    (D 10, z 2) becomes 0.5; Exp. 3's 0.005 / 0.01 (D 12, z 6 / 3) 0.01 / 0.04."""
+    return config.with_layer_values(
+        "w", tuple(lay.w * config.obs_dim / lay.z for lay in config.layers))
+
+
+# The shipped models whose meta-prior is Table 1's in the library's units: Exp. 1's (its
+# plans then check the CS far more often; README, Table 2). Exp. 3 models so trained trade
+# the lost arm for getting stuck at the obstacle (README, Table 4); Exp. 2 meets its bars.
+LIBRARY_UNITS = (1,)
+
+
 def recommended_config(exp: int) -> ModelConfig:
-    """The architecture the shipped model of `exp` was trained with: Table 1's."""
-    return preset(exp)
+    """The architecture the shipped model of `exp` was trained with: Table 1's, its
+    meta-prior in the library's units for the experiments of `LIBRARY_UNITS`."""
+    config = preset(exp)
+    return in_library_units(config) if exp in LIBRARY_UNITS else config
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -344,7 +362,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--weight-decay", type=float, default=5e-4)
     p.add_argument("--meta-prior", default=None, metavar="W1,W2",
                    help="meta-prior w per layer, bottom-up (default: Table 1 of the paper, "
-                   "as the shipped models)")
+                   "as the shipped models; Exp. 1's in the authors' library's units, 0.5)")
     p.add_argument("--tau", default=None, metavar="T1,T2",
                    help="time constant τ per layer, bottom-up (default: Table 1 of the paper)")
     p.add_argument("--checkpoint-every", type=int, default=5000)
