@@ -90,6 +90,9 @@ def test_export_drops_resume_state_and_thins_the_log(tmp_path):
     for key, value in model.state_dict().items():
         assert torch.equal(value, loaded.state_dict()[key])
     assert thin_log(log[:5], 100) == log[:5]
+    # the same checkpoint exported again, under another name, gives the same bytes
+    again = export_model(path, tmp_path / "elsewhere.pt", max_log=100)
+    assert again.read_bytes() == small.read_bytes()
 
 
 def test_missing_file(tmp_path):

@@ -97,9 +97,12 @@ def save_checkpoint(path: str | Path, model: PVRNN, a_mu: Sequence[Tensor],
 
 
 def _write(path: Path, blob: dict) -> Path:
-    """torch.save to a temp file in the same folder, then rename over `path`."""
+    """torch.save to a temp file in the same folder, then rename over `path`. Saved through
+    a file object, so the zip's folder name is torch's fixed "archive", not the temp file's
+    name: the same blob gives the same bytes (and sha256) in every export."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    torch.save(blob, tmp)
+    with open(tmp, "wb") as f:
+        torch.save(blob, f)
     os.replace(tmp, path)
     return path
 
