@@ -245,3 +245,56 @@ def test_table1_meta_prior_in_the_library_units() -> None:
     assert [lay.w for lay in in_library_units(preset(3)).layers] == [0.01, 0.04]
     assert recommended_config(1) == in_library_units(preset(1))
     assert recommended_config(2) == preset(2) and recommended_config(3) == preset(3)
+    # the first step's weight (the library's beta 1.0) converts the same way, per layer
+    assert in_library_units(preset(1)).first_step_weights() == (1.0,)
+    assert in_library_units(preset(1), first_step=True).first_step_weights() == (5.0,)
+    assert in_library_units(preset(3), first_step=True).first_step_weights() == (2.0, 4.0)
+
+
+def test_first_step_weight_and_adam_eps_options(tmp_path, capsys):
+    """--first-step-weight sets each layer's first-step meta-prior (it reaches the free
+    energy), --adam-eps the optimiser's ε; both are stored, and a checkpoint written
+    before ε was a setting resumes under the default."""
+    from efe_glean_ros.data_collection import collect, save_dataset
+    from efe_glean_ros.pvrnn.free_energy import meta_prior_weights
+
+    save_dataset(tmp_path / "exp1.npz", collect(1, 0))
+    base = ["--exp", "1", "--epochs", "3", "--data", str(tmp_path / "exp1.npz"), "--quiet"]
+    assert train_main(base + ["--out", str(tmp_path / "a.pt"), "--first-step-weight",
+                              "library", "--adam-eps", "library"]) == 0
+    blob = load_checkpoint(tmp_path / "a.pt")
+    assert blob["config"]["layers"][0]["w_first"] == 5.0
+    assert blob["train_settings"]["adam_eps"] == pytest.approx(1e-3)
+    config = ModelConfig.from_dict(blob["config"])
+    assert meta_prior_weights(config, 3, True).tolist() == [[5.0, 0.5, 0.5]]
+    assert meta_prior_weights(config, 3, False).tolist() == [[0.5, 0.5, 0.5]]
+
+    assert train_main(base + ["--out", str(tmp_path / "b.pt"), "--first-step-weight",
+                              "2"]) == 0
+    assert load_checkpoint(tmp_path / "b.pt")["config"]["layers"][0]["w_first"] == 2.0
+    capsys.readouterr()
+    for option, value, message in (("--first-step-weight", "-1", "w_first must be finite"),
+                                   ("--adam-eps", "0", "--adam-eps must be a finite number"),
+                                   ("--adam-eps", "x", "--adam-eps: 'x' is not a number")):
+        assert train_main(base + ["--out", str(tmp_path / "c.pt"), option, value]) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "c.pt").exists()
+
+    # a checkpoint of an older version (no adam_eps among its settings) resumes
+    old = load_checkpoint(tmp_path / "b.pt")
+    del old["train_settings"]["adam_eps"]
+    torch.save(old, tmp_path / "b.pt")
+    assert train_main(base[:3] + ["6"] + base[4:] + ["--out", str(tmp_path / "b.pt"),
+                                                     "--first-step-weight", "2",
+                                                     "--resume"]) == 0
+    assert load_checkpoint(tmp_path / "b.pt")["epoch"] == 6
+
+
+def test_a_layer_without_its_own_first_step_weight_keeps_the_old_config_dict():
+    """Checkpoints written before layers had a w_first hold no such key; to_dict leaves it
+    out while unset, so their configs (and content digests) are unchanged."""
+    config = preset(3)
+    assert all("w_first" not in layer for layer in config.to_dict()["layers"])
+    assert ModelConfig.from_dict(config.to_dict()) == config
+    set_one = config.with_layer_values("w_first", (2.0, 4.0))
+    assert ModelConfig.from_dict(set_one.to_dict()) == set_one

@@ -21,6 +21,8 @@ class LayerConfig:
     z: int  # stochastic units: how many independent random variables carry the posterior
     tau: float  # time constant in steps: 1 = no leak (fast), larger = slower dynamics
     w: float  # meta-prior: weight of this layer's KL against the reconstruction
+    w_first: float | None = None  # its meta-prior at a trial's first step; None: the
+    # model's `ModelConfig.w_first` (Table 1 caption: 1.0, every layer)
 
     def __post_init__(self) -> None:
         if not (isinstance(self.d, int) and self.d >= 1):
@@ -31,6 +33,10 @@ class LayerConfig:
             raise ValueError(f"LayerConfig.tau must be >= 1 (steps), got {self.tau!r}")
         if not (math.isfinite(self.w) and self.w >= 0.0):
             raise ValueError(f"LayerConfig.w must be finite and >= 0, got {self.w!r}")
+        if self.w_first is not None and not (math.isfinite(self.w_first)
+                                             and self.w_first >= 0.0):
+            raise ValueError(f"LayerConfig.w_first must be finite and >= 0 (or None), "
+                             f"got {self.w_first!r}")
 
 
 @dataclass(frozen=True)
@@ -99,9 +105,14 @@ class ModelConfig:
                 return head
         raise KeyError(f"no head named {name!r}; heads: {[h.name for h in self.heads]}")
 
+    def first_step_weights(self) -> tuple[float, ...]:
+        """The meta-prior of each layer at a trial's first step, bottom-up."""
+        return tuple(self.w_first if lay.w_first is None else lay.w_first
+                     for lay in self.layers)
+
     def with_layer_values(self, field: str, values: tuple[float, ...]) -> ModelConfig:
-        """This config with one per-layer field ('w' or 'tau'), bottom-up, replaced by
-        `values` (each layer validates its own value)."""
+        """This config with one per-layer field ('w', 'w_first' or 'tau'), bottom-up,
+        replaced by `values` (each layer validates its own value)."""
         if len(values) != self.n_layers:
             raise ValueError(f"{field} needs {self.n_layers} values (one per layer, "
                              f"bottom-up), got {len(values)}")
@@ -120,7 +131,9 @@ class ModelConfig:
     def to_dict(self) -> dict:
         """Plain lists, numbers and strings (safe in a weights-only checkpoint)."""
         out = asdict(self)
-        out["layers"] = [asdict(layer) for layer in self.layers]
+        # a layer's w_first only when set: older checkpoints, and their digests, stay as is
+        out["layers"] = [{k: v for k, v in asdict(layer).items()
+                          if not (k == "w_first" and v is None)} for layer in self.layers]
         out["heads"] = [asdict(head) for head in self.heads]
         return out
 
@@ -129,7 +142,10 @@ class ModelConfig:
         """Inverse of `to_dict`; ValueError if something is missing or malformed."""
         try:
             layers = tuple(LayerConfig(d=int(x["d"]), z=int(x["z"]), tau=float(x["tau"]),
-                                       w=float(x["w"])) for x in raw["layers"])
+                                       w=float(x["w"]),
+                                       w_first=None if x.get("w_first") is None
+                                       else float(x["w_first"]))
+                           for x in raw["layers"])
             heads = tuple(HeadConfig(name=str(x["name"]), start=int(x["start"]),
                                      size=int(x["size"]), kind=str(x["kind"]))
                           for x in raw["heads"])

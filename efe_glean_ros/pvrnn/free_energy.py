@@ -55,11 +55,12 @@ def reconstruction_nll(raw: Tensor, target: Tensor, heads: Sequence[HeadConfig])
 def meta_prior_weights(config: ModelConfig, steps: int, first_step: bool,
                        dtype: torch.dtype = torch.float32,
                        device: torch.device | None = None) -> Tensor:
-    """(L, steps) meta-prior per layer and step; column 0 is `w_first` if `first_step`."""
+    """(L, steps) meta-prior per layer and step; column 0 is each layer's first-step weight
+    (`ModelConfig.first_step_weights`) if `first_step`."""
     w = torch.tensor([layer.w for layer in config.layers], dtype=dtype, device=device)
     weights = w[:, None].expand(len(config.layers), steps).clone()
     if first_step and steps > 0:
-        weights[:, 0] = config.w_first
+        weights[:, 0] = torch.tensor(config.first_step_weights(), dtype=dtype, device=device)
     return weights
 
 
@@ -83,19 +84,20 @@ class FreeEnergy:
 
 def evidence_free_energy(raw: Tensor, target: Tensor, kl_layers: Sequence[Tensor],
                          config: ModelConfig, first_step: bool = True,
-                         rec_weight: Tensor | None = None) -> FreeEnergy:
+                         rec_weight: Tensor | None = None, kl_scale: float = 1.0
+                         ) -> FreeEnergy:
     """Eq. 6 over a window from the model's read-out and per-layer KL.
 
     raw (B, T, D): `PVRNNOutput.raw`; target (B, T, D): normalised observations;
     kl_layers: per layer (B, T); first_step: the window starts the trial (w = w_first at
     column 0); rec_weight: optional (T,) or (B, T) factor on the accuracy term per step
-    (e.g. 0 where nothing was observed).
+    (e.g. 0 where nothing was observed); kl_scale: a factor on every meta-prior.
     """
     rec_bt = reconstruction_nll(raw, target, config.heads)  # (B, T)
     if rec_weight is not None:
         rec_bt = rec_bt * rec_weight
     kl = torch.stack(list(kl_layers), dim=0)  # (L, B, T)
-    w = meta_prior_weights(config, kl.shape[-1], first_step, kl.dtype, kl.device)  # (L, T)
+    w = meta_prior_weights(config, kl.shape[-1], first_step, kl.dtype, kl.device) * kl_scale
     per_sequence = rec_bt.sum(-1) + (w[:, None, :] * kl).sum((0, 2))  # (B,)
     return FreeEnergy(total=per_sequence.mean(), rec=rec_bt.sum(-1).mean(),
                       kl=kl.sum(-1).mean(-1), per_sequence=per_sequence)

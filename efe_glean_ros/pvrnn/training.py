@@ -56,6 +56,7 @@ class TrainSettings:
     beta1: float = 0.9  # Adam β1 (reference)
     beta2: float = 0.999  # Adam β2 (reference)
     weight_decay: float = 5e-4  # L2 on the weights, not on A (reference value)
+    adam_eps: float = 1e-8  # Adam ε (torch's default; see `LIBRARY_ADAM_EPS`)
     fused: bool = True  # hand-written backward (same numbers as autograd, ~5× faster)
     threads: int = 1  # torch intra-op threads: see the module docstring
 
@@ -163,13 +164,15 @@ def free_energy_of(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Tenso
 def _optimizer(model: PVRNN, adaptive: list[Tensor], s: TrainSettings) -> torch.optim.Adam:
     groups = [{"params": list(model.parameters()), "weight_decay": s.weight_decay},
               {"params": adaptive, "weight_decay": 0.0}]
-    return torch.optim.Adam(groups, lr=s.lr, betas=(s.beta1, s.beta2), fused=True)
+    return torch.optim.Adam(groups, lr=s.lr, betas=(s.beta1, s.beta2), eps=s.adam_eps,
+                            fused=True)
 
 
 def train(data: np.ndarray, config: ModelConfig, epochs: int, seed: int,
           out_path: str | Path, lr: float = 1e-3,
           betas: tuple[float, float] = (0.9, 0.999), weight_decay: float = 5e-4,
-          checkpoint_every: int = 5000, resume: bool = False, progress: bool = True, *,
+          adam_eps: float = 1e-8, checkpoint_every: int = 5000, resume: bool = False,
+          progress: bool = True, *,
           log_every: int = 100, threads: int = 1, fused: bool = True,
           ship_path: str | Path | None = None, data_meta: dict | None = None,
           stream: TextIO | None = None) -> TrainResult:
@@ -184,7 +187,8 @@ def train(data: np.ndarray, config: ModelConfig, epochs: int, seed: int,
     Returns the trained model and A; raises ValueError on mismatched data or checkpoint.
     """
     settings = TrainSettings(lr=lr, beta1=betas[0], beta2=betas[1],
-                             weight_decay=weight_decay, fused=fused, threads=threads)
+                             weight_decay=weight_decay, adam_eps=adam_eps, fused=fused,
+                             threads=threads)
     data = np.ascontiguousarray(data, dtype=np.float32)
     if data.ndim != 3 or data.shape[2] != config.obs_dim:
         raise ValueError(f"data must be (S, T, {config.obs_dim}) for config "
@@ -260,6 +264,8 @@ def _restore(path: Path, model: PVRNN, a_mu: list[Tensor], a_sigma: list[Tensor]
     if int(blob["seed"]) != int(seed):
         raise ValueError(f"{path}: was trained with seed {blob['seed']}, not {seed}")
     saved = blob.get("train_settings", {})
+    if saved:  # a setting added since the checkpoint was written had its default then
+        saved = {**asdict(TrainSettings()), **saved}
     if saved and saved != asdict(settings):
         raise ValueError(f"{path}: was trained with settings {saved}, not {asdict(settings)}")
     model.load_state_dict(blob["state_dict"])
@@ -325,14 +331,26 @@ RECOMMENDED = {1: {"epochs": 500_000, "lr": 1e-3}, 2: {"epochs": 200_000, "lr": 
                3: {"epochs": 200_000, "lr": 1e-3}}
 
 
-def in_library_units(config: ModelConfig) -> ModelConfig:
+def in_library_units(config: ModelConfig, first_step: bool = False) -> ModelConfig:
     """`config` with each layer's meta-prior w as the authors' library applies it, in the
     units of our free energy (`free_energy`: reconstruction summed over the D channels, KL
     summed over a layer's z units). The library divides the reconstruction by D and each
     layer's KL by its z units, so its w weighs w · D / z here: Table 1's Exp. 1 w = 0.1
-    (D 10, z 2) becomes 0.5; Exp. 3's 0.005 / 0.01 (D 12, z 6 / 3) 0.01 / 0.04."""
-    return config.with_layer_values(
-        "w", tuple(lay.w * config.obs_dim / lay.z for lay in config.layers))
+    (D 10, z 2) becomes 0.5; Exp. 3's 0.005 / 0.01 (D 12, z 6 / 3) 0.01 / 0.04.
+    first_step: convert the first step's weight too (the library's per-layer `beta`, 1.0
+    in the authors' configurations): Exp. 1's 1.0 becomes 5, Exp. 3's 2 and 4."""
+    scale = tuple(config.obs_dim / lay.z for lay in config.layers)
+    out = config.with_layer_values(
+        "w", tuple(lay.w * k for lay, k in zip(config.layers, scale, strict=True)))
+    if first_step:
+        out = out.with_layer_values("w_first", tuple(
+            w * k for w, k in zip(config.first_step_weights(), scale, strict=True)))
+    return out
+
+
+# The authors' library runs Adam with ε 1e-4 on gradients D times smaller than ours (its
+# reconstruction is divided by the D channels, `in_library_units`): ε 1e-4 · D here.
+LIBRARY_ADAM_EPS = 1e-4
 
 
 # The shipped models whose meta-prior is Table 1's in the library's units: Exp. 1's (its
@@ -363,6 +381,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--meta-prior", default=None, metavar="W1,W2",
                    help="meta-prior w per layer, bottom-up (default: Table 1 of the paper, "
                    "as the shipped models; Exp. 1's in the authors' library's units, 0.5)")
+    p.add_argument("--first-step-weight", default=None, metavar="W1,W2",
+                   help="meta-prior per layer at a trial's first step (default: 1.0 each, "
+                   "Table 1's caption; 'library' converts Table 1's to the library's units)")
+    p.add_argument("--adam-eps", default="1e-8", metavar="EPS",
+                   help="Adam ε of training (default 1e-8; 'library': the authors' 1e-4 in "
+                   "our gradient units, 1e-4 · D)")
     p.add_argument("--tau", default=None, metavar="T1,T2",
                    help="time constant τ per layer, bottom-up (default: Table 1 of the paper)")
     p.add_argument("--checkpoint-every", type=int, default=5000)
@@ -374,7 +398,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-LAYER_OPTIONS = {"w": "--meta-prior", "tau": "--tau"}  # per-layer config field → option
+# per-layer config field → option
+LAYER_OPTIONS = {"w": "--meta-prior", "w_first": "--first-step-weight", "tau": "--tau"}
 
 
 def _layer_values(field: str, text: str, n_layers: int) -> tuple[float, ...]:
@@ -392,6 +417,16 @@ def _layer_values(field: str, text: str, n_layers: int) -> tuple[float, ...]:
     return tuple(values)
 
 
+def _number(option: str, text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(f"{option}: {text!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{option} must be a finite number > 0, got {text}")
+    return value
+
+
 def train_main(argv: Sequence[str] | None = None) -> int:
     """`efe-glean train ...`: returns an exit code (2 for bad input, with one message)."""
     args = build_parser().parse_args(argv)
@@ -403,12 +438,19 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         if meta.get("exp", args.exp) != args.exp:
             raise ValueError(f"{args.data} holds Exp. {meta['exp']} data, not Exp. {args.exp}")
         config = recommended_config(args.exp)
-        for field, text in (("w", args.meta_prior), ("tau", args.tau)):
-            if text:
+        if args.first_step_weight == "library":
+            config = config.with_layer_values(
+                "w_first", in_library_units(preset(args.exp), True).first_step_weights())
+        for field, text in (("w", args.meta_prior), ("w_first", args.first_step_weight),
+                            ("tau", args.tau)):
+            if text and text != "library":
                 config = config.with_layer_values(
                     field, _layer_values(field, text, config.n_layers))
+        adam_eps = LIBRARY_ADAM_EPS * config.obs_dim if args.adam_eps == "library" \
+            else _number("--adam-eps", args.adam_eps)
         result = train(data, config, epochs, args.seed, args.out, lr=lr,
-                       weight_decay=args.weight_decay, checkpoint_every=args.checkpoint_every,
+                       weight_decay=args.weight_decay, adam_eps=adam_eps,
+                       checkpoint_every=args.checkpoint_every,
                        resume=args.resume, progress=not args.quiet, log_every=args.log_every,
                        threads=args.threads, fused=not args.autograd, ship_path=args.ship,
                        data_meta=meta)
