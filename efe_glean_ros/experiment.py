@@ -38,6 +38,8 @@ from pathlib import Path
 
 from efe_glean_ros.experiment_summary import summarise, write_summary
 from efe_glean_ros.planning.profiles import (
+    ER_KL_HELP,
+    KL_NORMS,
     PROFILE_NAMES,
     SELECTION_CHOICES,
     SYNC_HELP,
@@ -82,6 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     planner.add_argument("--tol", type=float, default=-1.0,
                          help="convergence tolerance (0: fixed counts; < 0: the profile's)")
     planner.add_argument("--sync", choices=SYNC_MODES, default="plan", help=SYNC_HELP)
+    planner.add_argument("--er-kl", choices=KL_NORMS, default="sum", help=ER_KL_HELP)
     planner.add_argument("--model", default=None, help="checkpoint (default: shipped model)")
     planner.add_argument("--exp1-goal-steps", choices=("final", "all"), default="final",
                          help="Exp. 1: score the goal-reached channel where the policy ends "
@@ -137,6 +140,8 @@ def run_config(args: argparse.Namespace) -> dict:
             "past_window": args.past_window, "selection": selection_in_force(args),
             "beta": args.beta,
             "sync": args.sync,
+            # only when set: runs from before the option keep their identity (resume)
+            **({"er_kl": args.er_kl} if args.er_kl != "sum" else {}),
             "model": str(path) if args.model else f"shipped models/exp{args.exp}.pt",
             "model_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
             **({"goal_steps": args.exp1_goal_steps} if args.exp == 1 else {}),

@@ -22,7 +22,14 @@ from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
 
-from efe_glean_ros.planning.profiles import PROFILE_NAMES, SELECTION_CHOICES, SYNC_HELP, SYNC_MODES
+from efe_glean_ros.planning.profiles import (
+    ER_KL_HELP,
+    KL_NORMS,
+    PROFILE_NAMES,
+    SELECTION_CHOICES,
+    SYNC_HELP,
+    SYNC_MODES,
+)
 
 POLICIES = ("efe-glean", "habituation", "t-glean", "teacher")
 
@@ -58,6 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "the free energy changes by at most this fraction (0: fixed counts; "
                          "< 0: the profile's)")
     planner.add_argument("--sync", choices=SYNC_MODES, default="plan", help=SYNC_HELP)
+    planner.add_argument("--er-kl", choices=KL_NORMS, default="sum", help=ER_KL_HELP)
     planner.add_argument("--device", default="cpu", help="torch device (default cpu)")
     planner.add_argument("--pattern", default="cs-goal", help="teacher: trajectory pattern")
     world = p.add_argument_group("world")
@@ -85,7 +93,7 @@ def agent_params(args: argparse.Namespace) -> dict:
         out.update(profile=args.profile, samples=args.samples, iterations=args.iterations,
                    past_window=args.past_window, horizon=args.horizon,
                    selection=args.selection, beta=args.beta, device=args.device,
-                   convergence_tol=args.tol, sync=args.sync,
+                   convergence_tol=args.tol, sync=args.sync, er_kl=args.er_kl,
                    model=str(Path(args.model).resolve()) if args.model else "")
     return out
 

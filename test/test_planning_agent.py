@@ -464,3 +464,25 @@ def test_the_sync_averages_the_plan_a_and_leaves_each_belief_its_own():
     torch.testing.assert_close(a, a[:1].expand_as(a))
     with pytest.raises(ValueError, match="sync"):
         AgentConfig(sync="none")
+
+
+def test_er_kl_window_mean_weakens_the_kl_of_the_fit():
+    """er_kl 'window-mean' (the authors' library) divides the window's KL by its width in
+    error regression and plan generation: the belief then sits further from the prior
+    (more KL in the past) than under 'sum'; an unknown mode is refused."""
+    kls = {}
+    for mode in ("sum", "window-mean"):
+        agent = tiny_agent(samples=4, er_kl=mode)
+        for percept in percepts(4):
+            agent.step(percept)
+        model, window = agent.model, agent.window
+        steps = len(agent.observations) - window.start
+        with torch.no_grad():
+            out = model([a[:, :steps] for a in window.a_mu],
+                        [a[:, :steps] for a in window.a_sigma],
+                        [torch.zeros_like(a[:, :steps]) for a in window.a_mu],
+                        state=window.held, first_step=True)
+        kls[mode] = float(sum(k.sum() for k in out.kl))
+    assert kls["window-mean"] > kls["sum"]
+    with pytest.raises(ValueError, match="er_kl"):
+        AgentConfig(er_kl="mean")

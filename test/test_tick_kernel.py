@@ -112,3 +112,34 @@ def test_packed_adam_is_torch_adam():
         theirs.grad = grad.clone()
         reference.step()
     torch.testing.assert_close(mine, theirs.detach(), rtol=1e-12, atol=1e-14)
+
+
+def test_kl_scale_is_a_scaled_meta_prior_on_both_paths():
+    """kl_scale multiplies every meta-prior of the window: the packed and the autograd
+    optimisers agree under it, and it is the same fit as a model whose w (and first-step
+    weight) are scaled; 'window-mean' is 1 / width (the authors' library's error
+    regression)."""
+    from efe_glean_ros.planning.error_regression import kl_scale_of
+
+    model, a_mu, a_sigma, _, state, target = random_case(preset(3), 3, 5, first=True)
+    model.requires_grad_(False)
+    scaled = PVRNN(preset(3).with_layer_values("w", (0.005 / 5, 0.01 / 5))
+                   .with_layer_values("w_first", (1 / 5, 1 / 5))).double()
+    scaled.load_state_dict(model.state_dict())
+    scaled.requires_grad_(False)
+    runs = []
+    for net, fused, scale in ((model, True, 0.2), (model, False, 0.2), (scaled, True, 1.0)):
+        runs.append(optimise_adaptive(net, [a.detach() for a in a_mu],
+                                      [a.detach() for a in a_sigma], target, state, True,
+                                      n_itr=20, lr=0.1, generator=torch.Generator().manual_seed(5),
+                                      fused=fused, kl_scale=scale))
+    for other in runs[1:]:
+        for mine, theirs in zip(runs[0][0] + runs[0][1], other[0] + other[1], strict=True):
+            torch.testing.assert_close(mine, theirs, rtol=1e-8, atol=1e-10)
+    unscaled = optimise_adaptive(model, [a.detach() for a in a_mu],
+                                 [a.detach() for a in a_sigma], target, state, True, n_itr=20,
+                                 lr=0.1, generator=torch.Generator().manual_seed(5))
+    assert not torch.allclose(unscaled[0][0], runs[0][0][0])
+    assert kl_scale_of("sum", 40) == 1.0 and kl_scale_of("window-mean", 40) == 1 / 40
+    with pytest.raises(ValueError, match="kl_norm must be one of"):
+        kl_scale_of("mean", 4)

@@ -38,7 +38,14 @@ from efe_glean_ros.nodes.agent_views import decision_views
 from efe_glean_ros.nodes.node_params import Param, declare_params
 from efe_glean_ros.nodes.percept_assembler import PerceptAssembler
 from efe_glean_ros.nodes.spin import run_node
-from efe_glean_ros.planning.profiles import PROFILE_NAMES, SELECTION_CHOICES, SYNC_HELP, SYNC_MODES
+from efe_glean_ros.planning.profiles import (
+    ER_KL_HELP,
+    KL_NORMS,
+    PROFILE_NAMES,
+    SELECTION_CHOICES,
+    SYNC_HELP,
+    SYNC_MODES,
+)
 from efe_glean_ros.teacher_policy import TEACHER_PATTERNS, TeacherPolicy
 from msg_defs import contract as c
 from msg_defs import conversions as conv
@@ -73,6 +80,7 @@ PARAMS = (
     Param("beta", 100.0, "planner: softmax inverse temperature", low=1e-9, high=1e9,
           read_only=True),
     Param("sync", "plan", f"planner: {SYNC_HELP}", choices=SYNC_MODES, read_only=True),
+    Param("er_kl", "sum", f"planner: {ER_KL_HELP}", choices=KL_NORMS, read_only=True),
     Param("convergence_tol", -1.0, "planner: stop each optimisation once the free energy "
           "changes by at most this fraction (0: the full iteration counts; < 0: the "
           "profile's, paper 0)", low=-1.0, high=1.0, read_only=True),

@@ -90,7 +90,12 @@ from efe_glean_ros.planning.plan_generation import (
     generate_plans,
     rollout_prior,
 )
-from efe_glean_ros.planning.profiles import SELECTION_CHOICES, SYNC_MODES, resolve_profile
+from efe_glean_ros.planning.profiles import (
+    KL_NORMS,
+    SELECTION_CHOICES,
+    SYNC_MODES,
+    resolve_profile,
+)
 from efe_glean_ros.pvrnn import native_kernel
 from efe_glean_ros.pvrnn.checkpoint import load_model
 from efe_glean_ros.pvrnn.model import PVRNN
@@ -158,6 +163,9 @@ class AgentConfig:
     # the paper's Fig. 1a (iii)): each error-regression sample keeps its own posterior from
     # step to step. 'all': one window for both, averaged (sessions 1–4: every sample then
     # starts the next error regression from the same A)
+    er_kl: str = "sum"  # how the window's KL enters error regression and plan generation:
+    # 'sum' eq. 6 as in training; 'window-mean' divided by the window's width, as the
+    # authors' library does (`error_regression.kl_scale_of`)
 
     def __post_init__(self) -> None:
         if self.exp not in TRIAL_STEPS:
@@ -194,6 +202,8 @@ class AgentConfig:
             raise ValueError(f"mad_floor must be > 0, got {self.mad_floor}")
         if self.sync not in SYNC_MODES:
             raise ValueError(f"sync must be one of {SYNC_MODES}, got {self.sync!r}")
+        if self.er_kl not in KL_NORMS:
+            raise ValueError(f"er_kl must be one of {KL_NORMS}, got {self.er_kl!r}")
 
     @property
     def selection_rule(self) -> str:
@@ -406,7 +416,7 @@ class EfeGleanAgent:
 
         er = error_regression(model, self.window, past, n_itr=cfg.er_iterations, lr=cfg.lr,
                               generator=self.generator, resample=cfg.resample_eps,
-                              fused=self.fused, tol=cfg.convergence_tol)
+                              fused=self.fused, tol=cfg.convergence_tol, kl_norm=cfg.er_kl)
         clock.lap("error_regression")
         self.terms = StepTerms(past_fe=er.fe.cpu().numpy(), er_losses=er.losses.numpy())
         if cfg.agent == "habituation":
@@ -422,7 +432,8 @@ class EfeGleanAgent:
                               use_mad=cfg.agent == "efe-glean", resample=cfg.resample_eps,
                               fused=self.fused, mad_floor=cfg.mad_floor,
                               held_target=held if sticky else None,
-                              plan_source=cfg.plan_source, tol=cfg.convergence_tol)
+                              plan_source=cfg.plan_source, tol=cfg.convergence_tol,
+                              kl_norm=cfg.er_kl)
         if self.plan_window is not self.window:
             self.window.ensure_width(past.shape[0] + n_future)
             expect_own_prior(model, self.window, plan.rollout, past.shape[0])
@@ -537,7 +548,7 @@ def overrides_from_settings(p: Mapping[str, object]) -> dict:
             "plan_iterations": p["iterations"], "past_window": p["past_window"] or None,
             "horizon": p["horizon"] or None, "selection": p["selection"], "beta": p["beta"],
             "seed": p["seed"], "device": p["device"], "convergence_tol": p["convergence_tol"],
-            "sync": str(p.get("sync") or "plan")}
+            "sync": str(p.get("sync") or "plan"), "er_kl": str(p.get("er_kl") or "sum")}
 
 
 def load_agent(exp: int, agent_type: str = "efe-glean", model_path: str | Path | None = None,

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from efe_glean_ros.planning.profiles import KL_NORMS
 from efe_glean_ros.pvrnn.free_energy import evidence_free_energy
 from efe_glean_ros.pvrnn.model import PVRNN, LayerState
 from efe_glean_ros.pvrnn.tick_kernel import WindowKernel
@@ -68,7 +69,7 @@ def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Te
                       target: Tensor, state: Sequence[LayerState], first_step: bool, *,
                       n_itr: int, lr: float, generator: torch.Generator,
                       eps: Sequence[Tensor] | None = None, resample: bool = True,
-                      fused: bool = True, tol: float = 0.0
+                      fused: bool = True, tol: float = 0.0, kl_scale: float = 1.0
                       ) -> tuple[list[Tensor], list[Tensor], Tensor]:
     """`n_itr` Adam steps on A minimising Σ_n F_e,n over a window; returns (A^μ, A^σ, losses).
 
@@ -79,6 +80,7 @@ def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Te
     sample's gradient is that of its own F_e, whatever N. losses: (n_itr,) mean F_e per
     sample at each iteration (before its update), only as many as were run. fused=True
     runs the tick kernel (`_optimise_packed`), False plain autograd (the reference).
+    kl_scale: a factor on every meta-prior of the window (`kl_scale_of`).
 
     tol > 0 stops early once converged: when the mean F_e of the last `CONVERGENCE_WINDOW`
     iterations differs from that of the window before by at most tol × its size (means over
@@ -98,13 +100,14 @@ def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Te
 
     if fused:
         return _optimise_packed(model, a_mu, a_sigma, target, state, first_step, n_itr, lr,
-                                noise, tol, losses)
+                                noise, tol, losses, kl_scale)
     params = [a.detach().clone().requires_grad_(True) for a in (*a_mu, *a_sigma)]
     optimiser = torch.optim.Adam(params, lr=lr)
     for it in range(n_itr):
         optimiser.zero_grad(set_to_none=True)
         out = model(params[:n], params[n:], noise(), state=state, first_step=first_step)
-        fe = evidence_free_energy(out.raw, target, out.kl, model.config, first_step=first_step)
+        fe = evidence_free_energy(out.raw, target, out.kl, model.config, first_step=first_step,
+                                  kl_scale=kl_scale)
         (fe.total * batch).backward()
         optimiser.step()
         losses[it] = float(fe.total.detach())
@@ -116,14 +119,15 @@ def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Te
 
 def _optimise_packed(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Tensor],
                      target: Tensor, state: Sequence[LayerState], first_step: bool,
-                     n_itr: int, lr: float, noise, tol: float, losses: Tensor
-                     ) -> tuple[list[Tensor], list[Tensor], Tensor]:
+                     n_itr: int, lr: float, noise, tol: float, losses: Tensor,
+                     kl_scale: float = 1.0) -> tuple[list[Tensor], list[Tensor], Tensor]:
     """`optimise_adaptive` on the packed tick layout of `pvrnn.tick_kernel`: A, ε and the
     Adam moments are each one tensor, the gradient comes from the kernel's own backward
     (no autograd graph), and Adam is one fused update of that tensor (`PackedAdam`): the
     two paths agree to float rounding."""
     batch, steps = a_mu[0].shape[:2]
-    kernel = WindowKernel(model, target.permute(1, 2, 0).contiguous(), first_step)
+    kernel = WindowKernel(model, target.permute(1, 2, 0).contiguous(), first_step,
+                          kl_scale=kl_scale)
     layout = kernel.layout
     p = layout.pack_adaptive(a_mu, a_sigma)
     eps = p.new_zeros((layout.ticks, layout.z, batch))
@@ -257,16 +261,30 @@ def past_free_energy(model: PVRNN, window: AdaptiveWindow, target: Tensor,
     return fe.per_sequence, list(out.state)
 
 
+def kl_scale_of(kl_norm: str, width: int) -> float:
+    """The factor on the meta-prior when a window of `width` steps is fitted.
+
+    'sum': 1, eq. 6 as in training. 'window-mean': 1 / width, as the authors' library
+    does in error regression and plan generation (its KL gradient there is divided by the
+    window's current size, the reconstruction's is not), so a long window fits its
+    observations with a KL term a window-length weaker than training's.
+    """
+    if kl_norm not in KL_NORMS:
+        raise ValueError(f"kl_norm must be one of {KL_NORMS}, got {kl_norm!r}")
+    return 1.0 if kl_norm == "sum" else 1.0 / max(1, width)
+
+
 def error_regression(model: PVRNN, window: AdaptiveWindow, target: Tensor, *, n_itr: int,
                      lr: float, generator: torch.Generator, resample: bool = True,
-                     fused: bool = True, tol: float = 0.0) -> ErrorRegressionResult:
+                     fused: bool = True, tol: float = 0.0,
+                     kl_norm: str = "sum") -> ErrorRegressionResult:
     """Fit the past columns [0, P) of `window` to the observations; updates `window` in place.
 
     target (P, D) or (N, P, D): the normalised observations of model steps
     [window.start, window.start + P) with the goal block set to ĝ. P = 0 (nothing observed
     yet in model time) does nothing and returns the held state. Afterwards one posterior
     sample per sample is drawn (fresh ε from `generator`) and run to the window's end: its
-    state at t_c is where the prior rollout of the planner starts.
+    state at t_c is where the prior rollout of the planner starts. kl_norm: `kl_scale_of`.
     """
     n, steps = window.samples, target.shape[-2]
     device = window.a_mu[0].device
@@ -280,7 +298,7 @@ def error_regression(model: PVRNN, window: AdaptiveWindow, target: Tensor, *, n_
     a_mu, a_sigma, losses = optimise_adaptive(
         model, [a[:, :steps] for a in window.a_mu], [a[:, :steps] for a in window.a_sigma],
         target, window.held, first, n_itr=n_itr, lr=lr, generator=generator,
-        resample=resample, fused=fused, tol=tol)
+        resample=resample, fused=fused, tol=tol, kl_scale=kl_scale_of(kl_norm, steps))
     for i in range(model.config.n_layers):
         window.a_mu[i] = torch.cat([a_mu[i], window.a_mu[i][:, steps:]], 1)
         window.a_sigma[i] = torch.cat([a_sigma[i], window.a_sigma[i][:, steps:]], 1)

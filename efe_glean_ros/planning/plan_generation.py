@@ -47,6 +47,7 @@ from efe_glean_ros.planning.error_regression import (
     AdaptiveWindow,
     ErrorRegressionResult,
     draw_eps,
+    kl_scale_of,
     optimise_adaptive,
     zeros_eps,
 )
@@ -132,7 +133,8 @@ def generate_plans(model: PVRNN, window: AdaptiveWindow, past_target: Tensor,
                    epistemic_weight: float = 1.0, use_mad: bool = True,
                    resample: bool = True, fused: bool = True,
                    mad_floor: float = MAD_FLOOR, held_target: Tensor | None = None,
-                   plan_source: str = "posterior", tol: float = 0.0) -> PlanResult:
+                   plan_source: str = "posterior", tol: float = 0.0,
+                   kl_norm: str = "sum") -> PlanResult:
     """Roll out, optimise past + future A, and score the N candidates; updates `window`.
 
     past_target (P, D): normalised observations of the past columns (goal block ĝ), P ≥ 0;
@@ -147,6 +149,8 @@ def generate_plans(model: PVRNN, window: AdaptiveWindow, past_target: Tensor,
     rollout (the first min(F', F) future steps), so it is re-fitted and re-scored, not new.
     plan_source: 'posterior' or 'rollout' (see the module docstring). tol: stop the
     optimisation once converged (`error_regression.converged`; 0: always `n_itr`).
+    kl_norm: how the KL enters the fit (`error_regression.kl_scale_of`, over past +
+    future); the epistemic term of G always takes the meta-prior as it is.
     """
     if plan_source not in PLAN_SOURCES:
         raise ValueError(f"plan_source must be one of {PLAN_SOURCES}, got {plan_source!r}")
@@ -172,7 +176,8 @@ def generate_plans(model: PVRNN, window: AdaptiveWindow, past_target: Tensor,
     a_mu, a_sigma, losses = optimise_adaptive(
         model, [a[:, :width] for a in window.a_mu], [a[:, :width] for a in window.a_sigma],
         target, window.held, first, n_itr=n_itr, lr=lr, generator=generator,
-        eps=fixed_eps, resample=resample, fused=fused, tol=tol)
+        eps=fixed_eps, resample=resample, fused=fused, tol=tol,
+        kl_scale=kl_scale_of(kl_norm, width))
     for i in range(config.n_layers):
         window.a_mu[i] = torch.cat([a_mu[i], window.a_mu[i][:, width:]], 1)
         window.a_sigma[i] = torch.cat([a_sigma[i], window.a_sigma[i][:, width:]], 1)

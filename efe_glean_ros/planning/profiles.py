@@ -29,6 +29,10 @@ PROFILES: dict[str, dict[int, dict[str, int | float]]] = {
 PROFILE_NAMES = tuple(PROFILES)
 SYNC_MODES = ("plan", "all")  # AgentConfig.sync (here, with the other planner choices that
 # command lines offer without importing torch)
+KL_NORMS = ("sum", "window-mean")  # AgentConfig.er_kl, `error_regression.kl_scale_of`
+ER_KL_HELP = ("how the window's KL enters error regression and plan generation: sum (eq. 6 "
+              "as in training, default) or window-mean (divided by the window's width, as "
+              "the authors' library does)")
 SELECTION_RULES = ("argmin", "softmax", "sticky", "follow")  # efe_terms.select
 SELECTION_CHOICES = ("auto", *SELECTION_RULES)  # AgentConfig.selection: 'auto' = the agent's
 SYNC_HELP = ("after selection average the plan-generation A only (plan, default: the "

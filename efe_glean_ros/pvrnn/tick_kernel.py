@@ -252,19 +252,23 @@ class WindowKernel:
     """Eq. 6 over a window for one model, weight set and set of targets.
 
     target (T, O, B): the normalised observations, time-major with the batch last;
-    rec_weight: optional (T, B) factor on the accuracy term. `forward(p, eps, h0, d0)` →
+    rec_weight: optional (T, B) factor on the accuracy term; kl_scale: a factor on every
+    meta-prior of the window (`error_regression.kl_scale_of`). `forward(p, eps, h0, d0)` →
     WindowPass; `backward(pass, scale)` → ∂/∂p (and the weight gradients with
     `weight_grads=True`) of scale · Σ_b per_seq_b. The gradient is a buffer of the kernel,
     overwritten by the next backward.
     """
 
     def __init__(self, model: PVRNN, target: Tensor, first_step: bool,
-                 rec_weight: Tensor | None = None, native: bool | None = None) -> None:
+                 rec_weight: Tensor | None = None, native: bool | None = None,
+                 kl_scale: float = 1.0) -> None:
         self.config = model.config
         ref = model.w_out
         steps, batch = target.shape[0], target.shape[2]
         self.likelihood = _Likelihood(target, model.config, rec_weight)
         self.layout = TickLayout(model.config, steps, first_step, ref.dtype, ref.device)
+        if kl_scale != 1.0:  # every meta-prior of the window times kl_scale (native: by pointer)
+            self.layout.kl_w.mul_(kl_scale)
         self.weights = PackedWeights.of(model, self.layout)
         self.buf = _Buffers(self.layout, batch, model.config.obs_dim, ref.dtype, ref.device)
         self.log_lo = math.log(model.config.sigma_min)
