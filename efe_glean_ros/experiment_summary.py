@@ -62,6 +62,8 @@ def summarise(trials: Sequence[Mapping], config: Mapping, planned: int, run: Map
         "goal_sides": {side: sum(t["goal_side"] == side for t in done)
                        for side in ("left", "right")},
         "failed_trials": [t["trial_index"] for t in done if not t["success"]],
+        **({"by_goal_and_obstacle": by_goal_and_obstacle(done)}
+           if config["exp"] == 3 and all("obstacle" in t for t in done) else {}),
     }
     timing = {
         **run, "trial_wall_s_total": sum(t["wall_s"] for t in done),
@@ -73,6 +75,39 @@ def summarise(trials: Sequence[Mapping], config: Mapping, planned: int, run: Map
             # the issue's flat keys, for scripts that read one level
             **{k: results[k] for k in ("trials", "cs_rate", "cs_rate_ci95", "success_rate",
                                        "success_rate_ci95")}}
+
+
+def obstacle_side(obstacle: Sequence[float] | None) -> str:
+    """'left' / 'right' of the stem's centre line for an obstacle (x0, y0, x1, y1), or 'none'."""
+    if obstacle is None:
+        return "none"
+    from maze_sim.geometry import STEM_X
+
+    return "left" if (obstacle[0] + obstacle[2]) / 2 < STEM_X else "right"
+
+
+def by_goal_and_obstacle(trials: Sequence[Mapping]) -> dict:
+    """{goal side: {obstacle side: [successes, trials]}}: where an Exp. 3 agent fails (the
+    obstacle in the goal's arm is the hard case, README Table 4)."""
+    cells: dict = {}
+    for t in trials:
+        cell = cells.setdefault(t["goal_side"], {}).setdefault(obstacle_side(t["obstacle"]),
+                                                               [0, 0])
+        cell[0] += int(bool(t["success"]))
+        cell[1] += 1
+    return cells
+
+
+def _cells_markdown(cells: Mapping) -> list[str]:
+    sides = sorted({o for row in cells.values() for o in row})
+    lines = ["Success by goal side (rows) and obstacle side (columns):", "",
+             "| goal / obstacle | " + " | ".join(sides) + " |",
+             "|---|" + "---|" * len(sides)]
+    for goal in sorted(cells):
+        row = cells[goal]
+        lines.append(f"| goal {goal} | " + " | ".join(
+            f"{row[o][0]}/{row[o][1]}" if o in row else "—" for o in sides) + " |")
+    return [*lines, ""]
 
 
 def _pct(rate: float, ci: Sequence[float]) -> str:
@@ -102,6 +137,7 @@ def summary_markdown(s: Mapping) -> str:
         f"| success rate | {r['success']}/{r['trials']} = "
         f"{_pct(r['success_rate'], r['success_rate_ci95'])} |",
         f"| steps | {r['steps_mean']:.1f} ± {r['steps_sd']:.1f} |", "",
+        *(_cells_markdown(r["by_goal_and_obstacle"]) if "by_goal_and_obstacle" in r else []),
         f"Trials 0–{r['trials_planned'] - 1} of run seed {s['seed']} (trial i: world "
         "`trial_seed(seed, i)`, planner `agent_seed(seed, i)`); failed trials: "
         f"{r['failed_trials'] or 'none'}.", "", *settings,

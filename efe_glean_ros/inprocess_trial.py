@@ -73,7 +73,10 @@ def run_trial(exp: int, agent_type: str, seed: int, trial_index: int = 0,
     else:
         policy.reset(agent_seed(seed, trial_index))
     out: dict = {"exp": exp, "agent": agent_type, "seed": seed, "trial_index": trial_index,
-                 "goal_side": world.goal_side, "waypoints": [], "positions": [],
+                 "goal_side": world.goal_side,
+                 "obstacle": (None if world.obstacle_rect is None
+                              else list(world.obstacle_rect.as_tuple())),
+                 "waypoints": [], "positions": [],
                  "colours": [], "selected": [], "efe": [], "extrinsic": [], "epistemic": [],
                  "preference_variance": [], "step_ms": [], "timings_ms": [],
                  "iterations": []}

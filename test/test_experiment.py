@@ -179,3 +179,29 @@ def test_auto_selection_is_recorded_as_the_rule_in_force() -> None:
     assert selection_in_force(parse(["--exp", "2", "--selection", "softmax", "--out", "x"])) \
         == "softmax"
     assert selection_in_force(parse(["--exp", "1", "--out", "x"])) == "auto"
+
+
+def test_exp3_success_by_goal_and_obstacle_side() -> None:
+    """Exp. 3 summaries break success down by goal side and the obstacle's side of the
+    stem (its centre left or right of x = 1.5 m); a trial without obstacle is 'none'."""
+    from efe_glean_ros.experiment_summary import summarise, summary_markdown
+
+    def trial(i, goal, obstacle, success):
+        return {"trial_index": i, "goal_side": goal, "obstacle": obstacle, "cs_seen": True,
+                "success": success, "steps": 60, "step_ms": [1.0, 2.0], "wall_s": 1.0}
+
+    left, right = [0.6, 2.5, 1.1, 3.0], [1.7, 2.5, 2.2, 3.0]
+    done = [trial(0, "left", left, True), trial(1, "right", right, False),
+            trial(2, "right", right, True), trial(3, "right", None, True)]
+    s = summarise(done, {"exp": 3, "agent": "efe-glean", "seed": 0}, 4,
+                  {"command": "c", "workers": 1, "elapsed_s": 1.0})
+    assert s["results"]["by_goal_and_obstacle"] == {
+        "left": {"left": [1, 1]}, "right": {"right": [1, 2], "none": [1, 1]}}
+    text = summary_markdown(s)
+    assert "| goal / obstacle | left | none | right |" in text
+    assert "| goal right | — | 1/1 | 1/2 |" in text
+    # Exp. 2 (no obstacle) and trials recorded before the key existed: no breakdown
+    s2 = summarise([{k: v for k, v in t.items() if k != "obstacle"} for t in done],
+                   {"exp": 3, "agent": "efe-glean", "seed": 0}, 4,
+                   {"command": "c", "workers": 1, "elapsed_s": 1.0})
+    assert "by_goal_and_obstacle" not in s2["results"]
