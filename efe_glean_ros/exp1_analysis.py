@@ -43,8 +43,9 @@ GOAL_STEPS = ("final", "all")  # where the extrinsic term is scored (module docs
 
 
 def first_step(model, seed: int, index: int, samples: int, iterations: int,
-               lr: float = 0.1, goal_steps: str = "final") -> dict:
-    """One seeded Exp. 1 trial's first decision; a JSON-able dict (see the module doc)."""
+               lr: float = 0.1, goal_steps: str = "final", er_kl: str = "sum") -> dict:
+    """One seeded Exp. 1 trial's first decision; a JSON-able dict (see the module doc).
+    er_kl: how the window's KL enters both fits (`error_regression.kl_scale_of`)."""
     if goal_steps not in GOAL_STEPS:
         raise ValueError(f"goal_steps must be one of {GOAL_STEPS}, got {goal_steps!r}")
     from efe_glean_ros.decision import agent_seed
@@ -62,9 +63,9 @@ def first_step(model, seed: int, index: int, samples: int, iterations: int,
     goal_pref = torch.zeros(config.head("goal").size, dtype=model.dtype)
     goal_pref[0] = 1.0  # [reached, not reached]
     er = error_regression(model, window, observed, n_itr=iterations, lr=lr,
-                          generator=generator)
+                          generator=generator, kl_norm=er_kl)
     plans = generate_plans(model, window, observed, er, de.POLICY_LENGTH - 1, goal_pref,
-                           n_itr=iterations, lr=lr, generator=generator)
+                           n_itr=iterations, lr=lr, generator=generator, kl_norm=er_kl)
     places = plans.plan[..., config.head("position").channels].argmax(-1)  # (N, F)
     policies = [(de.CENTRE, *map(int, row)) for row in places]
     final = plans.plan[:, -1, config.head("colour").channels].argmax(-1)  # (N,)

@@ -223,7 +223,7 @@ def _run_trial(seed: int, index: int) -> dict:
         started = time.perf_counter()
         o = _WORKER["overrides"]
         out = first_step(_WORKER["model"], seed, index, o["samples"], o["er_iterations"],
-                         goal_steps=o["goal_steps"])
+                         goal_steps=o["goal_steps"], er_kl=o["er_kl"])
         out["wall_s"] = time.perf_counter() - started
     else:
         result = run_trial(_WORKER["exp"], _WORKER["agent"], seed, index,
