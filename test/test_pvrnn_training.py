@@ -239,12 +239,18 @@ def test_a_reused_training_kernel_follows_the_weights():
 def test_table1_meta_prior_in_the_library_units() -> None:
     """The authors' library divides the reconstruction by the D channels and each layer's
     KL by its z units; in our units its w is w · D / z (Exp. 1: 0.1 · 10 / 2)."""
-    from efe_glean_ros.pvrnn.training import in_library_units, recommended_config
+    from efe_glean_ros.pvrnn.training import (
+        in_library_units,
+        recommended_adam_eps,
+        recommended_config,
+    )
 
     assert [lay.w for lay in in_library_units(preset(1)).layers] == [0.5]
     assert [lay.w for lay in in_library_units(preset(3)).layers] == [0.01, 0.04]
     assert recommended_config(1) == in_library_units(preset(1))
-    assert recommended_config(2) == preset(2) and recommended_config(3) == preset(3)
+    assert recommended_config(2) == preset(2)
+    assert recommended_config(3) == in_library_units(preset(3), first_step=True)
+    assert [recommended_adam_eps(e) for e in (1, 2, 3)] == [1e-8, 1e-8, pytest.approx(1.2e-3)]
     # the first step's weight (the library's beta 1.0) converts the same way, per layer
     assert in_library_units(preset(1)).first_step_weights() == (1.0,)
     assert in_library_units(preset(1), first_step=True).first_step_weights() == (5.0,)

@@ -1,6 +1,6 @@
 """The trained models that ship with the package (`efe_glean_ros/models/exp{1,2,3}.pt`) meet
-issue 3's bars: they load as weights-only checkpoints of the paper's architecture (Exp. 3
-with the quarter meta-prior of `training.RECOMMENDED`), they were trained on exactly the
+issue 3's bars: they load as weights-only checkpoints of the paper's architecture (Exp. 1
+and 3 in the authors' library's units, `training.LIBRARY_UNITS`), they were trained on exactly the
 data that `collect` makes from their recorded seed, and
 - Exp. 2 / 3: driven by their training posterior they reconstruct position within 0.05 m
   (MAE) and colour on >= 95 % of steps; free-running from the prior they generate every
@@ -20,7 +20,7 @@ from efe_glean_ros.pvrnn.inspect_model import (
     inspect_checkpoint,
     shipped_model_path,
 )
-from efe_glean_ros.pvrnn.training import recommended_config
+from efe_glean_ros.pvrnn.training import recommended_adam_eps, recommended_config
 
 
 @pytest.fixture(scope="module", params=[1, 2, 3])
@@ -37,6 +37,9 @@ def shipped(request):
 def test_shipped_model_is_the_preset_trained_on_collected_data(shipped):
     exp, path, model, meta, data = shipped
     assert model.config == recommended_config(exp)
+    # and with the recommended Adam ε (checkpoints older than the option: torch's default)
+    assert meta["train_settings"].get("adam_eps", 1e-8) == pytest.approx(
+        recommended_adam_eps(exp))
     assert meta["data_sha256"] == data_sha256(data), "collect() no longer makes its data"
     assert path.stat().st_size < 1_000_000
     assert "optimizer" not in meta  # the small copy: no resume state

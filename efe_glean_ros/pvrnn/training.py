@@ -56,7 +56,7 @@ class TrainSettings:
     beta1: float = 0.9  # Adam β1 (reference)
     beta2: float = 0.999  # Adam β2 (reference)
     weight_decay: float = 5e-4  # L2 on the weights, not on A (reference value)
-    adam_eps: float = 1e-8  # Adam ε (torch's default; see `LIBRARY_ADAM_EPS`)
+    adam_eps: float = 1e-8  # Adam ε: torch's default (`recommended_adam_eps` per experiment)
     fused: bool = True  # hand-written backward (same numbers as autograd, ~5× faster)
     threads: int = 1  # torch intra-op threads: see the module docstring
 
@@ -353,17 +353,29 @@ def in_library_units(config: ModelConfig, first_step: bool = False) -> ModelConf
 LIBRARY_ADAM_EPS = 1e-4
 
 
-# The shipped models whose meta-prior is Table 1's in the library's units: Exp. 1's (its
-# plans then check the CS far more often; README, Table 2). Exp. 3 models so trained trade
-# the lost arm for getting stuck at the obstacle (README, Table 4); Exp. 2 meets its bars.
-LIBRARY_UNITS = (1,)
+# The shipped models trained in the library's units, and how far (README): Exp. 1 its
+# meta-prior (its plans then check the CS far more often; Table 2); Exp. 3 its meta-prior,
+# first-step weight and Adam ε (since session 13: it then keeps the goal's arm past an
+# obstacle; Table 4). Exp. 2 keeps Table 1's values in our units: it meets its bars.
+LIBRARY_UNITS = {1: {"first_step": False, "adam_eps": False},
+                 3: {"first_step": True, "adam_eps": True}}
+TORCH_ADAM_EPS = 1e-8  # torch's default, the others' ε
 
 
 def recommended_config(exp: int) -> ModelConfig:
-    """The architecture the shipped model of `exp` was trained with: Table 1's, its
-    meta-prior in the library's units for the experiments of `LIBRARY_UNITS`."""
+    """The architecture the shipped model of `exp` was trained with: Table 1's, in the
+    library's units for the experiments of `LIBRARY_UNITS`."""
     config = preset(exp)
-    return in_library_units(config) if exp in LIBRARY_UNITS else config
+    units = LIBRARY_UNITS.get(exp)
+    return config if units is None else in_library_units(config, units["first_step"])
+
+
+def recommended_adam_eps(exp: int) -> float:
+    """The Adam ε the shipped model of `exp` was trained with."""
+    units = LIBRARY_UNITS.get(exp)
+    if units is None or not units["adam_eps"]:
+        return TORCH_ADAM_EPS
+    return LIBRARY_ADAM_EPS * preset(exp).obs_dim
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -380,13 +392,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--weight-decay", type=float, default=5e-4)
     p.add_argument("--meta-prior", default=None, metavar="W1,W2",
                    help="meta-prior w per layer, bottom-up (default: Table 1 of the paper, "
-                   "as the shipped models; Exp. 1's in the authors' library's units, 0.5)")
+                   "as the shipped models; Exp. 1's and 3's in the authors' library's "
+                   "units, 0.5 and 0.01,0.04)")
     p.add_argument("--first-step-weight", default=None, metavar="W1,W2",
-                   help="meta-prior per layer at a trial's first step (default: 1.0 each, "
-                   "Table 1's caption; 'library' converts Table 1's to the library's units)")
-    p.add_argument("--adam-eps", default="1e-8", metavar="EPS",
-                   help="Adam ε of training (default 1e-8; 'library': the authors' 1e-4 in "
-                   "our gradient units, 1e-4 · D)")
+                   help="meta-prior per layer at a trial's first step (default: the shipped "
+                   "model's, Table 1's caption's 1.0 each, in the library's units for "
+                   "Exp. 3; 'library' converts 1.0 to the library's units)")
+    p.add_argument("--adam-eps", default=None, metavar="EPS",
+                   help="Adam ε of training (default: the shipped model's, 1e-8 for Exp. 1 "
+                   "and 2, 'library' for Exp. 3; 'library': the authors' 1e-4 in our "
+                   "gradient units, 1e-4 · D)")
     p.add_argument("--tau", default=None, metavar="T1,T2",
                    help="time constant τ per layer, bottom-up (default: Table 1 of the paper)")
     p.add_argument("--checkpoint-every", type=int, default=5000)
@@ -446,8 +461,9 @@ def train_main(argv: Sequence[str] | None = None) -> int:
             if text and text != "library":
                 config = config.with_layer_values(
                     field, _layer_values(field, text, config.n_layers))
-        adam_eps = LIBRARY_ADAM_EPS * config.obs_dim if args.adam_eps == "library" \
-            else _number("--adam-eps", args.adam_eps)
+        adam_eps = (recommended_adam_eps(args.exp) if args.adam_eps is None
+                    else LIBRARY_ADAM_EPS * config.obs_dim if args.adam_eps == "library"
+                    else _number("--adam-eps", args.adam_eps))
         result = train(data, config, epochs, args.seed, args.out, lr=lr,
                        weight_decay=args.weight_decay, adam_eps=adam_eps,
                        checkpoint_every=args.checkpoint_every,
