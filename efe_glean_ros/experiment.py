@@ -38,12 +38,9 @@ from pathlib import Path
 
 from efe_glean_ros.experiment_summary import summarise, write_summary
 from efe_glean_ros.planning.profiles import (
-    ER_KL_HELP,
-    KL_NORMS,
     PROFILE_NAMES,
     SELECTION_CHOICES,
-    SYNC_HELP,
-    SYNC_MODES,
+    add_fit_options,
     resolve_profile,
 )
 from efe_glean_ros.pvrnn import native_kernel
@@ -83,8 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     planner.add_argument("--beta", type=float, default=100.0, help="softmax β (100)")
     planner.add_argument("--tol", type=float, default=-1.0,
                          help="convergence tolerance (0: fixed counts; < 0: the profile's)")
-    planner.add_argument("--sync", choices=SYNC_MODES, default="plan", help=SYNC_HELP)
-    planner.add_argument("--er-kl", choices=KL_NORMS, default="sum", help=ER_KL_HELP)
+    add_fit_options(planner)
     planner.add_argument("--model", default=None, help="checkpoint (default: shipped model)")
     planner.add_argument("--exp1-goal-steps", choices=("final", "all"), default="final",
                          help="Exp. 1: score the goal-reached channel where the policy ends "

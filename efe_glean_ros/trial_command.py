@@ -23,12 +23,9 @@ from datetime import datetime
 from pathlib import Path
 
 from efe_glean_ros.planning.profiles import (
-    ER_KL_HELP,
-    KL_NORMS,
     PROFILE_NAMES,
     SELECTION_CHOICES,
-    SYNC_HELP,
-    SYNC_MODES,
+    add_fit_options,
 )
 
 POLICIES = ("efe-glean", "habituation", "t-glean", "teacher")
@@ -64,8 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
     planner.add_argument("--tol", type=float, default=-1.0, help="stop each optimisation once "
                          "the free energy changes by at most this fraction (0: fixed counts; "
                          "< 0: the profile's)")
-    planner.add_argument("--sync", choices=SYNC_MODES, default="plan", help=SYNC_HELP)
-    planner.add_argument("--er-kl", choices=KL_NORMS, default="sum", help=ER_KL_HELP)
+    add_fit_options(planner)
     planner.add_argument("--device", default="cpu", help="torch device (default cpu)")
     planner.add_argument("--pattern", default="cs-goal", help="teacher: trajectory pattern")
     world = p.add_argument_group("world")

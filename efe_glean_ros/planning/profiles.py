@@ -40,6 +40,13 @@ SYNC_HELP = ("after selection average the plan-generation A only (plan, default:
              "(all: as before session 5)")
 
 
+def add_fit_options(group) -> None:
+    """--sync and --er-kl on an argparse group: the choices `efe-glean trial` and
+    `efe-glean experiment` share with the agent node's parameters `sync` and `er_kl`."""
+    group.add_argument("--sync", choices=SYNC_MODES, default="plan", help=SYNC_HELP)
+    group.add_argument("--er-kl", choices=KL_NORMS, default="sum", help=ER_KL_HELP)
+
+
 def is_unset(key: str, value: object) -> bool:
     """None, 0 samples or iterations, a negative tolerance: take the profile's."""
     if value is None:
