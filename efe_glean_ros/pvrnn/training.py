@@ -46,6 +46,7 @@ from efe_glean_ros.pvrnn.model import PVRNN
 from efe_glean_ros.pvrnn.tick_kernel import WindowKernel
 
 DATA_SHAPES = {1: (20, 3), 2: (80, 25), 3: (64, 60)}  # (sequences, steps) of SPEC §4
+TORCH_ADAM_EPS = 1e-8  # torch's default Adam ε (`recommended_adam_eps` per experiment)
 
 
 @dataclass(frozen=True)
@@ -56,7 +57,7 @@ class TrainSettings:
     beta1: float = 0.9  # Adam β1 (reference)
     beta2: float = 0.999  # Adam β2 (reference)
     weight_decay: float = 5e-4  # L2 on the weights, not on A (reference value)
-    adam_eps: float = 1e-8  # Adam ε: torch's default (`recommended_adam_eps` per experiment)
+    adam_eps: float = TORCH_ADAM_EPS  # Adam ε
     fused: bool = True  # hand-written backward (same numbers as autograd, ~5× faster)
     threads: int = 1  # torch intra-op threads: see the module docstring
 
@@ -171,7 +172,7 @@ def _optimizer(model: PVRNN, adaptive: list[Tensor], s: TrainSettings) -> torch.
 def train(data: np.ndarray, config: ModelConfig, epochs: int, seed: int,
           out_path: str | Path, lr: float = 1e-3,
           betas: tuple[float, float] = (0.9, 0.999), weight_decay: float = 5e-4,
-          adam_eps: float = 1e-8, checkpoint_every: int = 5000, resume: bool = False,
+          adam_eps: float = TORCH_ADAM_EPS, checkpoint_every: int = 5000, resume: bool = False,
           progress: bool = True, *,
           log_every: int = 100, threads: int = 1, fused: bool = True,
           ship_path: str | Path | None = None, data_meta: dict | None = None,
@@ -359,7 +360,6 @@ LIBRARY_ADAM_EPS = 1e-4
 # obstacle; Table 4). Exp. 2 keeps Table 1's values in our units: it meets its bars.
 LIBRARY_UNITS = {1: {"first_step": False, "adam_eps": False},
                  3: {"first_step": True, "adam_eps": True}}
-TORCH_ADAM_EPS = 1e-8  # torch's default, the others' ε
 
 
 def recommended_config(exp: int) -> ModelConfig:
