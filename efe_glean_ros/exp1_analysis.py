@@ -43,9 +43,11 @@ GOAL_STEPS = ("final", "all")  # where the extrinsic term is scored (module docs
 
 
 def first_step(model, seed: int, index: int, samples: int, iterations: int,
-               lr: float = 0.1, goal_steps: str = "final", er_kl: str = "sum") -> dict:
+               lr: float = 0.1, goal_steps: str = "final", er_kl: str = "sum",
+               plan_init: str = "zero") -> dict:
     """One seeded Exp. 1 trial's first decision; a JSON-able dict (see the module doc).
-    er_kl: how the window's KL enters both fits (`error_regression.kl_scale_of`)."""
+    er_kl: how the window's KL enters both fits (`error_regression.kl_scale_of`);
+    plan_init: where plan generation starts the future A (`generate_plans`' init)."""
     if goal_steps not in GOAL_STEPS:
         raise ValueError(f"goal_steps must be one of {GOAL_STEPS}, got {goal_steps!r}")
     from efe_glean_ros.decision import agent_seed
@@ -65,7 +67,8 @@ def first_step(model, seed: int, index: int, samples: int, iterations: int,
     er = error_regression(model, window, observed, n_itr=iterations, lr=lr,
                           generator=generator, kl_norm=er_kl)
     plans = generate_plans(model, window, observed, er, de.POLICY_LENGTH - 1, goal_pref,
-                           n_itr=iterations, lr=lr, generator=generator, kl_norm=er_kl)
+                           n_itr=iterations, lr=lr, generator=generator, kl_norm=er_kl,
+                           init=plan_init)
     places = plans.plan[..., config.head("position").channels].argmax(-1)  # (N, F)
     policies = [(de.CENTRE, *map(int, row)) for row in places]
     final = plans.plan[:, -1, config.head("colour").channels].argmax(-1)  # (N,)

@@ -138,6 +138,7 @@ def run_config(args: argparse.Namespace) -> dict:
             "sync": args.sync,
             # only when set: runs from before the option keep their identity (resume)
             **({"er_kl": args.er_kl} if args.er_kl != "sum" else {}),
+            **({"plan_init": args.plan_init} if args.plan_init != "zero" else {}),
             "model": str(path) if args.model else f"shipped models/exp{args.exp}.pt",
             "model_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
             **({"goal_steps": args.exp1_goal_steps} if args.exp == 1 else {}),
@@ -219,7 +220,8 @@ def _run_trial(seed: int, index: int) -> dict:
         started = time.perf_counter()
         o = _WORKER["overrides"]
         out = first_step(_WORKER["model"], seed, index, o["samples"], o["er_iterations"],
-                         goal_steps=o["goal_steps"], er_kl=o["er_kl"])
+                         goal_steps=o["goal_steps"], er_kl=o["er_kl"],
+                         plan_init=o["plan_init"])
         out["wall_s"] = time.perf_counter() - started
     else:
         result = run_trial(_WORKER["exp"], _WORKER["agent"], seed, index,

@@ -90,6 +90,7 @@ def agent_params(args: argparse.Namespace) -> dict:
                    past_window=args.past_window, horizon=args.horizon,
                    selection=args.selection, beta=args.beta, device=args.device,
                    convergence_tol=args.tol, sync=args.sync, er_kl=args.er_kl,
+                   plan_init=args.plan_init,
                    model=str(Path(args.model).resolve()) if args.model else "")
     return out
 

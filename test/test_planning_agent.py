@@ -19,7 +19,9 @@ from efe_glean_ros.planning import agent as agent_mod
 from efe_glean_ros.planning.agent import AgentConfig, EfeGleanAgent, observation_row
 from efe_glean_ros.planning.error_regression import (
     AdaptiveWindow,
+    atanh_clipped,
     error_regression,
+    log_sigma_clipped,
     past_free_energy,
     zero_state,
     zeros_eps,
@@ -486,3 +488,30 @@ def test_er_kl_window_mean_weakens_the_kl_of_the_fit():
     assert kls["window-mean"] > kls["sum"]
     with pytest.raises(ValueError, match="er_kl"):
         AgentConfig(er_kl="mean")
+
+
+def test_plan_init_prior_starts_every_plans_future_at_each_samples_prior():
+    """init 'prior': every step's plan starts its future at each sample's own prior rollout
+    (A^μ = atanh μ^p, A^σ = log σ^p), also after the sync has averaged the A; 'zero' starts
+    the first plan at A = 0 and the next from the synced A; an unknown init is refused."""
+    model = tiny_model(dtype=torch.float64).requires_grad_(False)
+    target = model.normalise(torch.tensor(observation_row(2, percepts(1)[0]),
+                                          dtype=torch.float64))[None]
+    goal = torch.tensor([0.0, 0.0, 1.0, 0.0], dtype=torch.float64)
+    for init in ("zero", "prior"):
+        gen = torch.Generator().manual_seed(2)
+        window = AdaptiveWindow.empty(model, 4)
+        er = error_regression(model, window, target, n_itr=3, lr=0.1, generator=gen)
+        for plan_index in range(2):
+            synced = [a[:, 1:].clone() for a in window.a_mu + window.a_sigma]
+            plan = generate_plans(model, window, target, er, 4, goal, n_itr=0, lr=0.1,
+                                  generator=gen, init=init)  # no iteration: the start
+            prior = [atanh_clipped(m) for m in plan.rollout.mu_p] + \
+                [log_sigma_clipped(model, s) for s in plan.rollout.sigma_p]
+            if init == "zero":  # the first plan from 0, the second from the synced A
+                prior = [torch.zeros_like(a) for a in prior] if plan_index == 0 else synced
+            for a, expected in zip(window.a_mu + window.a_sigma, prior, strict=True):
+                torch.testing.assert_close(a[:, 1:], expected)
+            average_adaptive(window)
+    with pytest.raises(ValueError, match="plan_init"):
+        AgentConfig(plan_init="mean")

@@ -41,6 +41,8 @@ from efe_glean_ros.nodes.spin import run_node
 from efe_glean_ros.planning.profiles import (
     ER_KL_HELP,
     KL_NORMS,
+    PLAN_INIT_HELP,
+    PLAN_INITS,
     PROFILE_NAMES,
     SELECTION_CHOICES,
     SYNC_HELP,
@@ -81,6 +83,8 @@ PARAMS = (
           read_only=True),
     Param("sync", "plan", f"planner: {SYNC_HELP}", choices=SYNC_MODES, read_only=True),
     Param("er_kl", "sum", f"planner: {ER_KL_HELP}", choices=KL_NORMS, read_only=True),
+    Param("plan_init", "zero", f"planner: {PLAN_INIT_HELP}", choices=PLAN_INITS,
+          read_only=True),
     Param("convergence_tol", -1.0, "planner: stop each optimisation once the free energy "
           "changes by at most this fraction (0: the full iteration counts; < 0: the "
           "profile's, paper 0)", low=-1.0, high=1.0, read_only=True),

@@ -79,19 +79,19 @@ from efe_glean_ros.planning.efe_terms import (
 from efe_glean_ros.planning.error_regression import (
     AdaptiveWindow,
     ErrorRegressionResult,
-    atanh_clipped,
     draw_eps,
     error_regression,
-    log_sigma_clipped,
 )
 from efe_glean_ros.planning.plan_generation import (
     PLAN_SOURCES,
     average_adaptive,
     generate_plans,
     rollout_prior,
+    start_at_prior,
 )
 from efe_glean_ros.planning.profiles import (
     KL_NORMS,
+    PLAN_INITS,
     SELECTION_CHOICES,
     SYNC_MODES,
     resolve_profile,
@@ -166,6 +166,9 @@ class AgentConfig:
     er_kl: str = "sum"  # how the window's KL enters error regression and plan generation:
     # 'sum' eq. 6 as in training; 'window-mean' divided by the window's width, as the
     # authors' library does (`error_regression.kl_scale_of`)
+    plan_init: str = "zero"  # where plan generation starts the future A: 'zero' the paper's
+    # (A = 0 at the first plan, then the synced A), 'prior' at every step each sample's own
+    # prior rollout (`plan_generation.start_at_prior`, README "Where the plan starts")
 
     def __post_init__(self) -> None:
         if self.exp not in TRIAL_STEPS:
@@ -204,6 +207,8 @@ class AgentConfig:
             raise ValueError(f"sync must be one of {SYNC_MODES}, got {self.sync!r}")
         if self.er_kl not in KL_NORMS:
             raise ValueError(f"er_kl must be one of {KL_NORMS}, got {self.er_kl!r}")
+        if self.plan_init not in PLAN_INITS:
+            raise ValueError(f"plan_init must be one of {PLAN_INITS}, got {self.plan_init!r}")
 
     @property
     def selection_rule(self) -> str:
@@ -433,10 +438,10 @@ class EfeGleanAgent:
                               fused=self.fused, mad_floor=cfg.mad_floor,
                               held_target=held if sticky else None,
                               plan_source=cfg.plan_source, tol=cfg.convergence_tol,
-                              kl_norm=cfg.er_kl)
+                              kl_norm=cfg.er_kl, init=cfg.plan_init)
         if self.plan_window is not self.window:
             self.window.ensure_width(past.shape[0] + n_future)
-            expect_own_prior(model, self.window, plan.rollout, past.shape[0])
+            start_at_prior(model, self.window, plan.rollout, past.shape[0])
         clock.lap("plan_generation")
         index = self._select(plan.efe, rule, held)
         if sticky:
@@ -477,7 +482,7 @@ class EfeGleanAgent:
         window.ensure_width(steps + n_future)
         eps = draw_eps(model, window.samples, n_future, self.generator, self.device)
         rollout = rollout_prior(model, er.state, eps, first_step=window.start == 0 and steps == 0)
-        expect_own_prior(model, window, rollout, steps)
+        start_at_prior(model, window, rollout, steps)
         pos = model.config.head("position").channels
         candidates = model.denormalise(rollout.pred)[..., pos].cpu().numpy().astype(float)
         index = int(torch.argmin(er.fe)) if steps > 0 else 0
@@ -486,16 +491,6 @@ class EfeGleanAgent:
         return Decision(waypoint=candidates[index, 0].copy(), plan=candidates[index].copy(),
                         candidates=candidates, selected=index, preference_variance=mad,
                         timings_ms=timings)
-
-
-def expect_own_prior(model: PVRNN, window: AdaptiveWindow, rollout, steps: int) -> None:
-    """Each belief's future columns [steps, steps + F) ← its own prior rollout (μ^p, σ^p):
-    what the sample expects before seeing it, the warm start of the next error regression."""
-    n_future = rollout.mu_p[0].shape[1]
-    for i in range(model.config.n_layers):
-        window.a_mu[i][:, steps:steps + n_future] = atanh_clipped(rollout.mu_p[i])
-        window.a_sigma[i][:, steps:steps + n_future] = log_sigma_clipped(model,
-                                                                         rollout.sigma_p[i])
 
 
 class _Clock:
@@ -540,15 +535,17 @@ def default_model_path(exp: int) -> Path:
 def overrides_from_settings(p: Mapping[str, object]) -> dict:
     """AgentConfig fields from the flat planner settings of the agent node and of
     `efe-glean trial` (profile, samples, iterations for both optimisations, past_window and
-    horizon with 0 = the default, selection, beta, seed, device, convergence_tol, sync; unset
-    samples / iterations / tolerance come from the profile, `profiles.resolve_profile`):
+    horizon with 0 = the default, selection, beta, seed, device, convergence_tol, sync,
+    er_kl, plan_init; unset samples / iterations / tolerance come from the profile,
+    `profiles.resolve_profile`):
     one mapping, so that both paths configure the same agent."""
     p = resolve_profile(p, int(p["exp"]))
     return {"samples": p["samples"], "er_iterations": p["iterations"],
             "plan_iterations": p["iterations"], "past_window": p["past_window"] or None,
             "horizon": p["horizon"] or None, "selection": p["selection"], "beta": p["beta"],
             "seed": p["seed"], "device": p["device"], "convergence_tol": p["convergence_tol"],
-            "sync": str(p.get("sync") or "plan"), "er_kl": str(p.get("er_kl") or "sum")}
+            "sync": str(p.get("sync") or "plan"), "er_kl": str(p.get("er_kl") or "sum"),
+            "plan_init": str(p.get("plan_init") or "zero")}
 
 
 def load_agent(exp: int, agent_type: str = "efe-glean", model_path: str | Path | None = None,

@@ -22,6 +22,15 @@ With c observations in model time, the past window [s, c) and the F future steps
    so the extrinsic term differs widely across candidates and favours the direct paths,
    while the posterior's ḡ is held near ĝ by the past targets, leaving the choice to the
    epistemic term.
+   Where the future A start (`init`): 'zero', the paper's, at A = 0 (μ^q 0, σ^q 1) at a
+   trial's first plan and from then on at the A the sync left; 'prior', at every step at
+   each sample's own prior rollout (μ^p, σ^p; the past columns keep the sync's A). Why it
+   matters: at the first plan, 100 iterations from A = 0 leave a KL residual of about 5
+   nats per step in Exp. 3's fast layer (0.4 from the prior), so the epistemic term, and
+   with it the argmin over N candidates, ranks how far each sample's optimisation got,
+   not how much its future informs. Starting from the prior at the first plan only is
+   not enough: the sync then averages priors whose σ differ by orders of magnitude, and
+   the next steps' KL residual is as large (README, "Where the plan starts").
 4. Sync (`average_adaptive`): after selection, every sample's A over the whole window is
    reset to the mean over the candidates (Fig. 1a (iii)); it is the next step's warm start.
 
@@ -46,11 +55,14 @@ from efe_glean_ros.planning.efe_terms import (
 from efe_glean_ros.planning.error_regression import (
     AdaptiveWindow,
     ErrorRegressionResult,
+    atanh_clipped,
     draw_eps,
     kl_scale_of,
+    log_sigma_clipped,
     optimise_adaptive,
     zeros_eps,
 )
+from efe_glean_ros.planning.profiles import PLAN_INITS
 from efe_glean_ros.pvrnn.free_energy import meta_prior_weights
 from efe_glean_ros.pvrnn.model import PVRNN, LayerState
 
@@ -134,7 +146,7 @@ def generate_plans(model: PVRNN, window: AdaptiveWindow, past_target: Tensor,
                    resample: bool = True, fused: bool = True,
                    mad_floor: float = MAD_FLOOR, held_target: Tensor | None = None,
                    plan_source: str = "posterior", tol: float = 0.0,
-                   kl_norm: str = "sum") -> PlanResult:
+                   kl_norm: str = "sum", init: str = "zero") -> PlanResult:
     """Roll out, optimise past + future A, and score the N candidates; updates `window`.
 
     past_target (P, D): normalised observations of the past columns (goal block ĝ), P ≥ 0;
@@ -150,10 +162,13 @@ def generate_plans(model: PVRNN, window: AdaptiveWindow, past_target: Tensor,
     plan_source: 'posterior' or 'rollout' (see the module docstring). tol: stop the
     optimisation once converged (`error_regression.converged`; 0: always `n_itr`).
     kl_norm: how the KL enters the fit (`error_regression.kl_scale_of`, over past +
-    future); the epistemic term of G always takes the meta-prior as it is.
+    future); the epistemic term of G always takes the meta-prior as it is. init: where the
+    future A start, 'zero' or 'prior' (the module docstring).
     """
     if plan_source not in PLAN_SOURCES:
         raise ValueError(f"plan_source must be one of {PLAN_SOURCES}, got {plan_source!r}")
+    if init not in PLAN_INITS:
+        raise ValueError(f"init must be one of {PLAN_INITS}, got {init!r}")
     config = model.config
     n, steps = window.samples, past_target.shape[-2]
     device = window.a_mu[0].device
@@ -165,6 +180,8 @@ def generate_plans(model: PVRNN, window: AdaptiveWindow, past_target: Tensor,
     # 1. future sampling from each sample's posterior state at t_c
     eps_future = draw_eps(model, n, n_future, generator, device)
     rollout = rollout_prior(model, er.state, eps_future, first_step=first and steps == 0)
+    if init == "prior":
+        start_at_prior(model, window, rollout, steps)
 
     # 2. plan generation: past observations and own predictions as targets
     target = torch.cat([past_target.expand(n, steps, config.obs_dim), rollout.pred], 1)
@@ -200,6 +217,17 @@ def generate_plans(model: PVRNN, window: AdaptiveWindow, past_target: Tensor,
                       positions=positions, goal_pred=plan[..., goal],
                       kl_future=kl_future, extrinsic=extrinsic, epistemic=epistemic, efe=efe,
                       mad=mad, sigma2=sigma2, losses=losses, a_mu=a_mu)
+
+
+def start_at_prior(model: PVRNN, window: AdaptiveWindow, rollout: PriorPrediction,
+                   steps: int) -> None:
+    """Window columns [steps, steps + F) ← each sample's own prior rollout (μ^p, σ^p), in
+    place: a belief that expects what its own prior does, before it sees (or fits) it."""
+    n_future = rollout.mu_p[0].shape[1]
+    for i in range(model.config.n_layers):
+        window.a_mu[i][:, steps:steps + n_future] = atanh_clipped(rollout.mu_p[i])
+        window.a_sigma[i][:, steps:steps + n_future] = log_sigma_clipped(model,
+                                                                         rollout.sigma_p[i])
 
 
 def average_adaptive(window: AdaptiveWindow, keep: int | None = None) -> None:

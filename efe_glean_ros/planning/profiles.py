@@ -33,6 +33,11 @@ KL_NORMS = ("sum", "window-mean")  # AgentConfig.er_kl, `error_regression.kl_sca
 ER_KL_HELP = ("how the window's KL enters error regression and plan generation: sum (eq. 6 "
               "as in training, default) or window-mean (divided by the window's width, as "
               "the authors' library does)")
+PLAN_INITS = ("zero", "prior")  # AgentConfig.plan_init, `plan_generation.generate_plans`
+PLAN_INIT_HELP = ("where plan generation starts the future steps: zero (the paper's: A = 0 "
+                  "at a trial's first plan, then the A synced over the candidates; default) "
+                  "or prior (at every step each sample's own prior rollout, so its future KL "
+                  "measures what its own future asks for, not an optimisation's leftover)")
 SELECTION_RULES = ("argmin", "softmax", "sticky", "follow")  # efe_terms.select
 SELECTION_CHOICES = ("auto", *SELECTION_RULES)  # AgentConfig.selection: 'auto' = the agent's
 SYNC_HELP = ("after selection average the plan-generation A only (plan, default: the "
@@ -41,10 +46,12 @@ SYNC_HELP = ("after selection average the plan-generation A only (plan, default:
 
 
 def add_fit_options(group) -> None:
-    """--sync and --er-kl on an argparse group: the choices `efe-glean trial` and
-    `efe-glean experiment` share with the agent node's parameters `sync` and `er_kl`."""
+    """--sync, --er-kl and --plan-init on an argparse group: the choices `efe-glean trial`
+    and `efe-glean experiment` share with the agent node's parameters `sync`, `er_kl` and
+    `plan_init`."""
     group.add_argument("--sync", choices=SYNC_MODES, default="plan", help=SYNC_HELP)
     group.add_argument("--er-kl", choices=KL_NORMS, default="sum", help=ER_KL_HELP)
+    group.add_argument("--plan-init", choices=PLAN_INITS, default="zero", help=PLAN_INIT_HELP)
 
 
 def is_unset(key: str, value: object) -> bool:
