@@ -19,6 +19,15 @@ goal block is the colour of the sequence's final sensation (red or white), repea
 row. Trials run their full length: the world's early stop on red is switched off.
 
 Channel order is `channel_names(exp)` (the same as `msg_defs.observation`, and the authors').
+
+`mirror` (Exp. 2/3): only the goal-left half is run; each goal-right sequence is the mirror
+image of a goal-left one (`mirror_rows`: x → 3 − x, blue ↔ green, the range beams NE ↔ NW
+and SE ↔ SW, patterns left ↔ right). The maze, its physics and the teacher are symmetric
+under that reflection, so the image is a run the world could have produced; what the
+mirror buys is a set with no side preference at all — the obstacle in the goal's arm as
+often on the left as on the right, every path as often turned one way as the other —
+where 64 independent draws leave imbalances (seed 0's Exp. 3 set: the obstacle on the
+right in 20 of its 32 obstacle runs).
 """
 
 from __future__ import annotations
@@ -66,6 +75,23 @@ def channel_names(exp: int) -> tuple[str, ...]:
     return CHANNELS[exp]
 
 
+MIRRORED_PATTERN = {"left": "right", "right": "left", "cs-left": "cs-right",
+                    "cs-right": "cs-left"}
+
+
+def mirror_rows(exp: int, rows: np.ndarray) -> np.ndarray:
+    """(T, D) observation rows of Exp. 2/3 reflected about the stem's axis x = 1.5 m."""
+    names = channel_names(exp)
+    out = rows.copy()
+    out[:, names.index("x")] = g.MAZE_SIZE - rows[:, names.index("x")]
+    swaps = {2: (("colour_blue", "colour_green"), ("goal_blue", "goal_green")),
+             3: (("g", "b"), ("goal_g", "goal_b"), ("range_ne", "range_nw"),
+                 ("range_se", "range_sw"))}[exp]  # RGB: blue (0,0,1) ↔ green (0,1,0);
+    for a, b in swaps:  # red and white are symmetric under the g ↔ b swap
+        out[:, [names.index(a), names.index(b)]] = rows[:, [names.index(b), names.index(a)]]
+    return out
+
+
 # --------------------------------------------------------------------------- dataset
 @dataclass
 class Dataset:
@@ -83,6 +109,7 @@ class Dataset:
     trial_seeds: list[int]
     git_revision: str = "unknown"
     cs_hold: int = 0  # steps the teacher stood on the CS before turning back (Teacher)
+    mirror: bool = False  # the goal-right half is the goal-left half's mirror image
     channels: tuple[str, ...] = field(default=())
 
     def __post_init__(self) -> None:
@@ -148,35 +175,49 @@ def run_teacher_trial(exp: int, pattern: str, goal_side: str, seed: int,
     return rows, (None if rect is None else float(rect.x0))
 
 
-def collect(exp: int, seed: int, cs_hold: int = 0) -> Dataset:
+def collect(exp: int, seed: int, cs_hold: int = 0, mirror: bool = False) -> Dataset:
     """The training set of Exp. `exp` (SPEC §4), reproducible from `seed`; `cs_hold` steps
-    of standing on the CS in the CS patterns (Exp. 2/3; 0: turn back at once).
+    of standing on the CS in the CS patterns (Exp. 2/3; 0: turn back at once); `mirror`:
+    the goal-right half is the mirror image of the goal-left half (module docstring).
 
     Sequence i is run with world seed `trial_seed(seed, i)`; the order is pattern-major:
     for each teacher pattern, for each goal side, the repetitions (in Exp. 3 the first
-    `OBSTACLE_REPETITIONS` of them with an obstacle placed by the world's own draw).
+    `OBSTACLE_REPETITIONS` of them with an obstacle placed by the world's own draw). A
+    mirrored sequence records the seed and the reflected obstacle of the run it mirrors.
     """
     if exp not in EXPERIMENTS:
         raise ValueError(f"exp must be one of {EXPERIMENTS}, got {exp!r}")
+    if mirror and exp == 1:
+        raise ValueError("mirror is for Exp. 2 and 3 (Exp. 1's set holds every policy)")
     if exp == 1:
         dataset = _collect_discrete(seed)
     else:
-        rows, patterns, sides, obstacles, seeds = [], [], [], [], []
+        runs: dict[tuple[str, str], list[tuple[np.ndarray, float | None, int]]] = {}
         for pattern in PATTERNS:
             for side in g.GOAL_SIDES:
+                runs[pattern, side] = []
                 for rep in range(REPETITIONS[exp]):
-                    ts = trial_seed(seed, len(rows))
+                    ts = trial_seed(seed, len(runs) * REPETITIONS[exp] - REPETITIONS[exp]
+                                    + rep)
+                    if mirror and side == "right":
+                        continue  # filled in below from the goal-left runs
                     with_obstacle = exp == 3 and rep < OBSTACLE_REPETITIONS
                     seq, x0 = run_teacher_trial(exp, pattern, side, ts, with_obstacle,
                                                 cs_hold)
-                    rows.append(seq)
-                    patterns.append(pattern)
-                    sides.append(side)
-                    obstacles.append(x0)
-                    seeds.append(ts)
-        data = np.stack(rows).astype(np.float32)  # (S, T, D)
-        dataset = Dataset(exp=exp, seed=seed, data=data, patterns=patterns, goal_sides=sides,
-                          obstacles=obstacles, trial_seeds=seeds, cs_hold=cs_hold)
+                    runs[pattern, side].append((seq, x0, ts))
+        if mirror:
+            for pattern in PATTERNS:
+                runs[pattern, "right"] = [
+                    (mirror_rows(exp, seq), None if x0 is None else
+                     g.MAZE_SIZE - x0 - g.OBSTACLE_SIZE, ts)
+                    for seq, x0, ts in runs[MIRRORED_PATTERN[pattern], "left"]]
+        cells = [(p, s, run) for (p, s), rs in runs.items() for run in rs]
+        data = np.stack([run[0] for _, _, run in cells]).astype(np.float32)  # (S, T, D)
+        dataset = Dataset(exp=exp, seed=seed, data=data, patterns=[c[0] for c in cells],
+                          goal_sides=[c[1] for c in cells],
+                          obstacles=[c[2][1] for c in cells],
+                          trial_seeds=[c[2][2] for c in cells], cs_hold=cs_hold,
+                          mirror=mirror)
     if dataset.data.shape[2] != OBS_DIMS[exp]:
         raise AssertionError(f"collected {dataset.data.shape[2]} channels, want {OBS_DIMS[exp]}")
     dataset.git_revision = git_revision()
@@ -273,12 +314,14 @@ def load_dataset(path: str | Path) -> Dataset:
                    patterns=list(meta["patterns"]), goal_sides=list(meta["goal_sides"]),
                    obstacles=list(meta["obstacles"]), trial_seeds=list(meta["trial_seeds"]),
                    git_revision=str(meta.get("git_revision", "unknown")),
-                   channels=tuple(meta["channels"]), cs_hold=int(meta.get("cs_hold", 0)))
+                   channels=tuple(meta["channels"]), cs_hold=int(meta.get("cs_hold", 0)),
+                   mirror=bool(meta.get("mirror", False)))
 
 
-def collect_main(exp: int, seed: int, out: str | Path, cs_hold: int = 0) -> int:
+def collect_main(exp: int, seed: int, out: str | Path, cs_hold: int = 0,
+                 mirror: bool = False) -> int:
     """`efe-glean collect`: collect, save to `out`, print the summary; returns an exit code."""
-    dataset = collect(exp, seed, cs_hold)
+    dataset = collect(exp, seed, cs_hold, mirror)
     path = save_dataset(out, dataset)
     print(describe(dataset))
     print(f"wrote {path}")
@@ -297,10 +340,15 @@ def main(argv: list[str] | None = None) -> int:
                    help="steps the teacher stands on the CS before turning back (default 0; "
                    "the authors' Exp. 3 set shows the CS on a median of 8 rows, ours on 3 "
                    "without it, 7 with 4)")
+    p.add_argument("--mirror", action="store_true",
+                   help="Exp. 2/3: run the goal-left half only and make the goal-right half "
+                   "its mirror image (a set with no side preference; module docstring)")
     args = p.parse_args(argv)
     if args.cs_hold < 0:
         p.error(f"--cs-hold must be >= 0, got {args.cs_hold}")
-    return collect_main(args.exp, args.seed, args.out, args.cs_hold)
+    if args.mirror and args.exp == 1:
+        p.error("--mirror is for Exp. 2 and 3")
+    return collect_main(args.exp, args.seed, args.out, args.cs_hold, args.mirror)
 
 
 if __name__ == "__main__":

@@ -27,6 +27,7 @@ from efe_glean_ros.data_collection import (
     cs_visits,
     describe,
     load_dataset,
+    mirror_rows,
     red_endings,
     save_dataset,
 )
@@ -159,3 +160,33 @@ def test_save_load_and_describe(datasets, tmp_path):
         load_dataset(bad)
     with pytest.raises(ValueError):
         collect(4, 0)
+
+
+@pytest.mark.parametrize("exp", [2, 3])
+def test_a_mirrored_set_is_the_goal_left_half_and_its_mirror_image(datasets, exp):
+    """--mirror runs the goal-left half (the same runs as without it) and reflects it into
+    the goal-right half: x → 3 − x, blue ↔ green, beams NE ↔ NW and SE ↔ SW, patterns
+    left ↔ right, the obstacle reflected; mirroring twice gives the rows back."""
+    plain, mirrored = datasets[exp], collect(exp, seed=0, mirror=True)
+    assert mirrored.shape == plain.shape and mirrored.mirror and not plain.mirror
+    left = [i for i, side in enumerate(plain.goal_sides) if side == "left"]
+    np.testing.assert_array_equal(mirrored.data[left], plain.data[left])
+    names = channel_names(exp)
+    swap = {"left": "right", "right": "left", "cs-left": "cs-right", "cs-right": "cs-left"}
+    for i, side in enumerate(mirrored.goal_sides):
+        if side == "left":
+            continue
+        source = next(j for j in left if plain.patterns[j] == swap[mirrored.patterns[i]]
+                      and plain.trial_seeds[j] == mirrored.trial_seeds[i])
+        rows, image = plain.data[source], mirrored.data[i]
+        np.testing.assert_allclose(image[:, names.index("x")], 3.0 - rows[:, 0], atol=1e-6)
+        np.testing.assert_allclose(mirror_rows(exp, image), rows, atol=1e-6)
+        if exp == 3:
+            np.testing.assert_array_equal(image[:, names.index("range_ne")],
+                                          rows[:, names.index("range_nw")])
+            if plain.obstacles[source] is not None:
+                assert mirrored.obstacles[i] == pytest.approx(2.5 - plain.obstacles[source])
+    assert cs_visits(exp, mirrored.data).mean() == 0.5
+    assert red_endings(exp, mirrored.data).mean() == 0.5
+    with pytest.raises(ValueError, match="mirror"):
+        collect(1, seed=0, mirror=True)

@@ -30,7 +30,8 @@ def shipped(request):
     if not path.exists():
         pytest.skip(f"no shipped model at {path}")
     model, meta = load_model(path)
-    data = collect(exp, int(meta["data_meta"]["seed"])).data
+    data = collect(exp, int(meta["data_meta"]["seed"]),
+                   mirror=bool(meta["data_meta"].get("mirror", False))).data
     return exp, path, model, meta, data
 
 
