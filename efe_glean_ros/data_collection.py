@@ -33,6 +33,7 @@ right in 20 of its 32 obstacle runs).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -192,19 +193,17 @@ def collect(exp: int, seed: int, cs_hold: int = 0, mirror: bool = False) -> Data
     if exp == 1:
         dataset = _collect_discrete(seed)
     else:
+        reps = REPETITIONS[exp]
         runs: dict[tuple[str, str], list[tuple[np.ndarray, float | None, int]]] = {}
-        for pattern in PATTERNS:
-            for side in g.GOAL_SIDES:
-                runs[pattern, side] = []
-                for rep in range(REPETITIONS[exp]):
-                    ts = trial_seed(seed, len(runs) * REPETITIONS[exp] - REPETITIONS[exp]
-                                    + rep)
-                    if mirror and side == "right":
-                        continue  # filled in below from the goal-left runs
-                    with_obstacle = exp == 3 and rep < OBSTACLE_REPETITIONS
-                    seq, x0 = run_teacher_trial(exp, pattern, side, ts, with_obstacle,
-                                                cs_hold)
-                    runs[pattern, side].append((seq, x0, ts))
+        for cell, (pattern, side) in enumerate(itertools.product(PATTERNS, g.GOAL_SIDES)):
+            runs[pattern, side] = []
+            if mirror and side == "right":
+                continue  # filled in below from the goal-left runs
+            for rep in range(reps):
+                ts = trial_seed(seed, cell * reps + rep)  # sequence index, pattern-major
+                with_obstacle = exp == 3 and rep < OBSTACLE_REPETITIONS
+                seq, x0 = run_teacher_trial(exp, pattern, side, ts, with_obstacle, cs_hold)
+                runs[pattern, side].append((seq, x0, ts))
         if mirror:
             for pattern in PATTERNS:
                 runs[pattern, "right"] = [
