@@ -210,13 +210,13 @@ def collect(exp: int, seed: int, cs_hold: int = 0, mirror: bool = False) -> Data
                     (mirror_rows(exp, seq), None if x0 is None else
                      g.MAZE_SIZE - x0 - g.OBSTACLE_SIZE, ts)
                     for seq, x0, ts in runs[MIRRORED_PATTERN[pattern], "left"]]
-        cells = [(p, s, run) for (p, s), rs in runs.items() for run in rs]
-        data = np.stack([run[0] for _, _, run in cells]).astype(np.float32)  # (S, T, D)
-        dataset = Dataset(exp=exp, seed=seed, data=data, patterns=[c[0] for c in cells],
-                          goal_sides=[c[1] for c in cells],
-                          obstacles=[c[2][1] for c in cells],
-                          trial_seeds=[c[2][2] for c in cells], cs_hold=cs_hold,
-                          mirror=mirror)
+        patterns, sides, rows, obstacles, seeds = zip(
+            *((pattern, side, *run) for (pattern, side), cell_runs in runs.items()
+              for run in cell_runs), strict=True)
+        data = np.stack(rows).astype(np.float32)  # (S, T, D)
+        dataset = Dataset(exp=exp, seed=seed, data=data, patterns=list(patterns),
+                          goal_sides=list(sides), obstacles=list(obstacles),
+                          trial_seeds=list(seeds), cs_hold=cs_hold, mirror=mirror)
     if dataset.data.shape[2] != OBS_DIMS[exp]:
         raise AssertionError(f"collected {dataset.data.shape[2]} channels, want {OBS_DIMS[exp]}")
     dataset.git_revision = git_revision()
