@@ -513,5 +513,7 @@ def test_plan_init_prior_starts_every_plans_future_at_each_samples_prior():
             for a, expected in zip(window.a_mu + window.a_sigma, prior, strict=True):
                 torch.testing.assert_close(a[:, 1:], expected)
             average_adaptive(window)
+            for a in window.a_mu:
+                a[:, 1:] += 0.25  # a synced A that is not 0, as after real iterations
     with pytest.raises(ValueError, match="plan_init"):
         AgentConfig(plan_init="mean")
