@@ -41,6 +41,7 @@ from efe_glean_ros.planning.profiles import (
     PROFILE_NAMES,
     SELECTION_CHOICES,
     add_fit_options,
+    check_fit_options,
     resolve_profile,
 )
 from efe_glean_ros.pvrnn import native_kernel
@@ -99,6 +100,7 @@ def check_args(args: argparse.Namespace) -> None:
                              f"{getattr(args, name)}")
     if args.model and not Path(args.model).is_file():
         raise ValueError(f"--model {args.model}: no such file")
+    check_fit_options(args)
     if args.exp == 1 and args.agent != "efe-glean":
         raise ValueError("Exp. 1 (Table 2) is an EFE-GLean analysis: --agent efe-glean")
     if args.executor == "ray" and importlib.util.find_spec("ray") is None:
@@ -139,6 +141,7 @@ def run_config(args: argparse.Namespace) -> dict:
             # only when set: runs from before the option keep their identity (resume)
             **({"er_kl": args.er_kl} if args.er_kl != "sum" else {}),
             **({"plan_init": args.plan_init} if args.plan_init != "zero" else {}),
+            **({"evidence_margin": args.evidence_margin} if args.evidence_margin else {}),
             "model": str(path) if args.model else f"shipped models/exp{args.exp}.pt",
             "model_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
             **({"goal_steps": args.exp1_goal_steps} if args.exp == 1 else {}),

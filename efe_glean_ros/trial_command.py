@@ -26,6 +26,7 @@ from efe_glean_ros.planning.profiles import (
     PROFILE_NAMES,
     SELECTION_CHOICES,
     add_fit_options,
+    check_fit_options,
 )
 
 POLICIES = ("efe-glean", "habituation", "t-glean", "teacher")
@@ -90,7 +91,7 @@ def agent_params(args: argparse.Namespace) -> dict:
                    past_window=args.past_window, horizon=args.horizon,
                    selection=args.selection, beta=args.beta, device=args.device,
                    convergence_tol=args.tol, sync=args.sync, er_kl=args.er_kl,
-                   plan_init=args.plan_init,
+                   plan_init=args.plan_init, evidence_margin=args.evidence_margin,
                    model=str(Path(args.model).resolve()) if args.model else "")
     return out
 
@@ -186,6 +187,8 @@ def check_args(args: argparse.Namespace) -> None:
                              f"{getattr(args, name)}")
     if args.model and not Path(args.model).is_file():
         raise ValueError(f"--model {args.model}: no such file")
+    if args.agent != "teacher":
+        check_fit_options(args)
 
 
 def trial_main(argv: Sequence[str] | None = None) -> int:

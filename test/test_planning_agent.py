@@ -288,6 +288,24 @@ def test_follow_selection_keeps_one_sample_until_its_recorded_g_is_beaten():
     assert agent.followed == (decision.selected, best)
 
 
+def test_follow_drops_a_belief_the_past_refutes_and_never_picks_one():
+    """With a margin far below the spread of the samples' past free energies, only the
+    best-fitting sample is plausible: follow must leave the one it holds whenever another
+    explains the past better, which the margin-free rule does only when beaten on G."""
+    agent = tiny_agent(selection="follow", samples=6, evidence_margin=1e-6)
+    dropped = 0
+    for percept in percepts(6):
+        held = agent.followed
+        decision = agent.step(percept)
+        best_fit = int(np.argmin(agent.terms.past_fe))
+        assert decision.selected == best_fit
+        assert agent.followed[0] == best_fit
+        dropped += held is not None and held[0] != best_fit
+    assert dropped >= 1
+    with pytest.raises(ValueError, match="evidence_margin"):
+        AgentConfig(evidence_margin=-1.0)
+
+
 # ----------------------------------------------------------------------------- contract
 def test_observation_rows_and_constants_match_the_simulator_side():
     from maze_sim import geometry as g

@@ -14,6 +14,7 @@ from efe_glean_ros.planning.efe_terms import (
     expected_free_energy,
     extrinsic_term,
     preference_variance,
+    refuted_by_the_past,
     select,
     selection_probabilities,
 )
@@ -146,6 +147,16 @@ def test_sticky_keeps_the_previous_plan_unless_beaten():
     assert select(efe, "sticky", previous_index=-1, previous_efe=0.3) == 1  # beaten
     assert select(efe, "follow", previous_index=2, previous_efe=0.1) == 2  # not beaten
     assert select(efe, "follow", previous_index=2, previous_efe=0.3) == 1
+
+
+def test_the_past_refutes_beliefs_more_than_the_margin_above_the_best():
+    past_fe = t([3.0, 1.0, 1.5, 2.0])
+    assert refuted_by_the_past(past_fe, 0.7).tolist() == [True, False, False, True]
+    assert refuted_by_the_past(past_fe, 2.0).tolist() == [False] * 4  # 3.0 is not above 3.0
+    assert refuted_by_the_past(past_fe, 0.0).tolist() == [False] * 4  # 0: off
+    for bad in (-1.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match="evidence margin"):
+            refuted_by_the_past(past_fe, bad)
 
 
 def test_unknown_rule_is_refused():

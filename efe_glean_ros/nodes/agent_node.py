@@ -40,6 +40,7 @@ from efe_glean_ros.nodes.percept_assembler import PerceptAssembler
 from efe_glean_ros.nodes.spin import run_node
 from efe_glean_ros.planning.profiles import (
     ER_KL_HELP,
+    EVIDENCE_MARGIN_HELP,
     KL_NORMS,
     PLAN_INIT_HELP,
     PLAN_INITS,
@@ -84,6 +85,8 @@ PARAMS = (
     Param("sync", "plan", f"planner: {SYNC_HELP}", choices=SYNC_MODES, read_only=True),
     Param("er_kl", "sum", f"planner: {ER_KL_HELP}", choices=KL_NORMS, read_only=True),
     Param("plan_init", "zero", f"planner: {PLAN_INIT_HELP}", choices=PLAN_INITS,
+          read_only=True),
+    Param("evidence_margin", 0.0, f"planner: {EVIDENCE_MARGIN_HELP}", low=0.0, high=1e6,
           read_only=True),
     Param("convergence_tol", -1.0, "planner: stop each optimisation once the free energy "
           "changes by at most this fraction (0: the full iteration counts; < 0: the "

@@ -74,6 +74,7 @@ from efe_glean_ros.decision import Decision, Percept
 from efe_glean_ros.planning.efe_terms import (
     MAD_FLOOR,
     preference_variance,
+    refuted_by_the_past,
     select,
 )
 from efe_glean_ros.planning.error_regression import (
@@ -169,6 +170,10 @@ class AgentConfig:
     plan_init: str = "zero"  # where plan generation starts the future A: 'zero' the paper's
     # (A = 0 at the first plan, then the synced A), 'prior' at every step each sample's own
     # prior rollout (`plan_generation.start_at_prior`, README "Where the plan starts")
+    evidence_margin: float = 0.0  # > 0: a candidate whose error-regression free energy is
+    # more than this many nats above the best sample's is refuted by the past: selection
+    # passes it over, and 'follow' drops it when it is the one followed
+    # (`efe_terms.refuted_by_the_past`, README "Beliefs the past refutes"); 0: off
 
     def __post_init__(self) -> None:
         if self.exp not in TRIAL_STEPS:
@@ -209,6 +214,9 @@ class AgentConfig:
             raise ValueError(f"er_kl must be one of {KL_NORMS}, got {self.er_kl!r}")
         if self.plan_init not in PLAN_INITS:
             raise ValueError(f"plan_init must be one of {PLAN_INITS}, got {self.plan_init!r}")
+        if not (math.isfinite(self.evidence_margin) and self.evidence_margin >= 0):
+            raise ValueError(f"evidence_margin must be a finite number >= 0 (0: off), got "
+                             f"{self.evidence_margin}")
 
     @property
     def selection_rule(self) -> str:
@@ -443,7 +451,7 @@ class EfeGleanAgent:
             self.window.ensure_width(past.shape[0] + n_future)
             start_at_prior(model, self.window, plan.rollout, past.shape[0])
         clock.lap("plan_generation")
-        index = self._select(plan.efe, rule, held)
+        index = self._select(plan.efe, er.fe, rule, held)
         if sticky:
             self.held_target = plan.plan[index].clone()  # (F, D) the plan to keep
         clock.lap("selection")
@@ -460,9 +468,16 @@ class EfeGleanAgent:
                         extrinsic=float(extrinsic[index]), epistemic=float(epistemic[index]),
                         preference_variance=float(plan.mad), timings_ms=timings)
 
-    def _select(self, efe: Tensor, rule: str, held: Tensor | None) -> int:
+    def _select(self, efe: Tensor, past_fe: Tensor, rule: str, held: Tensor | None) -> int:
         """The candidate to execute under `rule` (efe_terms.select), keeping the state that
-        'sticky' and 'follow' carry from step to step."""
+        'sticky' and 'follow' carry from step to step. Candidates the past refutes
+        (config.evidence_margin) score G = +inf here: never picked, and a followed or kept
+        one is dropped, because any plausible candidate then beats it."""
+        refuted = refuted_by_the_past(past_fe, self.config.evidence_margin)
+        if bool(refuted.any()):
+            efe = efe.masked_fill(refuted.to(efe.device), math.inf)
+            if self.followed is not None and bool(refuted[self.followed[0]]):
+                self.followed = None  # its hypothesis is refuted: choose afresh
         if rule == "sticky":
             kept = held is not None and held.shape[0] > 0
             return select(efe, rule, previous_index=0 if kept else None,
@@ -536,7 +551,7 @@ def overrides_from_settings(p: Mapping[str, object]) -> dict:
     """AgentConfig fields from the flat planner settings of the agent node and of
     `efe-glean trial` (profile, samples, iterations for both optimisations, past_window and
     horizon with 0 = the default, selection, beta, seed, device, convergence_tol, sync,
-    er_kl, plan_init; unset samples / iterations / tolerance come from the profile,
+    er_kl, plan_init, evidence_margin; unset samples / iterations / tolerance come from the profile,
     `profiles.resolve_profile`):
     one mapping, so that both paths configure the same agent."""
     p = resolve_profile(p, int(p["exp"]))
@@ -545,7 +560,8 @@ def overrides_from_settings(p: Mapping[str, object]) -> dict:
             "horizon": p["horizon"] or None, "selection": p["selection"], "beta": p["beta"],
             "seed": p["seed"], "device": p["device"], "convergence_tol": p["convergence_tol"],
             "sync": str(p.get("sync") or "plan"), "er_kl": str(p.get("er_kl") or "sum"),
-            "plan_init": str(p.get("plan_init") or "zero")}
+            "plan_init": str(p.get("plan_init") or "zero"),
+            "evidence_margin": float(p.get("evidence_margin") or 0.0)}
 
 
 def load_agent(exp: int, agent_type: str = "efe-glean", model_path: str | Path | None = None,

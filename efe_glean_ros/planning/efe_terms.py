@@ -31,6 +31,7 @@ Randomness (softmax selection) comes from a passed `torch.Generator`.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -104,6 +105,25 @@ def expected_free_energy(extrinsic: Tensor, epistemic: Tensor,
         raise ValueError(f"extrinsic {tuple(extrinsic.shape)} and epistemic "
                          f"{tuple(epistemic.shape)} must have the same shape (N,)")
     return extrinsic - epistemic_weight * epistemic
+
+
+def refuted_by_the_past(past_fe: Tensor, margin: float) -> Tensor:
+    """(N,) True where a candidate's belief explains the past worse than the best one's
+    by more than `margin` nats of free energy (`past_fe`: each sample's evidence free
+    energy after error regression); all False when `margin` is 0 (off).
+
+    Why: a candidate is scored on its future only, and a belief that cannot explain what
+    was observed (a goal-left hypothesis after a green CS) scores a *large* epistemic value,
+    because its plan's posterior must move far from its prior to fit both the past and its
+    own future. The KL then measures a contradiction, not an expected information gain.
+    """
+    if past_fe.dim() != 1:
+        raise ValueError(f"past_fe must be (N,), got {tuple(past_fe.shape)}")
+    if not (math.isfinite(margin) and margin >= 0):
+        raise ValueError(f"the evidence margin must be a finite number >= 0, got {margin}")
+    if margin == 0:
+        return torch.zeros_like(past_fe, dtype=torch.bool)
+    return past_fe > past_fe.min() + margin
 
 
 def selection_probabilities(efe: Tensor, beta: float) -> Tensor:

@@ -17,6 +17,7 @@ parameter (which always has a value) can still mean "the profile's".
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 PROFILES: dict[str, dict[int, dict[str, int | float]]] = {
@@ -38,6 +39,10 @@ PLAN_INIT_HELP = ("where plan generation starts the future steps: zero (the pape
                   "at a trial's first plan, then the A synced over the candidates; default) "
                   "or prior (at every step each sample's own prior rollout, so its future KL "
                   "measures what its own future asks for, not an optimisation's leftover)")
+EVIDENCE_MARGIN_HELP = ("nats: a candidate whose error-regression free energy exceeds the best "
+                        "sample's by more than this is refuted by the past; selection passes "
+                        "it over and follow drops it (0: off, default; the planners of Exp. 2 "
+                        "and 3)")
 SELECTION_RULES = ("argmin", "softmax", "sticky", "follow")  # efe_terms.select
 SELECTION_CHOICES = ("auto", *SELECTION_RULES)  # AgentConfig.selection: 'auto' = the agent's
 SYNC_HELP = ("after selection average the plan-generation A only (plan, default: the "
@@ -46,12 +51,22 @@ SYNC_HELP = ("after selection average the plan-generation A only (plan, default:
 
 
 def add_fit_options(group) -> None:
-    """--sync, --er-kl and --plan-init on an argparse group: the choices `efe-glean trial`
-    and `efe-glean experiment` share with the agent node's parameters `sync`, `er_kl` and
-    `plan_init`."""
+    """--sync, --er-kl, --plan-init and --evidence-margin on an argparse group: the choices
+    `efe-glean trial` and `efe-glean experiment` share with the agent node's parameters
+    `sync`, `er_kl`, `plan_init` and `evidence_margin`."""
     group.add_argument("--sync", choices=SYNC_MODES, default="plan", help=SYNC_HELP)
     group.add_argument("--er-kl", choices=KL_NORMS, default="sum", help=ER_KL_HELP)
     group.add_argument("--plan-init", choices=PLAN_INITS, default="zero", help=PLAN_INIT_HELP)
+    group.add_argument("--evidence-margin", type=float, default=0.0, metavar="NATS",
+                       help=EVIDENCE_MARGIN_HELP)
+
+
+def check_fit_options(args) -> None:
+    """ValueError (one line) for a bad --evidence-margin, before any trial starts."""
+    margin = args.evidence_margin
+    if not (math.isfinite(margin) and margin >= 0):
+        raise ValueError(f"--evidence-margin must be a finite number of nats >= 0 (0: off), "
+                         f"got {margin}")
 
 
 def is_unset(key: str, value: object) -> bool:
