@@ -142,6 +142,7 @@ def run_config(args: argparse.Namespace) -> dict:
             **({"er_kl": args.er_kl} if args.er_kl != "sum" else {}),
             **({"plan_init": args.plan_init} if args.plan_init != "zero" else {}),
             **({"evidence_margin": args.evidence_margin} if args.evidence_margin else {}),
+            **({"epistemic_pool": args.epistemic_pool} if args.epistemic_pool else {}),
             "model": str(path) if args.model else f"shipped models/exp{args.exp}.pt",
             "model_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
             **({"goal_steps": args.exp1_goal_steps} if args.exp == 1 else {}),

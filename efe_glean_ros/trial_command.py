@@ -92,6 +92,7 @@ def agent_params(args: argparse.Namespace) -> dict:
                    selection=args.selection, beta=args.beta, device=args.device,
                    convergence_tol=args.tol, sync=args.sync, er_kl=args.er_kl,
                    plan_init=args.plan_init, evidence_margin=args.evidence_margin,
+                   epistemic_pool=args.epistemic_pool,
                    model=str(Path(args.model).resolve()) if args.model else "")
     return out
 

@@ -17,6 +17,7 @@ import torch
 from efe_glean_ros.decision import Percept
 from efe_glean_ros.planning import agent as agent_mod
 from efe_glean_ros.planning.agent import AgentConfig, EfeGleanAgent, observation_row
+from efe_glean_ros.planning.efe_terms import pooled_over_routes
 from efe_glean_ros.planning.error_regression import (
     AdaptiveWindow,
     atanh_clipped,
@@ -195,6 +196,31 @@ def test_plan_generation_is_batched_and_a_is_averaged_after_selection():
     average_adaptive(window)
     for synced, before in zip(window.a_mu, optimised, strict=True):
         torch.testing.assert_close(synced, before.mean(0, keepdim=True).expand_as(before))
+
+
+def test_a_pooled_epistemic_term_scores_the_same_plans_averaged_over_routes():
+    """pool_bandwidth changes the scores only: the same seed gives the same plans, and the
+    epistemic term and G are the route-pooled ones of the unpooled run."""
+    model = tiny_model(dtype=torch.float64).requires_grad_(False)
+    target = model.normalise(torch.tensor(np.stack([observation_row(2, p)
+                                                    for p in percepts(3)]),
+                                          dtype=torch.float64))
+    goal = torch.tensor([0.0, 0.0, 1.0, 0.0], dtype=torch.float64)
+    plans = []
+    for bandwidth in (0.0, 0.3):
+        gen = torch.Generator().manual_seed(2)
+        window = AdaptiveWindow.empty(model, 6)
+        er = error_regression(model, window, target, n_itr=3, lr=0.1, generator=gen)
+        plans.append(generate_plans(model, window, target, er, 4, goal, n_itr=3, lr=0.1,
+                                    generator=gen, pool_bandwidth=bandwidth))
+    own, pooled = plans
+    torch.testing.assert_close(pooled.positions, own.positions)
+    torch.testing.assert_close(pooled.epistemic,
+                               pooled_over_routes(own.epistemic, own.positions, 0.3))
+    torch.testing.assert_close(pooled.efe, pooled.extrinsic - pooled.epistemic)
+    assert not torch.allclose(pooled.epistemic, own.epistemic)
+    with pytest.raises(ValueError, match="epistemic_pool"):
+        AgentConfig(epistemic_pool=-1.0)
 
 
 def test_rollout_prior_matches_the_models_generator():

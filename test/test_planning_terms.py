@@ -13,6 +13,7 @@ from efe_glean_ros.planning.efe_terms import (
     epistemic_term,
     expected_free_energy,
     extrinsic_term,
+    pooled_over_routes,
     preference_variance,
     refuted_by_the_past,
     select,
@@ -157,6 +158,22 @@ def test_the_past_refutes_beliefs_more_than_the_margin_above_the_best():
     for bad in (-1.0, math.nan, math.inf):
         with pytest.raises(ValueError, match="evidence margin"):
             refuted_by_the_past(past_fe, bad)
+
+
+def test_the_epistemic_term_pools_over_candidates_on_similar_routes():
+    """Two candidates down the stem 1 cm apart and one up it: a 0.1 m kernel averages the
+    pair and leaves the third alone, a wide one averages all three, 0 changes nothing."""
+    steps = torch.linspace(0.0, 1.0, 5)[:, None]
+    down = torch.cat([torch.full_like(steps, 1.5), 1.5 - steps], 1)  # (F, 2)
+    paths = torch.stack([down, down + 0.01, torch.cat([down[:, :1], 1.5 + steps], 1)])
+    values = t([1.0, 3.0, 10.0])
+    assert pooled_over_routes(values, paths, 0.1).tolist() == pytest.approx([2, 2, 10],
+                                                                            abs=0.01)
+    assert pooled_over_routes(values, paths, 1e3).tolist() == pytest.approx([14 / 3] * 3)
+    assert torch.equal(pooled_over_routes(values, paths, 0.0), values)
+    for bad in (-0.1, math.nan):
+        with pytest.raises(ValueError, match="bandwidth"):
+            pooled_over_routes(values, paths, bad)
 
 
 def test_unknown_rule_is_refused():

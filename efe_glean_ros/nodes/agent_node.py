@@ -39,6 +39,7 @@ from efe_glean_ros.nodes.node_params import Param, declare_params
 from efe_glean_ros.nodes.percept_assembler import PerceptAssembler
 from efe_glean_ros.nodes.spin import run_node
 from efe_glean_ros.planning.profiles import (
+    EPISTEMIC_POOL_HELP,
     ER_KL_HELP,
     EVIDENCE_MARGIN_HELP,
     KL_NORMS,
@@ -87,6 +88,8 @@ PARAMS = (
     Param("plan_init", "zero", f"planner: {PLAN_INIT_HELP}", choices=PLAN_INITS,
           read_only=True),
     Param("evidence_margin", 0.0, f"planner: {EVIDENCE_MARGIN_HELP}", low=0.0, high=1e6,
+          read_only=True),
+    Param("epistemic_pool", 0.0, f"planner: {EPISTEMIC_POOL_HELP}", low=0.0, high=1e3,
           read_only=True),
     Param("convergence_tol", -1.0, "planner: stop each optimisation once the free energy "
           "changes by at most this fraction (0: the full iteration counts; < 0: the "

@@ -174,6 +174,9 @@ class AgentConfig:
     # more than this many nats above the best sample's is refuted by the past: selection
     # passes it over, and 'follow' drops it when it is the one followed
     # (`efe_terms.refuted_by_the_past`, README "Beliefs the past refutes"); 0: off
+    epistemic_pool: float = 0.0  # > 0: metres, the bandwidth over which each candidate's
+    # epistemic term is averaged with the candidates planning similar paths
+    # (`efe_terms.pooled_over_routes`); 0: each its own (the paper's)
 
     def __post_init__(self) -> None:
         if self.exp not in TRIAL_STEPS:
@@ -214,9 +217,10 @@ class AgentConfig:
             raise ValueError(f"er_kl must be one of {KL_NORMS}, got {self.er_kl!r}")
         if self.plan_init not in PLAN_INITS:
             raise ValueError(f"plan_init must be one of {PLAN_INITS}, got {self.plan_init!r}")
-        if not (math.isfinite(self.evidence_margin) and self.evidence_margin >= 0):
-            raise ValueError(f"evidence_margin must be a finite number >= 0 (0: off), got "
-                             f"{self.evidence_margin}")
+        for name in ("evidence_margin", "epistemic_pool"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0 (0: off), got {value}")
 
     @property
     def selection_rule(self) -> str:
@@ -446,7 +450,8 @@ class EfeGleanAgent:
                               fused=self.fused, mad_floor=cfg.mad_floor,
                               held_target=held if sticky else None,
                               plan_source=cfg.plan_source, tol=cfg.convergence_tol,
-                              kl_norm=cfg.er_kl, init=cfg.plan_init)
+                              kl_norm=cfg.er_kl, init=cfg.plan_init,
+                              pool_bandwidth=cfg.epistemic_pool)
         if self.plan_window is not self.window:
             self.window.ensure_width(past.shape[0] + n_future)
             start_at_prior(model, self.window, plan.rollout, past.shape[0])
@@ -551,8 +556,8 @@ def overrides_from_settings(p: Mapping[str, object]) -> dict:
     """AgentConfig fields from the flat planner settings of the agent node and of
     `efe-glean trial` (profile, samples, iterations for both optimisations, past_window and
     horizon with 0 = the default, selection, beta, seed, device, convergence_tol, sync,
-    er_kl, plan_init, evidence_margin; unset samples / iterations / tolerance come from the profile,
-    `profiles.resolve_profile`):
+    er_kl, plan_init, evidence_margin, epistemic_pool; unset samples / iterations /
+    tolerance come from the profile, `profiles.resolve_profile`):
     one mapping, so that both paths configure the same agent."""
     p = resolve_profile(p, int(p["exp"]))
     return {"samples": p["samples"], "er_iterations": p["iterations"],
@@ -561,7 +566,8 @@ def overrides_from_settings(p: Mapping[str, object]) -> dict:
             "seed": p["seed"], "device": p["device"], "convergence_tol": p["convergence_tol"],
             "sync": str(p.get("sync") or "plan"), "er_kl": str(p.get("er_kl") or "sum"),
             "plan_init": str(p.get("plan_init") or "zero"),
-            "evidence_margin": float(p.get("evidence_margin") or 0.0)}
+            "evidence_margin": float(p.get("evidence_margin") or 0.0),
+            "epistemic_pool": float(p.get("epistemic_pool") or 0.0)}
 
 
 def load_agent(exp: int, agent_type: str = "efe-glean", model_path: str | Path | None = None,

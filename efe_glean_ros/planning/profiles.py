@@ -43,6 +43,10 @@ EVIDENCE_MARGIN_HELP = ("nats: a candidate whose error-regression free energy ex
                         "sample's by more than this is refuted by the past; selection passes "
                         "it over and follow drops it (0: off, default; the planners of Exp. 2 "
                         "and 3)")
+EPISTEMIC_POOL_HELP = ("metres: average each candidate's epistemic term over the candidates "
+                       "whose planned paths lie within about this distance of its own, so "
+                       "that it scores its route rather than its own optimisation (0: off, "
+                       "default)")
 SELECTION_RULES = ("argmin", "softmax", "sticky", "follow")  # efe_terms.select
 SELECTION_CHOICES = ("auto", *SELECTION_RULES)  # AgentConfig.selection: 'auto' = the agent's
 SYNC_HELP = ("after selection average the plan-generation A only (plan, default: the "
@@ -51,22 +55,26 @@ SYNC_HELP = ("after selection average the plan-generation A only (plan, default:
 
 
 def add_fit_options(group) -> None:
-    """--sync, --er-kl, --plan-init and --evidence-margin on an argparse group: the choices
-    `efe-glean trial` and `efe-glean experiment` share with the agent node's parameters
-    `sync`, `er_kl`, `plan_init` and `evidence_margin`."""
+    """--sync, --er-kl, --plan-init, --evidence-margin and --epistemic-pool on an argparse
+    group: the choices `efe-glean trial` and `efe-glean experiment` share with the agent
+    node's parameters of the same names (underscored)."""
     group.add_argument("--sync", choices=SYNC_MODES, default="plan", help=SYNC_HELP)
     group.add_argument("--er-kl", choices=KL_NORMS, default="sum", help=ER_KL_HELP)
     group.add_argument("--plan-init", choices=PLAN_INITS, default="zero", help=PLAN_INIT_HELP)
     group.add_argument("--evidence-margin", type=float, default=0.0, metavar="NATS",
                        help=EVIDENCE_MARGIN_HELP)
+    group.add_argument("--epistemic-pool", type=float, default=0.0, metavar="M",
+                       help=EPISTEMIC_POOL_HELP)
 
 
 def check_fit_options(args) -> None:
-    """ValueError (one line) for a bad --evidence-margin, before any trial starts."""
-    margin = args.evidence_margin
-    if not (math.isfinite(margin) and margin >= 0):
-        raise ValueError(f"--evidence-margin must be a finite number of nats >= 0 (0: off), "
-                         f"got {margin}")
+    """ValueError (one line) for a bad --evidence-margin or --epistemic-pool, before any
+    trial starts."""
+    for option, unit in (("evidence_margin", "nats"), ("epistemic_pool", "metres")):
+        value = getattr(args, option)
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"--{option.replace('_', '-')} must be a finite number of {unit} "
+                             f">= 0 (0: off), got {value}")
 
 
 def is_unset(key: str, value: object) -> bool:
