@@ -45,6 +45,9 @@ unless another candidate's G is strictly lower.
 index — with sync 'plan' index n is error-regression sample n's belief, re-planned every
 step — until some candidate's G is strictly below the G recorded when the followed one was
 chosen; then follow that one and record its G.
+With config.evidence_margin > 0 every rule passes over the candidates whose belief explains
+the past worse than the best one's by more than the margin, and 'follow' drops a followed
+one that the past refutes (`efe_terms.refuted_by_the_past`).
 
 Two sets of adaptive vectors, as in the paper's Fig. 1a (config.sync = 'plan', default):
 the error-regression belief `window`, one posterior per sample carried from step to step
