@@ -41,8 +41,9 @@ PLAN_INIT_HELP = ("where plan generation starts the future steps: zero (the pape
                   "measures what its own future asks for, not an optimisation's leftover)")
 EVIDENCE_MARGIN_HELP = ("nats: a candidate whose error-regression free energy exceeds the best "
                         "sample's by more than this is refuted by the past; selection passes "
-                        "it over and follow drops it (0: off, default; the planners of Exp. 2 "
-                        "and 3)")
+                        "it over and follow drops it (0: off, default; 3 won six Exp. 3 "
+                        "trials and changed no Exp. 2 trial, README 'Beliefs the past "
+                        "refutes')")
 EPISTEMIC_POOL_HELP = ("metres: average each candidate's epistemic term over the candidates "
                        "whose planned paths lie within about this distance of its own, so "
                        "that it scores its route rather than its own optimisation (0: off, "
