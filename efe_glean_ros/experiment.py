@@ -126,6 +126,16 @@ def selection_in_force(args: argparse.Namespace) -> str:
     return DEFAULT_SELECTION[args.agent]
 
 
+def margin_in_force(args: argparse.Namespace) -> float:
+    """--evidence-margin, or when it is not given the agent's default (0 in Exp. 1, whose
+    first step has no past to refute a belief)."""
+    from efe_glean_ros.planning.agent import DEFAULT_EVIDENCE_MARGIN
+
+    if args.evidence_margin is not None:
+        return args.evidence_margin
+    return 0.0 if args.exp == 1 else DEFAULT_EVIDENCE_MARGIN[args.agent]
+
+
 def run_config(args: argparse.Namespace) -> dict:
     """What makes two runs the same run (not the trial count, workers or --out)."""
     from efe_glean_ros.provenance import git_revision
@@ -141,7 +151,7 @@ def run_config(args: argparse.Namespace) -> dict:
             # only when set: runs from before the option keep their identity (resume)
             **({"er_kl": args.er_kl} if args.er_kl != "sum" else {}),
             **({"plan_init": args.plan_init} if args.plan_init != "zero" else {}),
-            **({"evidence_margin": args.evidence_margin} if args.evidence_margin else {}),
+            **({"evidence_margin": margin} if (margin := margin_in_force(args)) else {}),
             **({"epistemic_pool": args.epistemic_pool} if args.epistemic_pool else {}),
             "model": str(path) if args.model else f"shipped models/exp{args.exp}.pt",
             "model_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
@@ -242,7 +252,9 @@ def run_trials(config: dict, model_file: Path, todo: Sequence[int], workers: int
     Ray actors (`experiment_ray`)."""
     from efe_glean_ros.planning.agent import overrides_from_settings
 
-    overrides = overrides_from_settings({**config, "horizon": 0, "device": "cpu"})
+    # a config without a margin ran without one (it records the margin in force)
+    overrides = overrides_from_settings({**config, "horizon": 0, "device": "cpu",
+                                         "evidence_margin": config.get("evidence_margin", 0.0)})
     del overrides["seed"]  # each trial seeds the planner with agent_seed(seed, i)
     if config["exp"] == 1:
         overrides["goal_steps"] = config["goal_steps"]

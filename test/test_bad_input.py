@@ -58,7 +58,7 @@ def test_simulator_rejects_non_finite_cmd_vel_and_keeps_stepping(stack) -> None:
     ("maze_sim", "goal_side", "up", "goal_side must be one of"),
     ("controller", "kp", -1.0, "kp"),
     ("agent", "policy", "oracle", "policy must be one of"),
-    ("agent", "evidence_margin", -1.0, "evidence_margin"),
+    ("agent", "evidence_margin", -2.0, "evidence_margin"),  # -1: the agent's own
 ])
 def test_invalid_parameters_stop_the_node_with_one_clear_line(stack, exe, param, value,
                                                               reason) -> None:

@@ -185,6 +185,27 @@ def test_auto_selection_is_recorded_as_the_rule_in_force() -> None:
     assert selection_in_force(parse(["--exp", "1", "--out", "x"])) == "auto"
 
 
+def test_the_evidence_margin_in_force_is_recorded_and_a_margin_free_run_keeps_its_identity():
+    """EFE-GLean's default margin (3 nats) is part of a run's identity; a run without one
+    (a baseline, `--evidence-margin 0`, or a folder from before the default) records none
+    and plans without one, so that an earlier EFE-GLean folder resumes with
+    `--evidence-margin 0` and is refused without it."""
+    from efe_glean_ros import experiment as ex
+
+    parse = ex.build_parser().parse_args
+    assert ex.margin_in_force(parse(["--exp", "3", "--out", "x"])) == 3.0
+    assert ex.margin_in_force(parse(["--exp", "2", "--agent", "t-glean", "--out", "x"])) == 0
+    assert ex.margin_in_force(parse(["--exp", "2", "--evidence-margin", "0", "--out", "x"])) == 0
+    assert ex.margin_in_force(parse(["--exp", "1", "--out", "x"])) == 0.0
+    config = ex.run_config(parse(["--exp", "2", "--out", "x"]))
+    assert config["evidence_margin"] == 3.0
+    for recorded in (config, {k: v for k, v in config.items() if k != "evidence_margin"}):
+        assert list(ex.run_trials(recorded, ex.model_path(parse(["--exp", "2", "--out", "x"])),
+                                  [], workers=1)) == []  # loads the worker's agent only
+        margin = ex._WORKER["policy"].config.evidence_margin_in_force
+        assert margin == recorded.get("evidence_margin", 0.0)
+
+
 def test_exp3_success_by_goal_and_obstacle_side() -> None:
     """Exp. 3 summaries break success down by goal side and the obstacle's side of the
     stem (its centre left or right of x = 1.5 m); a trial without obstacle is 'none'."""

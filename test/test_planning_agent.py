@@ -16,7 +16,12 @@ import torch
 
 from efe_glean_ros.decision import Percept
 from efe_glean_ros.planning import agent as agent_mod
-from efe_glean_ros.planning.agent import AgentConfig, EfeGleanAgent, observation_row
+from efe_glean_ros.planning.agent import (
+    AgentConfig,
+    EfeGleanAgent,
+    margin_setting,
+    observation_row,
+)
 from efe_glean_ros.planning.efe_terms import pooled_over_routes
 from efe_glean_ros.planning.error_regression import (
     AdaptiveWindow,
@@ -256,7 +261,7 @@ def test_auto_selection_is_follow_for_efe_glean_and_argmin_for_t_glean():
     assert AgentConfig().selection_rule == "follow" and AgentConfig().beta == 100.0
     assert AgentConfig(agent="t-glean").selection_rule == "argmin"
     assert AgentConfig(agent="t-glean", selection="sticky").selection_rule == "sticky"
-    agent = tiny_agent(selection="softmax", beta=1e9)  # a huge β is argmin, drawn
+    agent = tiny_agent(selection="softmax", beta=1e9, evidence_margin=0.0)  # huge β: argmin
     for percept in percepts(3):
         assert agent.step(percept).selected == int(np.argmin(agent.terms.efe))
 
@@ -297,7 +302,7 @@ def test_sticky_selection_carries_the_kept_plan_in_slot_zero():
 
 
 def test_follow_selection_keeps_one_sample_until_its_recorded_g_is_beaten():
-    agent = tiny_agent(selection="follow")
+    agent = tiny_agent(selection="follow", evidence_margin=0.0)  # the rule alone
     best = math.inf
     for percept in percepts(6):
         decision = agent.step(percept)
@@ -330,6 +335,16 @@ def test_follow_drops_a_belief_the_past_refutes_and_never_picks_one():
     assert dropped >= 1
     with pytest.raises(ValueError, match="evidence_margin"):
         AgentConfig(evidence_margin=-1.0)
+
+
+def test_the_evidence_margin_defaults_to_3_nats_for_efe_glean_and_off_for_the_baselines():
+    assert AgentConfig().evidence_margin_in_force == 3.0
+    assert AgentConfig(agent="t-glean").evidence_margin_in_force == 0.0
+    assert AgentConfig(agent="habituation").evidence_margin_in_force == 0.0
+    assert AgentConfig(evidence_margin=0.0).evidence_margin_in_force == 0.0
+    assert AgentConfig(agent="t-glean", evidence_margin=2.5).evidence_margin_in_force == 2.5
+    # the flat settings of the node and of `efe-glean trial`: unset or < 0 is the default
+    assert [margin_setting(v) for v in (None, -1.0, 0, 3)] == [None, None, 0.0, 3.0]
 
 
 # ----------------------------------------------------------------------------- contract

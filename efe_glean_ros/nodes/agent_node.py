@@ -87,8 +87,8 @@ PARAMS = (
     Param("er_kl", "sum", f"planner: {ER_KL_HELP}", choices=KL_NORMS, read_only=True),
     Param("plan_init", "zero", f"planner: {PLAN_INIT_HELP}", choices=PLAN_INITS,
           read_only=True),
-    Param("evidence_margin", 0.0, f"planner: {EVIDENCE_MARGIN_HELP}", low=0.0, high=1e6,
-          read_only=True),
+    Param("evidence_margin", -1.0, f"planner: {EVIDENCE_MARGIN_HELP}; < 0: the agent's",
+          low=-1.0, high=1e6, read_only=True),
     Param("epistemic_pool", 0.0, f"planner: {EPISTEMIC_POOL_HELP}", low=0.0, high=1e3,
           read_only=True),
     Param("convergence_tol", -1.0, "planner: stop each optimisation once the free energy "
@@ -113,7 +113,8 @@ class AgentNode(Node):
             self.get_logger().info(
                 f"{cfg.agent} on {self.p['model'] or 'the shipped Exp. ' + str(cfg.exp)} "
                 f"model: N {cfg.samples}, {cfg.er_iterations} iterations, selection "
-                f"{cfg.selection_rule}, device {cfg.device}")
+                f"{cfg.selection_rule}, evidence margin {cfg.evidence_margin_in_force:g} nats, "
+                f"device {cfg.device}")
         self.assembler = PerceptAssembler()
         self.trial: TrialInfo | None = None
         self.answered_stamp = -1  # newest stamp answered (or skipped as terminal)

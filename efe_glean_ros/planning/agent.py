@@ -45,9 +45,10 @@ unless another candidate's G is strictly lower.
 index — with sync 'plan' index n is error-regression sample n's belief, re-planned every
 step — until some candidate's G is strictly below the G recorded when the followed one was
 chosen; then follow that one and record its G.
-With config.evidence_margin > 0 every rule passes over the candidates whose belief explains
-the past worse than the best one's by more than the margin, and 'follow' drops a followed
-one that the past refutes (`efe_terms.refuted_by_the_past`).
+With an evidence margin > 0 (config.evidence_margin, None = DEFAULT_EVIDENCE_MARGIN per
+agent: EFE-GLean 3 nats, the baselines 0) every rule passes over the candidates whose
+belief explains the past worse than the best one's by more than the margin, and 'follow'
+drops a followed one that the past refutes (`efe_terms.refuted_by_the_past`).
 
 Two sets of adaptive vectors, as in the paper's Fig. 1a (config.sync = 'plan', default):
 the error-regression belief `window`, one posterior per sample carried from step to step
@@ -114,6 +115,12 @@ AGENT_TYPES = ("efe-glean", "habituation", "t-glean")
 # Exp. 2 CS 18/20, success 20/20. T-GLean: argmin, the authors' earlier model's rule (its
 # best plan by the extrinsic term); habituation does not select by G.
 DEFAULT_SELECTION = {"efe-glean": "follow", "t-glean": "argmin", "habituation": "argmin"}
+# The evidence margin with `evidence_margin=None`, nats. EFE-GLean: 3, above the nat or
+# more by which error regression's noise moves a sound belief between steps (a margin of 1
+# lost three Exp. 2 trials so) and below the gap of a belief a green CS contradicts (3.2–4.7
+# nats); at full size it won six Exp. 3 trials at τ_p 60 and changed no Exp. 2 trial
+# (README "Beliefs the past refutes"). The baselines keep the paper's selection (0: off).
+DEFAULT_EVIDENCE_MARGIN = {"efe-glean": 3.0, "t-glean": 0.0, "habituation": 0.0}
 TRIAL_STEPS = {2: 25, 3: 60}  # model steps per trial: the training sequences' length (SPEC §4)
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"  # shipped expN.pt
 
@@ -173,10 +180,11 @@ class AgentConfig:
     plan_init: str = "zero"  # where plan generation starts the future A: 'zero' the paper's
     # (A = 0 at the first plan, then the synced A), 'prior' at every step each sample's own
     # prior rollout (`plan_generation.start_at_prior`, README "Where the plan starts")
-    evidence_margin: float = 0.0  # > 0: a candidate whose error-regression free energy is
-    # more than this many nats above the best sample's is refuted by the past: selection
-    # passes it over, and 'follow' drops it when it is the one followed
-    # (`efe_terms.refuted_by_the_past`, README "Beliefs the past refutes"); 0: off
+    evidence_margin: float | None = None  # > 0: a candidate whose error-regression free
+    # energy is more than this many nats above the best sample's is refuted by the past:
+    # selection passes it over, and 'follow' drops it when it is the one followed
+    # (`efe_terms.refuted_by_the_past`, README "Beliefs the past refutes"); 0: off;
+    # None: the agent's own (DEFAULT_EVIDENCE_MARGIN: EFE-GLean 3, the baselines 0)
     epistemic_pool: float = 0.0  # > 0: metres, the bandwidth over which each candidate's
     # epistemic term is averaged with the candidates planning similar paths
     # (`efe_terms.pooled_over_routes`); 0: each its own (the paper's)
@@ -222,6 +230,8 @@ class AgentConfig:
             raise ValueError(f"plan_init must be one of {PLAN_INITS}, got {self.plan_init!r}")
         for name in ("evidence_margin", "epistemic_pool"):
             value = getattr(self, name)
+            if name == "evidence_margin" and value is None:
+                continue
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0 (0: off), got {value}")
 
@@ -229,6 +239,13 @@ class AgentConfig:
     def selection_rule(self) -> str:
         """The rule in force: `selection`, or the agent's default for 'auto'."""
         return DEFAULT_SELECTION[self.agent] if self.selection == "auto" else self.selection
+
+    @property
+    def evidence_margin_in_force(self) -> float:
+        """The margin in force: `evidence_margin`, or the agent's default for None."""
+        if self.evidence_margin is None:
+            return DEFAULT_EVIDENCE_MARGIN[self.agent]
+        return self.evidence_margin
 
     @property
     def steps(self) -> int:
@@ -479,9 +496,9 @@ class EfeGleanAgent:
     def _select(self, efe: Tensor, past_fe: Tensor, rule: str, held: Tensor | None) -> int:
         """The candidate to execute under `rule` (efe_terms.select), keeping the state that
         'sticky' and 'follow' carry from step to step. Candidates the past refutes
-        (config.evidence_margin) score G = +inf here: never picked, and a followed or kept
-        one is dropped, because any plausible candidate then beats it."""
-        refuted = refuted_by_the_past(past_fe, self.config.evidence_margin)
+        (config.evidence_margin_in_force) score G = +inf here: never picked, and a
+        followed or kept one is dropped, because any plausible candidate then beats it."""
+        refuted = refuted_by_the_past(past_fe, self.config.evidence_margin_in_force)
         if bool(refuted.any()):
             efe = efe.masked_fill(refuted.to(efe.device), math.inf)
             if self.followed is not None and bool(refuted[self.followed[0]]):
@@ -559,8 +576,8 @@ def overrides_from_settings(p: Mapping[str, object]) -> dict:
     """AgentConfig fields from the flat planner settings of the agent node and of
     `efe-glean trial` (profile, samples, iterations for both optimisations, past_window and
     horizon with 0 = the default, selection, beta, seed, device, convergence_tol, sync,
-    er_kl, plan_init, evidence_margin, epistemic_pool; unset samples / iterations /
-    tolerance come from the profile, `profiles.resolve_profile`):
+    er_kl, plan_init, evidence_margin (unset or < 0: the agent's), epistemic_pool; unset
+    samples / iterations / tolerance come from the profile, `profiles.resolve_profile`):
     one mapping, so that both paths configure the same agent."""
     p = resolve_profile(p, int(p["exp"]))
     return {"samples": p["samples"], "er_iterations": p["iterations"],
@@ -569,8 +586,14 @@ def overrides_from_settings(p: Mapping[str, object]) -> dict:
             "seed": p["seed"], "device": p["device"], "convergence_tol": p["convergence_tol"],
             "sync": str(p.get("sync") or "plan"), "er_kl": str(p.get("er_kl") or "sum"),
             "plan_init": str(p.get("plan_init") or "zero"),
-            "evidence_margin": float(p.get("evidence_margin") or 0.0),
+            "evidence_margin": margin_setting(p.get("evidence_margin")),
             "epistemic_pool": float(p.get("epistemic_pool") or 0.0)}
+
+
+def margin_setting(value: object) -> float | None:
+    """AgentConfig.evidence_margin from a flat setting: None or < 0 (the agent node's −1)
+    is the agent's default (None), anything else the margin in nats."""
+    return None if value is None or float(value) < 0 else float(value)
 
 
 def load_agent(exp: int, agent_type: str = "efe-glean", model_path: str | Path | None = None,

@@ -41,9 +41,9 @@ PLAN_INIT_HELP = ("where plan generation starts the future steps: zero (the pape
                   "measures what its own future asks for, not an optimisation's leftover)")
 EVIDENCE_MARGIN_HELP = ("nats: a candidate whose error-regression free energy exceeds the best "
                         "sample's by more than this is refuted by the past; selection passes "
-                        "it over and follow drops it (0: off, default; 3 won six Exp. 3 "
-                        "trials and changed no Exp. 2 trial, README 'Beliefs the past "
-                        "refutes')")
+                        "it over and follow drops it (default: the agent's, 3 for EFE-GLean, "
+                        "which won six Exp. 3 trials and changed no Exp. 2 trial, README "
+                        "'Beliefs the past refutes'; 0, off, for the baselines)")
 EPISTEMIC_POOL_HELP = ("metres: average each candidate's epistemic term over the candidates "
                        "whose planned paths lie within about this distance of its own, so "
                        "that it scores its route rather than its own optimisation (0: off, "
@@ -62,7 +62,7 @@ def add_fit_options(group) -> None:
     group.add_argument("--sync", choices=SYNC_MODES, default="plan", help=SYNC_HELP)
     group.add_argument("--er-kl", choices=KL_NORMS, default="sum", help=ER_KL_HELP)
     group.add_argument("--plan-init", choices=PLAN_INITS, default="zero", help=PLAN_INIT_HELP)
-    group.add_argument("--evidence-margin", type=float, default=0.0, metavar="NATS",
+    group.add_argument("--evidence-margin", type=float, default=None, metavar="NATS",
                        help=EVIDENCE_MARGIN_HELP)
     group.add_argument("--epistemic-pool", type=float, default=0.0, metavar="M",
                        help=EPISTEMIC_POOL_HELP)
@@ -73,6 +73,8 @@ def check_fit_options(args) -> None:
     trial starts."""
     for option, unit in (("evidence_margin", "nats"), ("epistemic_pool", "metres")):
         value = getattr(args, option)
+        if value is None:  # the agent's own
+            continue
         if not (math.isfinite(value) and value >= 0):
             raise ValueError(f"--{option.replace('_', '-')} must be a finite number of {unit} "
                              f">= 0 (0: off), got {value}")
