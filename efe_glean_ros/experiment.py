@@ -126,14 +126,15 @@ def selection_in_force(args: argparse.Namespace) -> str:
     return DEFAULT_SELECTION[args.agent]
 
 
-def margin_in_force(args: argparse.Namespace) -> float:
-    """--evidence-margin, or when it is not given the agent's default (0 in Exp. 1, whose
-    first step has no past to refute a belief)."""
-    from efe_glean_ros.planning.agent import DEFAULT_EVIDENCE_MARGIN
+def own_in_force(args: argparse.Namespace, name: str) -> float:
+    """--evidence-margin or --epistemic-pool (`name` underscored), or when it is not given
+    the agent's own (AGENT_OWN); 0 in Exp. 1, whose one decision neither has a past to
+    refute a belief nor pools (`exp1_analysis` uses neither)."""
+    from efe_glean_ros.planning.agent import AGENT_OWN
 
-    if args.evidence_margin is not None:
-        return args.evidence_margin
-    return 0.0 if args.exp == 1 else DEFAULT_EVIDENCE_MARGIN[args.agent]
+    if getattr(args, name) is not None:
+        return getattr(args, name)
+    return 0.0 if args.exp == 1 else AGENT_OWN[name][args.agent]
 
 
 def run_config(args: argparse.Namespace) -> dict:
@@ -151,8 +152,8 @@ def run_config(args: argparse.Namespace) -> dict:
             # only when set: runs from before the option keep their identity (resume)
             **({"er_kl": args.er_kl} if args.er_kl != "sum" else {}),
             **({"plan_init": args.plan_init} if args.plan_init != "zero" else {}),
-            **({"evidence_margin": margin} if (margin := margin_in_force(args)) else {}),
-            **({"epistemic_pool": args.epistemic_pool} if args.epistemic_pool else {}),
+            **{name: value for name in ("evidence_margin", "epistemic_pool")
+               if (value := own_in_force(args, name))},
             "model": str(path) if args.model else f"shipped models/exp{args.exp}.pt",
             "model_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
             **({"goal_steps": args.exp1_goal_steps} if args.exp == 1 else {}),
@@ -250,11 +251,11 @@ def run_trials(config: dict, model_file: Path, todo: Sequence[int], workers: int
                executor: str = "local", address: str | None = None) -> Iterator[dict]:
     """Finished trials in completion order, from `workers` processes (1: this process) or
     Ray actors (`experiment_ray`)."""
-    from efe_glean_ros.planning.agent import overrides_from_settings
+    from efe_glean_ros.planning.agent import AGENT_OWN, overrides_from_settings
 
-    # a config without a margin ran without one (it records the margin in force)
+    # a config without a margin or pool ran without one (it records the values in force)
     overrides = overrides_from_settings({**config, "horizon": 0, "device": "cpu",
-                                         "evidence_margin": config.get("evidence_margin", 0.0)})
+                                         **{name: config.get(name, 0.0) for name in AGENT_OWN}})
     del overrides["seed"]  # each trial seeds the planner with agent_seed(seed, i)
     if config["exp"] == 1:
         overrides["goal_steps"] = config["goal_steps"]

@@ -59,6 +59,7 @@ def test_simulator_rejects_non_finite_cmd_vel_and_keeps_stepping(stack) -> None:
     ("controller", "kp", -1.0, "kp"),
     ("agent", "policy", "oracle", "policy must be one of"),
     ("agent", "evidence_margin", -2.0, "evidence_margin"),  # -1: the agent's own
+    ("agent", "epistemic_pool", -2.0, "epistemic_pool"),
 ])
 def test_invalid_parameters_stop_the_node_with_one_clear_line(stack, exe, param, value,
                                                               reason) -> None:

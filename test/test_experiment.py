@@ -185,25 +185,32 @@ def test_auto_selection_is_recorded_as_the_rule_in_force() -> None:
     assert selection_in_force(parse(["--exp", "1", "--out", "x"])) == "auto"
 
 
-def test_the_evidence_margin_in_force_is_recorded_and_a_margin_free_run_keeps_its_identity():
-    """EFE-GLean's default margin (3 nats) is part of a run's identity; a run without one
-    (a baseline, `--evidence-margin 0`, or a folder from before the default) records none
-    and plans without one, so that an earlier EFE-GLean folder resumes with
-    `--evidence-margin 0` and is refused without it."""
+def test_the_margin_and_pool_in_force_are_recorded_and_a_run_without_keeps_its_identity():
+    """EFE-GLean's default margin (3 nats) and pool (1 m) are part of a run's identity; a
+    run without one (a baseline, `--evidence-margin 0` / `--epistemic-pool 0`, or a folder
+    from before the default) records none and plans without it, so that an earlier
+    EFE-GLean folder resumes with the option at 0 and is refused without it."""
     from efe_glean_ros import experiment as ex
 
     parse = ex.build_parser().parse_args
-    assert ex.margin_in_force(parse(["--exp", "3", "--out", "x"])) == 3.0
-    assert ex.margin_in_force(parse(["--exp", "2", "--agent", "t-glean", "--out", "x"])) == 0
-    assert ex.margin_in_force(parse(["--exp", "2", "--evidence-margin", "0", "--out", "x"])) == 0
-    assert ex.margin_in_force(parse(["--exp", "1", "--out", "x"])) == 0.0
+    for name, own in (("evidence_margin", 3.0), ("epistemic_pool", 1.0)):
+        option = "--" + name.replace("_", "-")
+        assert ex.own_in_force(parse(["--exp", "3", "--out", "x"]), name) == own
+        assert ex.own_in_force(parse(["--exp", "2", "--agent", "t-glean", "--out", "x"]),
+                               name) == 0.0
+        assert ex.own_in_force(parse(["--exp", "2", option, "0", "--out", "x"]), name) == 0.0
+        assert ex.own_in_force(parse(["--exp", "1", "--out", "x"]), name) == 0.0
     config = ex.run_config(parse(["--exp", "2", "--out", "x"]))
-    assert config["evidence_margin"] == 3.0
-    for recorded in (config, {k: v for k, v in config.items() if k != "evidence_margin"}):
-        assert list(ex.run_trials(recorded, ex.model_path(parse(["--exp", "2", "--out", "x"])),
-                                  [], workers=1)) == []  # loads the worker's agent only
-        margin = ex._WORKER["policy"].config.evidence_margin_in_force
-        assert margin == recorded.get("evidence_margin", 0.0)
+    assert (config["evidence_margin"], config["epistemic_pool"]) == (3.0, 1.0)
+    assert "epistemic_pool" not in ex.run_config(parse(["--exp", "2", "--epistemic-pool", "0",
+                                                        "--out", "x"]))
+    path = ex.model_path(parse(["--exp", "2", "--out", "x"]))
+    for dropped in ((), ("evidence_margin",), ("epistemic_pool",)):
+        recorded = {k: v for k, v in config.items() if k not in dropped}
+        assert list(ex.run_trials(recorded, path, [], workers=1)) == []  # the agent only
+        agent_config = ex._WORKER["policy"].config
+        assert agent_config.evidence_margin_in_force == recorded.get("evidence_margin", 0.0)
+        assert agent_config.epistemic_pool_in_force == recorded.get("epistemic_pool", 0.0)
 
 
 def test_exp3_success_by_goal_and_obstacle_side() -> None:

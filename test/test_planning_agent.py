@@ -19,8 +19,8 @@ from efe_glean_ros.planning import agent as agent_mod
 from efe_glean_ros.planning.agent import (
     AgentConfig,
     EfeGleanAgent,
-    margin_setting,
     observation_row,
+    own_or_given,
 )
 from efe_glean_ros.planning.efe_terms import pooled_over_routes
 from efe_glean_ros.planning.error_regression import (
@@ -337,14 +337,18 @@ def test_follow_drops_a_belief_the_past_refutes_and_never_picks_one():
         AgentConfig(evidence_margin=-1.0)
 
 
-def test_the_evidence_margin_defaults_to_3_nats_for_efe_glean_and_off_for_the_baselines():
+def test_efe_glean_defaults_to_a_3_nat_margin_and_a_1_m_pool_and_the_baselines_to_neither():
     assert AgentConfig().evidence_margin_in_force == 3.0
-    assert AgentConfig(agent="t-glean").evidence_margin_in_force == 0.0
-    assert AgentConfig(agent="habituation").evidence_margin_in_force == 0.0
+    assert AgentConfig().epistemic_pool_in_force == 1.0
+    for baseline in ("t-glean", "habituation"):
+        assert AgentConfig(agent=baseline).evidence_margin_in_force == 0.0
+        assert AgentConfig(agent=baseline).epistemic_pool_in_force == 0.0
     assert AgentConfig(evidence_margin=0.0).evidence_margin_in_force == 0.0
+    assert AgentConfig(epistemic_pool=0.0).epistemic_pool_in_force == 0.0
     assert AgentConfig(agent="t-glean", evidence_margin=2.5).evidence_margin_in_force == 2.5
+    assert AgentConfig(epistemic_pool=0.5).epistemic_pool_in_force == 0.5
     # the flat settings of the node and of `efe-glean trial`: unset or < 0 is the default
-    assert [margin_setting(v) for v in (None, -1.0, 0, 3)] == [None, None, 0.0, 3.0]
+    assert [own_or_given(v) for v in (None, -1.0, 0, 3)] == [None, None, 0.0, 3.0]
 
 
 # ----------------------------------------------------------------------------- contract

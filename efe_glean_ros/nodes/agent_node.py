@@ -89,8 +89,8 @@ PARAMS = (
           read_only=True),
     Param("evidence_margin", -1.0, f"planner: {EVIDENCE_MARGIN_HELP}; < 0: the agent's",
           low=-1.0, high=1e6, read_only=True),
-    Param("epistemic_pool", 0.0, f"planner: {EPISTEMIC_POOL_HELP}", low=0.0, high=1e3,
-          read_only=True),
+    Param("epistemic_pool", -1.0, f"planner: {EPISTEMIC_POOL_HELP}; < 0: the agent's",
+          low=-1.0, high=1e3, read_only=True),
     Param("convergence_tol", -1.0, "planner: stop each optimisation once the free energy "
           "changes by at most this fraction (0: the full iteration counts; < 0: the "
           "profile's, paper 0)", low=-1.0, high=1.0, read_only=True),
@@ -114,6 +114,7 @@ class AgentNode(Node):
                 f"{cfg.agent} on {self.p['model'] or 'the shipped Exp. ' + str(cfg.exp)} "
                 f"model: N {cfg.samples}, {cfg.er_iterations} iterations, selection "
                 f"{cfg.selection_rule}, evidence margin {cfg.evidence_margin_in_force:g} nats, "
+                f"epistemic pool {cfg.epistemic_pool_in_force:g} m, "
                 f"device {cfg.device}")
         self.assembler = PerceptAssembler()
         self.trial: TrialInfo | None = None

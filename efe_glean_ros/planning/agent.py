@@ -48,7 +48,10 @@ chosen; then follow that one and record its G.
 With an evidence margin > 0 (config.evidence_margin, None = DEFAULT_EVIDENCE_MARGIN per
 agent: EFE-GLean 3 nats, the baselines 0) every rule passes over the candidates whose
 belief explains the past worse than the best one's by more than the margin, and 'follow'
-drops a followed one that the past refutes (`efe_terms.refuted_by_the_past`).
+drops a followed one that the past refutes (`efe_terms.refuted_by_the_past`). With an
+epistemic pool > 0 (config.epistemic_pool, None = DEFAULT_EPISTEMIC_POOL: EFE-GLean 1 m)
+each candidate is scored with its route's mean epistemic term
+(`efe_terms.pooled_over_routes`).
 
 Two sets of adaptive vectors, as in the paper's Fig. 1a (config.sync = 'plan', default):
 the error-regression belief `window`, one posterior per sample carried from step to step
@@ -121,6 +124,13 @@ DEFAULT_SELECTION = {"efe-glean": "follow", "t-glean": "argmin", "habituation": 
 # nats); at full size it won six Exp. 3 trials at τ_p 60 and changed no Exp. 2 trial
 # (README "Beliefs the past refutes"). The baselines keep the paper's selection (0: off).
 DEFAULT_EVIDENCE_MARGIN = {"efe-glean": 3.0, "t-glean": 0.0, "habituation": 0.0}
+# The epistemic pool with `epistemic_pool=None`, metres. EFE-GLean: 1, which at full size
+# took Exp. 2 from CS 95 % / success 98 % to 99 / 99 % and Exp. 3 at τ_p 60 and 30 from
+# 87 % to 95 %: with each candidate's own future KL an outlier of its optimisation wins the
+# first pick, with its route's mean it does not (README "The epistemic term pooled over
+# routes"). The baselines have no epistemic term to pool (0: off).
+DEFAULT_EPISTEMIC_POOL = {"efe-glean": 1.0, "t-glean": 0.0, "habituation": 0.0}
+AGENT_OWN = {"evidence_margin": DEFAULT_EVIDENCE_MARGIN, "epistemic_pool": DEFAULT_EPISTEMIC_POOL}
 TRIAL_STEPS = {2: 25, 3: 60}  # model steps per trial: the training sequences' length (SPEC §4)
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"  # shipped expN.pt
 
@@ -185,9 +195,10 @@ class AgentConfig:
     # selection passes it over, and 'follow' drops it when it is the one followed
     # (`efe_terms.refuted_by_the_past`, README "Beliefs the past refutes"); 0: off;
     # None: the agent's own (DEFAULT_EVIDENCE_MARGIN: EFE-GLean 3, the baselines 0)
-    epistemic_pool: float = 0.0  # > 0: metres, the bandwidth over which each candidate's
-    # epistemic term is averaged with the candidates planning similar paths
-    # (`efe_terms.pooled_over_routes`); 0: each its own (the paper's)
+    epistemic_pool: float | None = None  # > 0: metres, the bandwidth over which each
+    # candidate's epistemic term is averaged with the candidates planning similar paths
+    # (`efe_terms.pooled_over_routes`); 0: each its own (the paper's); None: the agent's
+    # own (DEFAULT_EPISTEMIC_POOL: EFE-GLean 1 m, the baselines 0)
 
     def __post_init__(self) -> None:
         if self.exp not in TRIAL_STEPS:
@@ -228,9 +239,9 @@ class AgentConfig:
             raise ValueError(f"er_kl must be one of {KL_NORMS}, got {self.er_kl!r}")
         if self.plan_init not in PLAN_INITS:
             raise ValueError(f"plan_init must be one of {PLAN_INITS}, got {self.plan_init!r}")
-        for name in ("evidence_margin", "epistemic_pool"):
+        for name in AGENT_OWN:
             value = getattr(self, name)
-            if name == "evidence_margin" and value is None:
+            if value is None:
                 continue
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0 (0: off), got {value}")
@@ -240,12 +251,18 @@ class AgentConfig:
         """The rule in force: `selection`, or the agent's default for 'auto'."""
         return DEFAULT_SELECTION[self.agent] if self.selection == "auto" else self.selection
 
+    def in_force(self, name: str) -> float:
+        """The value in force of an AGENT_OWN setting: as given, or the agent's for None."""
+        value = getattr(self, name)
+        return AGENT_OWN[name][self.agent] if value is None else value
+
     @property
     def evidence_margin_in_force(self) -> float:
-        """The margin in force: `evidence_margin`, or the agent's default for None."""
-        if self.evidence_margin is None:
-            return DEFAULT_EVIDENCE_MARGIN[self.agent]
-        return self.evidence_margin
+        return self.in_force("evidence_margin")
+
+    @property
+    def epistemic_pool_in_force(self) -> float:
+        return self.in_force("epistemic_pool")
 
     @property
     def steps(self) -> int:
@@ -471,7 +488,7 @@ class EfeGleanAgent:
                               held_target=held if sticky else None,
                               plan_source=cfg.plan_source, tol=cfg.convergence_tol,
                               kl_norm=cfg.er_kl, init=cfg.plan_init,
-                              pool_bandwidth=cfg.epistemic_pool)
+                              pool_bandwidth=cfg.epistemic_pool_in_force)
         if self.plan_window is not self.window:
             self.window.ensure_width(past.shape[0] + n_future)
             start_at_prior(model, self.window, plan.rollout, past.shape[0])
@@ -576,7 +593,7 @@ def overrides_from_settings(p: Mapping[str, object]) -> dict:
     """AgentConfig fields from the flat planner settings of the agent node and of
     `efe-glean trial` (profile, samples, iterations for both optimisations, past_window and
     horizon with 0 = the default, selection, beta, seed, device, convergence_tol, sync,
-    er_kl, plan_init, evidence_margin (unset or < 0: the agent's), epistemic_pool; unset
+    er_kl, plan_init, evidence_margin and epistemic_pool (unset or < 0: the agent's); unset
     samples / iterations / tolerance come from the profile, `profiles.resolve_profile`):
     one mapping, so that both paths configure the same agent."""
     p = resolve_profile(p, int(p["exp"]))
@@ -586,13 +603,12 @@ def overrides_from_settings(p: Mapping[str, object]) -> dict:
             "seed": p["seed"], "device": p["device"], "convergence_tol": p["convergence_tol"],
             "sync": str(p.get("sync") or "plan"), "er_kl": str(p.get("er_kl") or "sum"),
             "plan_init": str(p.get("plan_init") or "zero"),
-            "evidence_margin": margin_setting(p.get("evidence_margin")),
-            "epistemic_pool": float(p.get("epistemic_pool") or 0.0)}
+            **{name: own_or_given(p.get(name)) for name in AGENT_OWN}}
 
 
-def margin_setting(value: object) -> float | None:
-    """AgentConfig.evidence_margin from a flat setting: None or < 0 (the agent node's −1)
-    is the agent's default (None), anything else the margin in nats."""
+def own_or_given(value: object) -> float | None:
+    """An AGENT_OWN setting (evidence_margin, epistemic_pool) from a flat one: None or < 0
+    (the agent node's −1) is the agent's own (None), anything else the value given."""
     return None if value is None or float(value) < 0 else float(value)
 
 

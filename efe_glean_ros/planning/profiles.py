@@ -46,8 +46,10 @@ EVIDENCE_MARGIN_HELP = ("nats: a candidate whose error-regression free energy ex
                         "'Beliefs the past refutes'; 0, off, for the baselines)")
 EPISTEMIC_POOL_HELP = ("metres: average each candidate's epistemic term over the candidates "
                        "whose planned paths lie within about this distance of its own, so "
-                       "that it scores its route rather than its own optimisation (0: off, "
-                       "default)")
+                       "that it scores its route rather than its own optimisation (default: "
+                       "the agent's, 1 for EFE-GLean, which took Exp. 2 to 99 % success and "
+                       "Exp. 3 to 95 %, README 'The epistemic term pooled over routes'; 0: "
+                       "off, the paper's)")
 SELECTION_RULES = ("argmin", "softmax", "sticky", "follow")  # efe_terms.select
 SELECTION_CHOICES = ("auto", *SELECTION_RULES)  # AgentConfig.selection: 'auto' = the agent's
 SYNC_HELP = ("after selection average the plan-generation A only (plan, default: the "
@@ -64,7 +66,7 @@ def add_fit_options(group) -> None:
     group.add_argument("--plan-init", choices=PLAN_INITS, default="zero", help=PLAN_INIT_HELP)
     group.add_argument("--evidence-margin", type=float, default=None, metavar="NATS",
                        help=EVIDENCE_MARGIN_HELP)
-    group.add_argument("--epistemic-pool", type=float, default=0.0, metavar="M",
+    group.add_argument("--epistemic-pool", type=float, default=None, metavar="M",
                        help=EPISTEMIC_POOL_HELP)
 
 
