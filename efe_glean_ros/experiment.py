@@ -87,6 +87,11 @@ def build_parser() -> argparse.ArgumentParser:
                          help="Exp. 1: score the goal-reached channel where the policy ends "
                          "(final, default: the authors' Table 2) or at every future step (all: "
                          "SPEC §3.4's mean; exp1_analysis)")
+    planner.add_argument("--exp1-score", choices=("contingent", "sample"), default="contingent",
+                         help="Exp. 1: score each sample by the paper's G plus its policy's "
+                         "risk as a contingent plan (contingent, default: each later move "
+                         "chosen after the colour seen; exp1_analysis.policy_risk) or by the "
+                         "paper's G alone (sample)")
     return p
 
 
@@ -157,6 +162,9 @@ def run_config(args: argparse.Namespace) -> dict:
             "model": str(path) if args.model else f"shipped models/exp{args.exp}.pt",
             "model_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
             **({"goal_steps": args.exp1_goal_steps} if args.exp == 1 else {}),
+            # Exp. 1 runs from before the contingent score keep their identity (resume)
+            **({"score": args.exp1_score} if args.exp == 1 and args.exp1_score != "sample"
+               else {}),
             "git_revision": git_revision()}
 
 
@@ -236,7 +244,7 @@ def _run_trial(seed: int, index: int) -> dict:
         o = _WORKER["overrides"]
         out = first_step(_WORKER["model"], seed, index, o["samples"], o["er_iterations"],
                          goal_steps=o["goal_steps"], er_kl=o["er_kl"],
-                         plan_init=o["plan_init"])
+                         plan_init=o["plan_init"], score=o["score"])
         out["wall_s"] = time.perf_counter() - started
     else:
         result = run_trial(_WORKER["exp"], _WORKER["agent"], seed, index,
@@ -259,6 +267,7 @@ def run_trials(config: dict, model_file: Path, todo: Sequence[int], workers: int
     del overrides["seed"]  # each trial seeds the planner with agent_seed(seed, i)
     if config["exp"] == 1:
         overrides["goal_steps"] = config["goal_steps"]
+        overrides["score"] = config.get("score", "sample")  # recorded unless 'sample'
     init = (config["exp"], config["agent"], str(model_file), overrides)
     if executor == "ray":
         from efe_glean_ros.experiment_ray import run_on_ray
