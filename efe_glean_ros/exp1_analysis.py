@@ -19,7 +19,8 @@ without the noise of drawing. Then the samples grouped by decoded plan (`plan_cl
 the paper's Fig. 4b–e in numbers).
 
 How a sample is scored (`SCORES`): 'contingent' (default) adds to the paper's G_n (eq. 7)
-the risk of the sample's policy taken as a contingent plan, `policy_risk`: the extrinsic
+the risk of the sample's policy taken as a contingent plan
+(`planning.contingent.contingent_risk`, over the decoded places and colours): the extrinsic
 term averaged over the outcomes the policy may meet, with each later move the best one
 after the colour seen before it, estimated from the N samples themselves. Per sample, every
 plan that expects red scores the same in eq. 7 (README, "Exp. 1"): going straight to a side
@@ -37,7 +38,6 @@ Table 2: preferred G 3.6 ± 0.5 vs the paper's 0.75 ± 0.74; README, "Exp. 1").
 
 from __future__ import annotations
 
-from collections import defaultdict
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -52,67 +52,19 @@ GOAL_STEPS = ("final", "all")  # where the extrinsic term is scored (module docs
 SCORES = ("contingent", "sample")  # how a sample is scored (module docstring)
 
 
-def policy_risk(places: Sequence[Sequence[int]], colours: Sequence[Sequence[int]],
-                risk: Sequence[float]) -> np.ndarray:
-    """(N,) each sample's policy scored as a contingent plan: the expected `risk` (each
-    sample's extrinsic term) when the agent takes the sample's first place, sees a colour
-    there, and so on — following the sample's own moves while it sees the sample's own
-    colours, and the best moves after any other colour.
-
-    places, colours (N, F): each sample's decoded place and colour at the future steps.
-    From the samples, as a tree: the share of the samples taking a move that then see a
-    colour estimates that colour's probability, and the risk after a sequence of moves is
-    the mean over the samples making it (the last colour is the outcome itself). The best
-    move after a colour is the one of least expected risk (backward induction; ties to the
-    lowest place index). A sample of a policy that checks the CS and goes where it says
-    scores ≈ 0; one that goes straight to a side end scores the risk of a coin toss.
-    """
-    risk = np.asarray(risk, dtype=float)
-    paths = [tuple(v for pair in zip(p, c, strict=True) for v in pair)
-             for p, c in zip(places, colours, strict=True)]  # (p1, c1, p2, c2, …)
-    if len(paths) != len(risk) or len({len(path) for path in paths}) > 1:
-        raise ValueError(f"places and colours must be (N, F) for {len(risk)} risks")
-    depth = len(paths[0]) // 2
-    under: dict[tuple, list[int]] = defaultdict(list)  # a prefix → the samples sharing it
-    for n, path in enumerate(paths):
-        for k in range(len(path) + 1):
-            under[path[:k]].append(n)
-
-    def move_risk(prefix: tuple, place: int, own: int | None = None) -> float:
-        """Expected risk of `place` after `prefix`; own: follow sample `own` beyond it."""
-        taken = prefix + (place,)
-        if len(taken) == 2 * depth - 1:
-            return float(risk[under[taken]].mean())
-        total = len(under[taken])
-        out = 0.0
-        for colour in sorted({paths[n][len(taken)] for n in under[taken]}):
-            seen = taken + (colour,)
-            if own is not None and paths[own][:len(seen)] == seen:
-                value = move_risk(seen, paths[own][len(seen)], own)
-            else:
-                value = best_risk(seen)
-            out += len(under[seen]) / total * value
-        return out
-
-    def best_risk(prefix: tuple) -> float:
-        return min(move_risk(prefix, place)
-                   for place in sorted({paths[n][len(prefix)] for n in under[prefix]}))
-
-    return np.array([move_risk((), path[0], n) for n, path in enumerate(paths)])
-
-
 def first_step(model, seed: int, index: int, samples: int, iterations: int,
                lr: float = 0.1, goal_steps: str = "final", er_kl: str = "sum",
                plan_init: str = "zero", score: str = "contingent") -> dict:
     """One seeded Exp. 1 trial's first decision; a JSON-able dict (see the module doc).
     er_kl: how the window's KL enters both fits (`error_regression.kl_scale_of`);
     plan_init: where plan generation starts the future A (`generate_plans`' init);
-    score: 'contingent' G = eq. 7 + `policy_risk`, 'sample' eq. 7 alone."""
+    score: 'contingent' G = eq. 7 + `contingent_risk`, 'sample' eq. 7 alone."""
     if goal_steps not in GOAL_STEPS:
         raise ValueError(f"goal_steps must be one of {GOAL_STEPS}, got {goal_steps!r}")
     if score not in SCORES:
         raise ValueError(f"score must be one of {SCORES}, got {score!r}")
     from efe_glean_ros.decision import agent_seed
+    from efe_glean_ros.planning.contingent import contingent_risk
     from efe_glean_ros.planning.efe_terms import expected_free_energy, extrinsic_term
     from efe_glean_ros.planning.error_regression import AdaptiveWindow, error_regression
     from efe_glean_ros.planning.plan_generation import generate_plans
@@ -138,11 +90,11 @@ def first_step(model, seed: int, index: int, samples: int, iterations: int,
     extrinsic = plans.extrinsic if goal_steps == "all" else \
         extrinsic_term(plans.goal_pred[:, -1:], goal_pref, plans.sigma2)
     efe = expected_free_energy(extrinsic, plans.epistemic).numpy().astype(float)
-    contingent = (policy_risk(places.tolist(), seen.tolist(), extrinsic.tolist())
+    contingent = (contingent_risk(places.tolist(), seen.tolist(), extrinsic.tolist())
                   if score == "contingent" else np.zeros(len(efe)))
     efe = (efe + contingent).tolist()
     return {"trial_index": index, "goal_side": env.goal_side, "goal_steps": goal_steps,
-            "score": score, "policy_risk": contingent.tolist(),
+            "score": score, "contingent_risk": contingent.tolist(),
             "policies": [list(p) for p in policies], "final_colours": colours,
             "preferred": [de.is_preferred(p, c) for p, c in zip(policies, colours, strict=True)],
             "efe": efe,

@@ -90,7 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     planner.add_argument("--exp1-score", choices=("contingent", "sample"), default="contingent",
                          help="Exp. 1: score each sample by the paper's G plus its policy's "
                          "risk as a contingent plan (contingent, default: each later move "
-                         "chosen after the colour seen; exp1_analysis.policy_risk) or by the "
+                         "chosen after the colour seen; planning.contingent) or by the "
                          "paper's G alone (sample)")
     return p
 
@@ -157,6 +157,7 @@ def run_config(args: argparse.Namespace) -> dict:
             # only when set: runs from before the option keep their identity (resume)
             **({"er_kl": args.er_kl} if args.er_kl != "sum" else {}),
             **({"plan_init": args.plan_init} if args.plan_init != "zero" else {}),
+            **({"risk": args.risk} if args.risk != "sample" else {}),
             **{name: value for name in ("evidence_margin", "epistemic_pool")
                if (value := own_in_force(args, name))},
             "model": str(path) if args.model else f"shipped models/exp{args.exp}.pt",

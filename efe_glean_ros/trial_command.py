@@ -91,7 +91,7 @@ def agent_params(args: argparse.Namespace) -> dict:
                    past_window=args.past_window, horizon=args.horizon,
                    selection=args.selection, beta=args.beta, device=args.device,
                    convergence_tol=args.tol, sync=args.sync, er_kl=args.er_kl,
-                   plan_init=args.plan_init,
+                   plan_init=args.plan_init, risk=args.risk,
                    **{name: -1.0 if getattr(args, name) is None else getattr(args, name)
                       for name in ("evidence_margin", "epistemic_pool")},  # −1: the agent's
                    model=str(Path(args.model).resolve()) if args.model else "")

@@ -121,7 +121,7 @@ def test_exp1_scores_the_goal_where_the_policy_ends_or_at_every_step() -> None:
     np.testing.assert_allclose(final["epistemic"], every["epistemic"])
     for r in (final, every):
         np.testing.assert_allclose(r["efe"], np.subtract(r["extrinsic"], r["epistemic"])
-                                   + r["policy_risk"], rtol=1e-5, atol=1e-6)
+                                   + r["contingent_risk"], rtol=1e-5, atol=1e-6)
     # two future steps: 'all' is the mean of the two steps' costs, 'final' the second's, so
     # 2 · all − final is the first step's cost, ≥ 0 for every sample
     first_cost = 2 * np.asarray(every["extrinsic"]) - np.asarray(final["extrinsic"])
@@ -131,28 +131,11 @@ def test_exp1_scores_the_goal_where_the_policy_ends_or_at_every_step() -> None:
     # the default adds the policy's contingent risk to the paper's G of the same plans
     alone = first_step(model, 0, 1, samples=8, iterations=5, score="sample")
     assert final["score"] == "contingent" and alone["policies"] == final["policies"]
-    assert alone["policy_risk"] == [0.0] * 8 and min(final["policy_risk"]) >= 0.0
-    np.testing.assert_allclose(final["efe"], np.add(alone["efe"], final["policy_risk"]),
+    assert alone["contingent_risk"] == [0.0] * 8 and min(final["contingent_risk"]) >= 0.0
+    np.testing.assert_allclose(final["efe"], np.add(alone["efe"], final["contingent_risk"]),
                                rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="score"):
         first_step(model, 0, 1, samples=2, iterations=1, score="mean")
-
-
-def test_the_contingent_risk_tells_checking_the_cs_from_a_coin_toss() -> None:
-    """Places 1 bottom (CS), 2 left, 3 right; colours 0 blue, 1 green, 2 red, 3 white; risk
-    0 on red, 8 elsewhere. Straight to the right end is red half the time whatever a sample
-    imagines (4); the CS then the side it names is certain (0); the CS then the other side
-    is wrong after the colour seen (4 = ½ · 8 + ½ · the best after the other colour, 0)."""
-    import numpy as np
-
-    from efe_glean_ros.exp1_analysis import policy_risk
-
-    places = [(3, 3), (3, 3), (1, 3), (1, 2), (1, 2), (1, 3)]
-    colours = [(2, 2), (3, 3), (1, 2), (1, 3), (0, 2), (0, 3)]
-    risk = [0.0, 8.0, 0.0, 8.0, 0.0, 8.0]
-    np.testing.assert_allclose(policy_risk(places, colours, risk), [4, 4, 0, 4, 0, 4])
-    with pytest.raises(ValueError, match="places and colours"):
-        policy_risk(places, colours, risk[:-1])
 
 
 def test_table2_and_a1_from_known_trials() -> None:

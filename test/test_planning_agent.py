@@ -16,6 +16,7 @@ import torch
 
 from efe_glean_ros.decision import Percept
 from efe_glean_ros.planning import agent as agent_mod
+from efe_glean_ros.planning import contingent
 from efe_glean_ros.planning.agent import (
     AgentConfig,
     EfeGleanAgent,
@@ -257,6 +258,24 @@ def test_t_glean_scores_the_extrinsic_term_alone_with_unit_variance():
     assert not np.array_equal(efe_agent.terms.efe, efe_agent.terms.extrinsic)
 
 
+def test_the_contingent_risk_adds_to_g_and_leaves_the_plans_as_they_are():
+    """risk 'contingent' scores the same plans (same seed) with G = eq. 7 + the policy's
+    contingent risk, ≥ 0; the baselines refuse it."""
+    own, contingent = tiny_agent(), tiny_agent(risk="contingent")
+    for percept in percepts(3):
+        a, b = own.step(percept), contingent.step(percept)
+        np.testing.assert_array_equal(a.candidates, b.candidates)
+        np.testing.assert_array_equal(own.terms.extrinsic, contingent.terms.extrinsic)
+        added = contingent.terms.efe - own.terms.efe
+        assert added.min() >= -1e-6 and added.max() > 0
+        if a.selected != b.selected:
+            break  # the plans that follow are each agent's own
+    with pytest.raises(ValueError, match="risk"):
+        AgentConfig(risk="mean")
+    with pytest.raises(ValueError, match="EFE-GLean's"):
+        AgentConfig(agent="t-glean", risk="contingent")
+
+
 def test_auto_selection_is_follow_for_efe_glean_and_argmin_for_t_glean():
     assert AgentConfig().selection_rule == "follow" and AgentConfig().beta == 100.0
     assert AgentConfig(agent="t-glean").selection_rule == "argmin"
@@ -359,6 +378,9 @@ def test_observation_rows_and_constants_match_the_simulator_side():
 
     assert agent_mod.COLOUR_NAMES == g.COLOUR_NAMES
     assert agent_mod.TRIAL_STEPS == TRIAL_STEPS
+    assert (contingent.CS_POINT, contingent.STEM_X, contingent.BAR_Y0) == (
+        g.CS_POINT, g.STEM_X, g.BAR.y0)
+    assert contingent.CS_REACH < math.dist(g.CS_POINT, g.START) / 2  # nearer the CS
     for name, rgb in g.COLOUR_RGB.items():
         assert tuple(agent_mod.COLOUR_RGB[g.COLOUR_NAMES.index(name)]) == rgb
     for exp in (2, 3):

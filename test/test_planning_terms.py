@@ -179,3 +179,40 @@ def test_the_epistemic_term_pools_over_candidates_on_similar_routes():
 def test_unknown_rule_is_refused():
     with pytest.raises(ValueError, match="unknown selection rule"):
         select(t([0.0]), "greedy")
+
+
+def test_the_contingent_risk_tells_checking_the_cs_from_a_coin_toss() -> None:
+    """Moves 1 bottom (CS), 2 left end, 3 right end; colours 0 blue, 1 green, 2 red, 3
+    white; risk 0 on red, 8 elsewhere. Straight to the right end is red half the time
+    whatever a candidate imagines (4); the CS then the end it names is certain (0); the CS
+    then the other end is wrong after the colour seen (4 = ½ · 8 + ½ · the best after the
+    other colour, 0)."""
+    import numpy as np
+
+    from efe_glean_ros.planning.contingent import contingent_risk
+
+    moves = [(3, 3), (3, 3), (1, 3), (1, 2), (1, 2), (1, 3)]
+    seen = [(2, 2), (3, 3), (1, 2), (1, 3), (0, 2), (0, 3)]
+    risk = [0.0, 8.0, 0.0, 8.0, 0.0, 8.0]
+    np.testing.assert_allclose(contingent_risk(moves, seen, risk), [4, 4, 0, 4, 0, 4])
+    # one move: the mean risk of the candidates making it
+    np.testing.assert_allclose(contingent_risk([(0,), (0,), (1,)], [(0,), (1,), (1,)],
+                                               [2.0, 4.0, 1.0]), [3, 3, 1])
+    with pytest.raises(ValueError, match="moves and seen"):
+        contingent_risk(moves, seen, risk[:-1])
+
+
+def test_maze_branches_read_the_cs_check_its_colour_and_the_end_off_each_plan() -> None:
+    import numpy as np
+
+    from efe_glean_ros.planning.contingent import NO_CS, NO_END, maze_branches
+
+    via_cs = [(1.5, 1.0), (1.5, 0.3), (1.5, 2.5), (2.7, 2.5)]  # the CS, then the right end
+    straight = [(1.5, 2.0), (1.5, 2.5), (0.8, 2.5), (0.3, 2.5)]  # the left end
+    waits = [(1.5, 1.5)] * 4
+    colours = np.array([[3, 1, 3, 2], [3, 3, 3, 2], [3, 3, 3, 3]])  # green at the CS
+    moves, seen = maze_branches(np.array([via_cs, straight, waits]), colours)
+    assert moves.tolist() == [[1, 1], [0, 0], [0, NO_END]]
+    assert seen[:, 0].tolist() == [1, NO_CS, NO_CS]
+    with pytest.raises(ValueError, match="positions must be"):
+        maze_branches(np.zeros((2, 4)), colours)

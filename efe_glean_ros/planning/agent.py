@@ -78,6 +78,7 @@ import torch
 from torch import Tensor
 
 from efe_glean_ros.decision import Decision, Percept
+from efe_glean_ros.planning.contingent import contingent_risk, maze_branches
 from efe_glean_ros.planning.efe_terms import (
     MAD_FLOOR,
     preference_variance,
@@ -100,6 +101,7 @@ from efe_glean_ros.planning.plan_generation import (
 from efe_glean_ros.planning.profiles import (
     KL_NORMS,
     PLAN_INITS,
+    RISKS,
     SELECTION_CHOICES,
     SYNC_MODES,
     resolve_profile,
@@ -195,6 +197,9 @@ class AgentConfig:
     # selection passes it over, and 'follow' drops it when it is the one followed
     # (`efe_terms.refuted_by_the_past`, README "Beliefs the past refutes"); 0: off;
     # None: the agent's own (DEFAULT_EVIDENCE_MARGIN: EFE-GLean 3, the baselines 0)
+    risk: str = "sample"  # EFE-GLean's extrinsic term: 'sample' each candidate's own
+    # (eq. 7); 'contingent' plus the risk of its policy as a contingent plan, checking the
+    # CS or not and then which end (`contingent`, README "The contingent risk")
     epistemic_pool: float | None = None  # > 0: metres, the bandwidth over which each
     # candidate's epistemic term is averaged with the candidates planning similar paths
     # (`efe_terms.pooled_over_routes`); 0: each its own (the paper's); None: the agent's
@@ -239,6 +244,11 @@ class AgentConfig:
             raise ValueError(f"er_kl must be one of {KL_NORMS}, got {self.er_kl!r}")
         if self.plan_init not in PLAN_INITS:
             raise ValueError(f"plan_init must be one of {PLAN_INITS}, got {self.plan_init!r}")
+        if self.risk not in RISKS:
+            raise ValueError(f"risk must be one of {RISKS}, got {self.risk!r}")
+        if self.risk != "sample" and self.agent != "efe-glean":
+            raise ValueError(f"risk {self.risk!r} is EFE-GLean's; {self.agent} scores the "
+                             "sample's own")
         for name in AGENT_OWN:
             value = getattr(self, name)
             if value is None:
@@ -281,6 +291,15 @@ def colour_one_hot(rgb: np.ndarray) -> np.ndarray:
     out = np.zeros(len(COLOUR_NAMES))
     out[int(np.argmin(distance))] = 1.0
     return out
+
+
+def colour_indices(colour: np.ndarray, exp: int) -> np.ndarray:
+    """(...) COLOUR_NAMES indices of predicted colour channels (..., C) in data units: the
+    largest of Exp. 2's one-hot, the floor colour nearest to Exp. 3's RGB."""
+    colour = np.asarray(colour, dtype=float)
+    if exp == 2:
+        return colour.argmax(-1)
+    return ((COLOUR_RGB - colour[..., None, :]) ** 2).sum(-1).argmin(-1)
 
 
 def preferred_goal(exp: int) -> np.ndarray:
@@ -492,8 +511,11 @@ class EfeGleanAgent:
         if self.plan_window is not self.window:
             self.window.ensure_width(past.shape[0] + n_future)
             start_at_prior(model, self.window, plan.rollout, past.shape[0])
+        efe = plan.efe
+        if cfg.risk == "contingent":
+            efe = efe + torch.as_tensor(self._contingent_risk(plan)).to(efe)
         clock.lap("plan_generation")
-        index = self._select(plan.efe, er.fe, rule, held)
+        index = self._select(efe, er.fe, rule, held)
         if sticky:
             self.held_target = plan.plan[index].clone()  # (F, D) the plan to keep
         clock.lap("selection")
@@ -501,7 +523,7 @@ class EfeGleanAgent:
         clock.lap("sync")
         candidates = plan.positions.cpu().numpy().astype(float)  # (N, F, 2) m
         efe, extrinsic, epistemic = (x.cpu().numpy().astype(float)
-                                     for x in (plan.efe, plan.extrinsic, plan.epistemic))
+                                     for x in (efe, plan.extrinsic, plan.epistemic))
         self.terms.efe, self.terms.extrinsic, self.terms.epistemic = efe, extrinsic, epistemic
         self.terms.plan_losses = plan.losses.numpy()
         self.terms.a_mu, self.terms.past_steps = plan.a_mu, past.shape[0]
@@ -509,6 +531,15 @@ class EfeGleanAgent:
                         candidates=candidates, selected=index, efe=float(efe[index]),
                         extrinsic=float(extrinsic[index]), epistemic=float(epistemic[index]),
                         preference_variance=float(plan.mad), timings_ms=timings)
+
+    def _contingent_risk(self, plan) -> np.ndarray:
+        """(N,) each candidate's `contingent.contingent_risk` over the maze's decision,
+        read off its planned positions and the colours it predicts (`maze_branches`)."""
+        model = self.model
+        predicted = model.denormalise(plan.plan)[..., model.config.head("colour").channels]
+        moves, seen = maze_branches(plan.positions.cpu().numpy(),
+                                    colour_indices(predicted.cpu().numpy(), self.config.exp))
+        return contingent_risk(moves, seen, plan.extrinsic.cpu().numpy())
 
     def _select(self, efe: Tensor, past_fe: Tensor, rule: str, held: Tensor | None) -> int:
         """The candidate to execute under `rule` (efe_terms.select), keeping the state that
@@ -602,7 +633,7 @@ def overrides_from_settings(p: Mapping[str, object]) -> dict:
             "horizon": p["horizon"] or None, "selection": p["selection"], "beta": p["beta"],
             "seed": p["seed"], "device": p["device"], "convergence_tol": p["convergence_tol"],
             "sync": str(p.get("sync") or "plan"), "er_kl": str(p.get("er_kl") or "sum"),
-            "plan_init": str(p.get("plan_init") or "zero"),
+            "plan_init": str(p.get("plan_init") or "zero"), "risk": str(p.get("risk") or "sample"),
             **{name: own_or_given(p.get(name)) for name in AGENT_OWN}}
 
 

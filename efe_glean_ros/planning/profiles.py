@@ -39,6 +39,11 @@ PLAN_INIT_HELP = ("where plan generation starts the future steps: zero (the pape
                   "at a trial's first plan, then the A synced over the candidates; default) "
                   "or prior (at every step each sample's own prior rollout, so its future KL "
                   "measures what its own future asks for, not an optimisation's leftover)")
+RISKS = ("sample", "contingent")  # AgentConfig.risk, `planning.contingent`
+RISK_HELP = ("EFE-GLean's extrinsic term: sample (each candidate's own, the paper's eq. 7; "
+             "default) or contingent (plus the risk of its policy as a contingent plan: "
+             "checking the CS or not, then the end, each choice made after what it has "
+             "seen; README 'The contingent risk')")
 EVIDENCE_MARGIN_HELP = ("nats: a candidate whose error-regression free energy exceeds the best "
                         "sample's by more than this is refuted by the past; selection passes "
                         "it over and follow drops it (default: the agent's, 3 for EFE-GLean, "
@@ -64,6 +69,7 @@ def add_fit_options(group) -> None:
     group.add_argument("--sync", choices=SYNC_MODES, default="plan", help=SYNC_HELP)
     group.add_argument("--er-kl", choices=KL_NORMS, default="sum", help=ER_KL_HELP)
     group.add_argument("--plan-init", choices=PLAN_INITS, default="zero", help=PLAN_INIT_HELP)
+    group.add_argument("--risk", choices=RISKS, default="sample", help=RISK_HELP)
     group.add_argument("--evidence-margin", type=float, default=None, metavar="NATS",
                        help=EVIDENCE_MARGIN_HELP)
     group.add_argument("--epistemic-pool", type=float, default=None, metavar="M",
