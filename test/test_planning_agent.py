@@ -259,17 +259,31 @@ def test_t_glean_scores_the_extrinsic_term_alone_with_unit_variance():
 
 
 def test_the_contingent_risk_adds_to_g_and_leaves_the_plans_as_they_are():
-    """risk 'contingent' scores the same plans (same seed) with G = eq. 7 + the policy's
-    contingent risk, ≥ 0; the baselines refuse it."""
-    own, contingent = tiny_agent(), tiny_agent(risk="contingent")
+    """risk 'contingent' scores the same plans (same seed) with G = eq. 7 + the excess of
+    the policy's contingent risk over the best policy's (min 0); the baselines refuse it."""
+    own, contingent = tiny_agent(samples=16), tiny_agent(samples=16, risk="contingent")
     for percept in percepts(3):
         a, b = own.step(percept), contingent.step(percept)
         np.testing.assert_array_equal(a.candidates, b.candidates)
         np.testing.assert_array_equal(own.terms.extrinsic, contingent.terms.extrinsic)
         added = contingent.terms.efe - own.terms.efe
-        assert added.min() >= -1e-6 and added.max() > 0
+        assert abs(added.min()) < 1e-5
         if a.selected != b.selected:
             break  # the plans that follow are each agent's own
+    # the excess itself, on made-up plans: straight to the right end, one of two red,
+    # against the CS (green) then the right end, all red: 4 (½ · 8) above 0
+    from types import SimpleNamespace
+
+    via_cs = [(1.5, 1.0), (1.5, 0.3), (1.5, 2.5), (2.7, 2.5)]
+    straight = [(1.5, 2.0), (1.5, 2.5), (2.2, 2.5), (2.7, 2.5)]
+    data = np.zeros((4, 4, 10))
+    data[..., 2 + 3] = 1.0  # white floor, then green at the CS's step of the CS plans
+    data[2:, 1, 2 + 3], data[2:, 1, 2 + 1] = 0.0, 1.0
+    plan = SimpleNamespace(
+        positions=torch.tensor([straight, straight, via_cs, via_cs]),
+        plan=contingent.model.normalise(torch.as_tensor(data, dtype=torch.float32)),
+        extrinsic=torch.tensor([0.0, 8.0, 0.0, 0.0]))
+    np.testing.assert_allclose(contingent._contingent_risk(plan), [4, 4, 0, 0])
     with pytest.raises(ValueError, match="risk"):
         AgentConfig(risk="mean")
     with pytest.raises(ValueError, match="EFE-GLean's"):

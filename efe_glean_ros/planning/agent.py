@@ -534,12 +534,18 @@ class EfeGleanAgent:
 
     def _contingent_risk(self, plan) -> np.ndarray:
         """(N,) each candidate's `contingent.contingent_risk` over the maze's decision,
-        read off its planned positions and the colours it predicts (`maze_branches`)."""
+        read off its planned positions and the colours it predicts (`maze_branches`), in
+        excess of the least: 0 for the best policy's candidates. Only the excess ranks,
+        and it keeps G on the footing of the later steps, where every candidate's
+        extrinsic term and so its contingent risk is ≈ 0: the whole risk, several nats at
+        the first step, would let any candidate of the next step beat the G that
+        'follow' recorded (measured: trials 2–4 of Exp. 3 then skipped the CS)."""
         model = self.model
         predicted = model.denormalise(plan.plan)[..., model.config.head("colour").channels]
         moves, seen = maze_branches(plan.positions.cpu().numpy(),
                                     colour_indices(predicted.cpu().numpy(), self.config.exp))
-        return contingent_risk(moves, seen, plan.extrinsic.cpu().numpy())
+        risk = contingent_risk(moves, seen, plan.extrinsic.cpu().numpy())
+        return risk - risk.min()
 
     def _select(self, efe: Tensor, past_fe: Tensor, rule: str, held: Tensor | None) -> int:
         """The candidate to execute under `rule` (efe_terms.select), keeping the state that
