@@ -65,3 +65,32 @@ def test_launch_file_declares_the_stack_arguments() -> None:
     names = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant)}
     for arg in ("exp", "policy", "seed", "step_mode", "bag_dir"):
         assert arg in names
+
+
+def _verb_lines() -> list[list[str]]:
+    """Every `efe-glean` command line down to its leaf verbs: `efe-glean`, `experiment`,
+    `bag info`, ... (argparse builds a verb's help only when asked, so a bad help string
+    hides until a user types --help)."""
+    import argparse
+
+    from efe_glean_ros.cli import build_parser
+
+    def walk(parser: argparse.ArgumentParser, line: list[str]) -> list[list[str]]:
+        lines = [line]
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for verb, sub in action.choices.items():
+                    lines += walk(sub, [*line, verb])
+        return lines
+
+    return walk(build_parser(), [])
+
+
+@pytest.mark.parametrize("line", _verb_lines(), ids=lambda line: " ".join(line) or "efe-glean")
+def test_every_verb_prints_its_help(line: list[str], capsys: pytest.CaptureFixture) -> None:
+    from efe_glean_ros.cli import main
+
+    with pytest.raises(SystemExit) as stopped:
+        main([*line, "--help"])
+    assert stopped.value.code == 0
+    assert "usage:" in capsys.readouterr().out

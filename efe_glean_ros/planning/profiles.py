@@ -52,9 +52,9 @@ EVIDENCE_MARGIN_HELP = ("nats: a candidate whose error-regression free energy ex
 EPISTEMIC_POOL_HELP = ("metres: average each candidate's epistemic term over the candidates "
                        "whose planned paths lie within about this distance of its own, so "
                        "that it scores its route rather than its own optimisation (default: "
-                       "the agent's, 1 for EFE-GLean, which took Exp. 2 to 99 % success and "
-                       "Exp. 3 to 95 %, README 'The epistemic term pooled over routes'; 0: "
-                       "off, the paper's)")
+                       "the agent's, 1 for EFE-GLean, which raised success in Exp. 2 and at "
+                       "every past window of Exp. 3, README 'The epistemic term pooled over "
+                       "routes'; 0: off, the paper's)")
 SELECTION_RULES = ("argmin", "softmax", "sticky", "follow")  # efe_terms.select
 SELECTION_CHOICES = ("auto", *SELECTION_RULES)  # AgentConfig.selection: 'auto' = the agent's
 SYNC_HELP = ("after selection average the plan-generation A only (plan, default: the "
