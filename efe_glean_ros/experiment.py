@@ -131,6 +131,17 @@ def selection_in_force(args: argparse.Namespace) -> str:
     return DEFAULT_SELECTION[args.agent]
 
 
+def risk_in_force(args: argparse.Namespace) -> str:
+    """--risk, 'auto' resolved to the agent's own (DEFAULT_RISK), so that a folder started
+    before EFE-GLean's default became 'contingent' does not resume under it; 'sample' in
+    Exp. 1, whose score is --exp1-score."""
+    from efe_glean_ros.planning.agent import DEFAULT_RISK
+
+    if args.exp == 1:
+        return "sample"
+    return DEFAULT_RISK[args.agent] if args.risk == "auto" else args.risk
+
+
 def own_in_force(args: argparse.Namespace, name: str) -> float:
     """--evidence-margin or --epistemic-pool (`name` underscored), or when it is not given
     the agent's own (AGENT_OWN); 0 in Exp. 1, whose one decision neither has a past to
@@ -157,7 +168,7 @@ def run_config(args: argparse.Namespace) -> dict:
             # only when set: runs from before the option keep their identity (resume)
             **({"er_kl": args.er_kl} if args.er_kl != "sum" else {}),
             **({"plan_init": args.plan_init} if args.plan_init != "zero" else {}),
-            **({"risk": args.risk} if args.risk != "sample" else {}),
+            **({"risk": risk} if (risk := risk_in_force(args)) != "sample" else {}),
             **{name: value for name in ("evidence_margin", "epistemic_pool")
                if (value := own_in_force(args, name))},
             "model": str(path) if args.model else f"shipped models/exp{args.exp}.pt",
@@ -262,8 +273,9 @@ def run_trials(config: dict, model_file: Path, todo: Sequence[int], workers: int
     Ray actors (`experiment_ray`)."""
     from efe_glean_ros.planning.agent import AGENT_OWN, overrides_from_settings
 
-    # a config without a margin or pool ran without one (it records the values in force)
+    # a config without a margin, pool or risk ran without one (it records those in force)
     overrides = overrides_from_settings({**config, "horizon": 0, "device": "cpu",
+                                         "risk": config.get("risk", "sample"),
                                          **{name: config.get(name, 0.0) for name in AGENT_OWN}})
     del overrides["seed"]  # each trial seeds the planner with agent_seed(seed, i)
     if config["exp"] == 1:

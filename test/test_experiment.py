@@ -73,6 +73,8 @@ def test_other_settings_in_the_same_folder_are_refused(tmp_path: Path) -> None:
         bad = experiment(tmp_path / "y", "--trials", "1", option, value)
         assert bad.returncode == 2 and f"{option} must be a finite number" in bad.stderr
         assert not (tmp_path / "y").exists()  # refused before the folder is made
+    bad = experiment(tmp_path / "z", "--trials", "1", "--agent", "t-glean", "--risk", "contingent")
+    assert bad.returncode == 2 and "--risk contingent is EFE-GLean's" in bad.stderr
 
 
 @pytest.mark.parametrize(("k", "n", "lo", "hi"), [(0, 10, 0.0, 0.2775), (94, 100, 0.8752, 0.9722),
@@ -193,11 +195,12 @@ def test_auto_selection_is_recorded_as_the_rule_in_force() -> None:
     assert selection_in_force(parse(["--exp", "1", "--out", "x"])) == "auto"
 
 
-def test_the_margin_and_pool_in_force_are_recorded_and_a_run_without_keeps_its_identity():
-    """EFE-GLean's default margin (3 nats) and pool (1 m) are part of a run's identity; a
-    run without one (a baseline, `--evidence-margin 0` / `--epistemic-pool 0`, or a folder
-    from before the default) records none and plans without it, so that an earlier
-    EFE-GLean folder resumes with the option at 0 and is refused without it."""
+def test_the_margin_pool_and_risk_in_force_are_recorded_and_a_run_without_keeps_its_identity():
+    """EFE-GLean's default margin (3 nats), pool (1 m) and contingent risk are part of a
+    run's identity; a run without one (a baseline, `--evidence-margin 0` / `--epistemic-pool
+    0` / `--risk sample`, or a folder from before the default) records none and plans
+    without it, so that an earlier EFE-GLean folder resumes with the option off and is
+    refused without it."""
     from efe_glean_ros import experiment as ex
 
     parse = ex.build_parser().parse_args
@@ -208,17 +211,23 @@ def test_the_margin_and_pool_in_force_are_recorded_and_a_run_without_keeps_its_i
                                name) == 0.0
         assert ex.own_in_force(parse(["--exp", "2", option, "0", "--out", "x"]), name) == 0.0
         assert ex.own_in_force(parse(["--exp", "1", "--out", "x"]), name) == 0.0
+    assert [ex.risk_in_force(parse([*line, "--out", "x"])) for line in (
+        ["--exp", "3"], ["--exp", "2", "--agent", "t-glean"], ["--exp", "2", "--risk", "sample"],
+        ["--exp", "1"])] == ["contingent", "sample", "sample", "sample"]
     config = ex.run_config(parse(["--exp", "2", "--out", "x"]))
-    assert (config["evidence_margin"], config["epistemic_pool"]) == (3.0, 1.0)
+    assert (config["evidence_margin"], config["epistemic_pool"], config["risk"]) == (
+        3.0, 1.0, "contingent")
+    assert "risk" not in ex.run_config(parse(["--exp", "2", "--risk", "sample", "--out", "x"]))
     assert "epistemic_pool" not in ex.run_config(parse(["--exp", "2", "--epistemic-pool", "0",
                                                         "--out", "x"]))
     path = ex.model_path(parse(["--exp", "2", "--out", "x"]))
-    for dropped in ((), ("evidence_margin",), ("epistemic_pool",)):
+    for dropped in ((), ("evidence_margin",), ("epistemic_pool",), ("risk",)):
         recorded = {k: v for k, v in config.items() if k not in dropped}
         assert list(ex.run_trials(recorded, path, [], workers=1)) == []  # the agent only
         agent_config = ex._WORKER["policy"].config
         assert agent_config.evidence_margin_in_force == recorded.get("evidence_margin", 0.0)
         assert agent_config.epistemic_pool_in_force == recorded.get("epistemic_pool", 0.0)
+        assert agent_config.risk_in_force == recorded.get("risk", "sample")
 
 
 def test_exp3_success_by_goal_and_obstacle_side() -> None:

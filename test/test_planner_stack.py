@@ -150,7 +150,7 @@ def test_the_planning_agent_shows_the_contract(stack, tmp_path: Path) -> None:
                         wait_for_subscribers=2)
     stack.spin_until(lambda: ended, 120.0, "the end of the planner's trial")
     # the node's −1: EFE-GLean's own
-    assert "evidence margin 3 nats, epistemic pool 1 m" in agent.log()
+    assert "evidence margin 3 nats, epistemic pool 1 m, risk contingent" in agent.log()
     stack.spin_until(lambda: len(status) >= 4 and candidates, 30.0, "the agent's views")
 
     seen = dict(node.get_topic_names_and_types())

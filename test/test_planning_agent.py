@@ -259,9 +259,10 @@ def test_t_glean_scores_the_extrinsic_term_alone_with_unit_variance():
 
 
 def test_the_contingent_risk_adds_to_g_and_leaves_the_plans_as_they_are():
-    """risk 'contingent' scores the same plans (same seed) with G = eq. 7 + the excess of
-    the policy's contingent risk over the best policy's (min 0); the baselines refuse it."""
-    own, contingent = tiny_agent(samples=16), tiny_agent(samples=16, risk="contingent")
+    """risk 'contingent' (EFE-GLean's default) scores the same plans (same seed) as
+    'sample' with G = eq. 7 + the excess of the policy's contingent risk over the best
+    policy's (min 0); the baselines refuse it."""
+    own, contingent = tiny_agent(samples=16, risk="sample"), tiny_agent(samples=16)
     for percept in percepts(3):
         a, b = own.step(percept), contingent.step(percept)
         np.testing.assert_array_equal(a.candidates, b.candidates)
@@ -370,12 +371,15 @@ def test_follow_drops_a_belief_the_past_refutes_and_never_picks_one():
         AgentConfig(evidence_margin=-1.0)
 
 
-def test_efe_glean_defaults_to_a_3_nat_margin_and_a_1_m_pool_and_the_baselines_to_neither():
+def test_efe_glean_defaults_to_a_margin_a_pool_and_the_contingent_risk_the_baselines_to_none():
     assert AgentConfig().evidence_margin_in_force == 3.0
     assert AgentConfig().epistemic_pool_in_force == 1.0
+    assert AgentConfig().risk_in_force == "contingent"
+    assert AgentConfig(risk="sample").risk_in_force == "sample"
     for baseline in ("t-glean", "habituation"):
         assert AgentConfig(agent=baseline).evidence_margin_in_force == 0.0
         assert AgentConfig(agent=baseline).epistemic_pool_in_force == 0.0
+        assert AgentConfig(agent=baseline).risk_in_force == "sample"
     assert AgentConfig(evidence_margin=0.0).evidence_margin_in_force == 0.0
     assert AgentConfig(epistemic_pool=0.0).epistemic_pool_in_force == 0.0
     assert AgentConfig(agent="t-glean", evidence_margin=2.5).evidence_margin_in_force == 2.5

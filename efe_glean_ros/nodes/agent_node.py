@@ -46,8 +46,8 @@ from efe_glean_ros.planning.profiles import (
     PLAN_INIT_HELP,
     PLAN_INITS,
     PROFILE_NAMES,
+    RISK_CHOICES,
     RISK_HELP,
-    RISKS,
     SELECTION_CHOICES,
     SYNC_HELP,
     SYNC_MODES,
@@ -89,7 +89,7 @@ PARAMS = (
     Param("er_kl", "sum", f"planner: {ER_KL_HELP}", choices=KL_NORMS, read_only=True),
     Param("plan_init", "zero", f"planner: {PLAN_INIT_HELP}", choices=PLAN_INITS,
           read_only=True),
-    Param("risk", "sample", f"planner: {RISK_HELP}", choices=RISKS, read_only=True),
+    Param("risk", "auto", f"planner: {RISK_HELP}", choices=RISK_CHOICES, read_only=True),
     Param("evidence_margin", -1.0, f"planner: {EVIDENCE_MARGIN_HELP}; < 0: the agent's",
           low=-1.0, high=1e6, read_only=True),
     Param("epistemic_pool", -1.0, f"planner: {EPISTEMIC_POOL_HELP}; < 0: the agent's",
@@ -117,7 +117,7 @@ class AgentNode(Node):
                 f"{cfg.agent} on {self.p['model'] or 'the shipped Exp. ' + str(cfg.exp)} "
                 f"model: N {cfg.samples}, {cfg.er_iterations} iterations, selection "
                 f"{cfg.selection_rule}, evidence margin {cfg.evidence_margin_in_force:g} nats, "
-                f"epistemic pool {cfg.epistemic_pool_in_force:g} m, risk {cfg.risk}, "
+                f"epistemic pool {cfg.epistemic_pool_in_force:g} m, risk {cfg.risk_in_force}, "
                 f"device {cfg.device}")
         self.assembler = PerceptAssembler()
         self.trial: TrialInfo | None = None

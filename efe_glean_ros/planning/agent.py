@@ -51,7 +51,9 @@ belief explains the past worse than the best one's by more than the margin, and 
 drops a followed one that the past refutes (`efe_terms.refuted_by_the_past`). With an
 epistemic pool > 0 (config.epistemic_pool, None = DEFAULT_EPISTEMIC_POOL: EFE-GLean 1 m)
 each candidate is scored with its route's mean epistemic term
-(`efe_terms.pooled_over_routes`).
+(`efe_terms.pooled_over_routes`). With risk 'contingent' (config.risk, 'auto' = DEFAULT_RISK:
+EFE-GLean contingent, the baselines sample) each candidate's G adds the excess of its policy's
+contingent risk over the best policy's (`contingent`).
 
 Two sets of adaptive vectors, as in the paper's Fig. 1a (config.sync = 'plan', default):
 the error-regression belief `window`, one posterior per sample carried from step to step
@@ -101,7 +103,7 @@ from efe_glean_ros.planning.plan_generation import (
 from efe_glean_ros.planning.profiles import (
     KL_NORMS,
     PLAN_INITS,
-    RISKS,
+    RISK_CHOICES,
     SELECTION_CHOICES,
     SYNC_MODES,
     resolve_profile,
@@ -132,6 +134,11 @@ DEFAULT_EVIDENCE_MARGIN = {"efe-glean": 3.0, "t-glean": 0.0, "habituation": 0.0}
 # first pick, with its route's mean it does not (README "The epistemic term pooled over
 # routes"). The baselines have no epistemic term to pool (0: off).
 DEFAULT_EPISTEMIC_POOL = {"efe-glean": 1.0, "t-glean": 0.0, "habituation": 0.0}
+# The extrinsic term with `risk='auto'`. EFE-GLean: 'contingent', each candidate's own risk
+# plus its policy's as a contingent plan (`contingent`), which at full size took Exp. 3 at
+# τ_p 60 from CS 86 % / success 95 % to 99 / 100 % (README "The contingent risk"). The
+# baselines score each sample's own ('sample': T-GLean's is its whole G, habituation has none).
+DEFAULT_RISK = {"efe-glean": "contingent", "t-glean": "sample", "habituation": "sample"}
 AGENT_OWN = {"evidence_margin": DEFAULT_EVIDENCE_MARGIN, "epistemic_pool": DEFAULT_EPISTEMIC_POOL}
 TRIAL_STEPS = {2: 25, 3: 60}  # model steps per trial: the training sequences' length (SPEC §4)
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"  # shipped expN.pt
@@ -197,9 +204,10 @@ class AgentConfig:
     # selection passes it over, and 'follow' drops it when it is the one followed
     # (`efe_terms.refuted_by_the_past`, README "Beliefs the past refutes"); 0: off;
     # None: the agent's own (DEFAULT_EVIDENCE_MARGIN: EFE-GLean 3, the baselines 0)
-    risk: str = "sample"  # EFE-GLean's extrinsic term: 'sample' each candidate's own
-    # (eq. 7); 'contingent' plus the risk of its policy as a contingent plan, checking the
-    # CS or not and then which end (`contingent`, README "The contingent risk")
+    risk: str = "auto"  # EFE-GLean's extrinsic term: 'sample' each candidate's own
+    # (eq. 7, the paper's); 'contingent' plus the risk of its policy as a contingent plan,
+    # checking the CS or not and then which end (`contingent`, README "The contingent
+    # risk"); 'auto': the agent's own (DEFAULT_RISK: EFE-GLean contingent, the baselines sample)
     epistemic_pool: float | None = None  # > 0: metres, the bandwidth over which each
     # candidate's epistemic term is averaged with the candidates planning similar paths
     # (`efe_terms.pooled_over_routes`); 0: each its own (the paper's); None: the agent's
@@ -244,9 +252,9 @@ class AgentConfig:
             raise ValueError(f"er_kl must be one of {KL_NORMS}, got {self.er_kl!r}")
         if self.plan_init not in PLAN_INITS:
             raise ValueError(f"plan_init must be one of {PLAN_INITS}, got {self.plan_init!r}")
-        if self.risk not in RISKS:
-            raise ValueError(f"risk must be one of {RISKS}, got {self.risk!r}")
-        if self.risk != "sample" and self.agent != "efe-glean":
+        if self.risk not in RISK_CHOICES:
+            raise ValueError(f"risk must be one of {RISK_CHOICES}, got {self.risk!r}")
+        if self.risk_in_force != "sample" and self.agent != "efe-glean":
             raise ValueError(f"risk {self.risk!r} is EFE-GLean's; {self.agent} scores the "
                              "sample's own")
         for name in AGENT_OWN:
@@ -260,6 +268,11 @@ class AgentConfig:
     def selection_rule(self) -> str:
         """The rule in force: `selection`, or the agent's default for 'auto'."""
         return DEFAULT_SELECTION[self.agent] if self.selection == "auto" else self.selection
+
+    @property
+    def risk_in_force(self) -> str:
+        """The extrinsic term in force: `risk`, or the agent's default for 'auto'."""
+        return DEFAULT_RISK[self.agent] if self.risk == "auto" else self.risk
 
     def in_force(self, name: str) -> float:
         """The value in force of an AGENT_OWN setting: as given, or the agent's for None."""
@@ -512,7 +525,7 @@ class EfeGleanAgent:
             self.window.ensure_width(past.shape[0] + n_future)
             start_at_prior(model, self.window, plan.rollout, past.shape[0])
         efe = plan.efe
-        if cfg.risk == "contingent":
+        if cfg.risk_in_force == "contingent":
             efe = efe + torch.as_tensor(self._contingent_risk(plan)).to(efe)
         clock.lap("plan_generation")
         index = self._select(efe, er.fe, rule, held)
@@ -639,7 +652,7 @@ def overrides_from_settings(p: Mapping[str, object]) -> dict:
             "horizon": p["horizon"] or None, "selection": p["selection"], "beta": p["beta"],
             "seed": p["seed"], "device": p["device"], "convergence_tol": p["convergence_tol"],
             "sync": str(p.get("sync") or "plan"), "er_kl": str(p.get("er_kl") or "sum"),
-            "plan_init": str(p.get("plan_init") or "zero"), "risk": str(p.get("risk") or "sample"),
+            "plan_init": str(p.get("plan_init") or "zero"), "risk": str(p.get("risk") or "auto"),
             **{name: own_or_given(p.get(name)) for name in AGENT_OWN}}
 
 

@@ -39,11 +39,12 @@ PLAN_INIT_HELP = ("where plan generation starts the future steps: zero (the pape
                   "at a trial's first plan, then the A synced over the candidates; default) "
                   "or prior (at every step each sample's own prior rollout, so its future KL "
                   "measures what its own future asks for, not an optimisation's leftover)")
-RISKS = ("sample", "contingent")  # AgentConfig.risk, `planning.contingent`
-RISK_HELP = ("EFE-GLean's extrinsic term: sample (each candidate's own, the paper's eq. 7; "
-             "default) or contingent (plus the risk of its policy as a contingent plan: "
-             "checking the CS or not, then the end, each choice made after what it has "
-             "seen; README 'The contingent risk')")
+RISK_CHOICES = ("auto", "sample", "contingent")  # AgentConfig.risk: 'auto' = the agent's
+RISK_HELP = ("EFE-GLean's extrinsic term: sample (each candidate's own, the paper's eq. 7) "
+             "or contingent (plus the risk of its policy as a contingent plan: checking "
+             "the CS or not, then the end, each choice made after what it has seen; README "
+             "'The contingent risk'); auto (default): the agent's, contingent for "
+             "EFE-GLean, sample for the baselines")
 EVIDENCE_MARGIN_HELP = ("nats: a candidate whose error-regression free energy exceeds the best "
                         "sample's by more than this is refuted by the past; selection passes "
                         "it over and follow drops it (default: the agent's, 3 for EFE-GLean, "
@@ -69,7 +70,7 @@ def add_fit_options(group) -> None:
     group.add_argument("--sync", choices=SYNC_MODES, default="plan", help=SYNC_HELP)
     group.add_argument("--er-kl", choices=KL_NORMS, default="sum", help=ER_KL_HELP)
     group.add_argument("--plan-init", choices=PLAN_INITS, default="zero", help=PLAN_INIT_HELP)
-    group.add_argument("--risk", choices=RISKS, default="sample", help=RISK_HELP)
+    group.add_argument("--risk", choices=RISK_CHOICES, default="auto", help=RISK_HELP)
     group.add_argument("--evidence-margin", type=float, default=None, metavar="NATS",
                        help=EVIDENCE_MARGIN_HELP)
     group.add_argument("--epistemic-pool", type=float, default=None, metavar="M",
@@ -77,8 +78,11 @@ def add_fit_options(group) -> None:
 
 
 def check_fit_options(args) -> None:
-    """ValueError (one line) for a bad --evidence-margin or --epistemic-pool, before any
-    trial starts."""
+    """ValueError (one line) for a bad --evidence-margin or --epistemic-pool, or a baseline
+    given --risk contingent, before any trial starts."""
+    if args.risk == "contingent" and args.agent != "efe-glean":
+        raise ValueError(f"--risk contingent is EFE-GLean's; {args.agent} scores each "
+                         "sample's own (--risk sample or auto)")
     for option, unit in (("evidence_margin", "nats"), ("epistemic_pool", "metres")):
         value = getattr(args, option)
         if value is None:  # the agent's own
