@@ -15,6 +15,8 @@ import statistics
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+from efe_glean_ros.trial_timeline import timeline, timeline_markdown
+
 Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile
 
 
@@ -64,6 +66,8 @@ def summarise(trials: Sequence[Mapping], config: Mapping, planned: int, run: Map
         "failed_trials": [t["trial_index"] for t in done if not t["success"]],
         **({"by_goal_and_obstacle": by_goal_and_obstacle(done)}
            if config["exp"] == 3 and all("obstacle" in t for t in done) else {}),
+        **({"timeline": timeline(done)} if done and all("positions" in t for t in done)
+           else {}),
     }
     timing = {
         **run, "trial_wall_s_total": sum(t["wall_s"] for t in done),
@@ -138,6 +142,7 @@ def summary_markdown(s: Mapping) -> str:
         f"{_pct(r['success_rate'], r['success_rate_ci95'])} |",
         f"| steps | {r['steps_mean']:.1f} ± {r['steps_sd']:.1f} |", "",
         *(_cells_markdown(r["by_goal_and_obstacle"]) if "by_goal_and_obstacle" in r else []),
+        *(timeline_markdown(r["timeline"]) if "timeline" in r else []),
         f"Trials 0–{r['trials_planned'] - 1} of run seed {s['seed']} (trial i: world "
         "`trial_seed(seed, i)`, planner `agent_seed(seed, i)`); failed trials: "
         f"{r['failed_trials'] or 'none'}.", "", *settings,

@@ -254,3 +254,32 @@ def test_exp3_success_by_goal_and_obstacle_side() -> None:
                    {"exp": 3, "agent": "efe-glean", "seed": 0}, 4,
                    {"command": "c", "workers": 1, "elapsed_s": 1.0})
     assert "by_goal_and_obstacle" not in s2["results"]
+
+
+def test_the_timeline_gives_when_a_trial_reads_the_cs_and_takes_its_side() -> None:
+    """Made-up walks: down the stem to the bottom end (blue/green from y < 0.5 m), back up,
+    a wobble across the centre line, then into one arm; a trial that never reaches the CS
+    counts only for the side step."""
+    from efe_glean_ros.experiment_summary import summarise, summary_markdown
+    from efe_glean_ros.trial_timeline import cs_step, side_step
+
+    via_cs = [(1.5, 1.5), (1.5, 0.9), (1.49, 0.4), (1.51, 0.3), (1.5, 1.4), (1.52, 2.5),
+              (1.48, 2.5), (1.2, 2.5), (0.5, 2.5)]
+    straight = [(1.5, 1.5), (1.6, 2.0), (1.7, 2.5), (2.5, 2.5)]
+    assert cs_step(via_cs, "left") == 2 and cs_step(straight, "right") is None
+    assert side_step(via_cs) == 6 and side_step(straight) == 1
+    assert side_step([(1.2, 2.5), (0.5, 2.5)]) == 0
+
+    def trial(i, positions):
+        return {"trial_index": i, "goal_side": "left", "cs_seen": i == 0, "success": True,
+                "steps": len(positions) - 1, "step_ms": [1.0, 2.0], "wall_s": 1.0,
+                "positions": positions}
+
+    s = summarise([trial(0, via_cs), trial(1, straight)], {"exp": 2, "agent": "efe-glean",
+                                                           "seed": 0}, 2,
+                  {"command": "c", "workers": 1, "elapsed_s": 1.0})
+    assert s["results"]["timeline"] == {
+        "cs_step": {"trials": 1, "median": 2, "min": 2, "max": 2},
+        "side_step": {"trials": 2, "median": 3.5, "min": 1, "max": 6}}
+    assert ("the CS first underfoot at 2 (median; 2–2, 1 trial); the last crossing of the "
+            "stem's centre line at 3.5 (median; 1–6, 2 trials)") in summary_markdown(s)
