@@ -136,8 +136,9 @@ DEFAULT_EVIDENCE_MARGIN = {"efe-glean": 3.0, "t-glean": 0.0, "habituation": 0.0}
 DEFAULT_EPISTEMIC_POOL = {"efe-glean": 1.0, "t-glean": 0.0, "habituation": 0.0}
 # The extrinsic term with `risk='auto'`. EFE-GLean: 'contingent', each candidate's own risk
 # plus its policy's as a contingent plan (`contingent`), which at full size took Exp. 3 at
-# τ_p 60 from CS 86 % / success 95 % to 99 / 100 % (README "The contingent risk"). The
-# baselines score each sample's own ('sample': T-GLean's is its whole G, habituation has none).
+# τ_p 60 from CS 86 % / success 95 % to 99 / 100 % and raised CS and success at τ_p 30 and
+# 1, success in Exp. 2 (README "The contingent risk"). The baselines score each sample's
+# own ('sample': T-GLean's is its whole G, habituation has none).
 DEFAULT_RISK = {"efe-glean": "contingent", "t-glean": "sample", "habituation": "sample"}
 AGENT_OWN = {"evidence_margin": DEFAULT_EVIDENCE_MARGIN, "epistemic_pool": DEFAULT_EPISTEMIC_POOL}
 TRIAL_STEPS = {2: 25, 3: 60}  # model steps per trial: the training sequences' length (SPEC §4)
