@@ -64,9 +64,9 @@ SYNC_HELP = ("after selection average the plan-generation A only (plan, default:
 
 
 def add_fit_options(group) -> None:
-    """--sync, --er-kl, --plan-init, --evidence-margin and --epistemic-pool on an argparse
-    group: the choices `efe-glean trial` and `efe-glean experiment` share with the agent
-    node's parameters of the same names (underscored)."""
+    """--sync, --er-kl, --plan-init, --risk, --evidence-margin and --epistemic-pool on an
+    argparse group: the choices `efe-glean trial` and `efe-glean experiment` share with the
+    agent node's parameters of the same names (underscored)."""
     group.add_argument("--sync", choices=SYNC_MODES, default="plan", help=SYNC_HELP)
     group.add_argument("--er-kl", choices=KL_NORMS, default="sum", help=ER_KL_HELP)
     group.add_argument("--plan-init", choices=PLAN_INITS, default="zero", help=PLAN_INIT_HELP)
