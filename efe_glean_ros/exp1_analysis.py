@@ -18,14 +18,16 @@ in which it is preferred — computed from the selection probabilities themselve
 without the noise of drawing. Then the samples grouped by decoded plan (`plan_classes`,
 the paper's Fig. 4b–e in numbers).
 
-How a sample is scored (`SCORES`): 'contingent' (default) adds to the paper's G_n (eq. 7)
+How a sample is scored (`SCORES`): 'lookahead' (default) adds to the paper's G_n (eq. 7)
 the risk of the sample's policy taken as a contingent plan
 (`planning.contingent.contingent_risk`, over the decoded places and colours): the extrinsic
 term averaged over the outcomes the policy may meet, with each later move the best one
-after the colour seen before it, estimated from the N samples themselves. Per sample, every
+after the colour seen before it, estimated from the N samples themselves, and the moves no
+sample made after a colour asked of the model (`exp1_lookahead`). Per sample, every
 plan that expects red scores the same in eq. 7 (README, "Exp. 1"): going straight to a side
 end expecting red is a coin the agent cannot call, going to the CS first lets it call the
-side, and only the contingent risk tells the two apart. 'sample': eq. 7 alone, the paper's.
+side, and only the contingent risk tells the two apart. 'contingent': the same tree with
+the samples' own moves only (sessions 17–18). 'sample': eq. 7 alone, the paper's.
 
 The past target is the observation as sensed: in Exp. 1 the goal channels are an
 observation, "standing on red", not a standing goal (the final sensation) as in Exp. 2
@@ -49,22 +51,24 @@ from maze_sim.geometry import COLOUR_NAMES
 
 BETAS = (0.1, 1.0, 10.0, 100.0)  # Table A1
 GOAL_STEPS = ("final", "all")  # where the extrinsic term is scored (module docstring)
-SCORES = ("contingent", "sample")  # how a sample is scored (module docstring)
+SCORES = ("lookahead", "contingent", "sample")  # how a sample is scored (module doc)
 
 
 def first_step(model, seed: int, index: int, samples: int, iterations: int,
                lr: float = 0.1, goal_steps: str = "final", er_kl: str = "sum",
-               plan_init: str = "zero", score: str = "contingent") -> dict:
+               plan_init: str = "zero", score: str = "lookahead") -> dict:
     """One seeded Exp. 1 trial's first decision; a JSON-able dict (see the module doc).
     er_kl: how the window's KL enters both fits (`error_regression.kl_scale_of`);
     plan_init: where plan generation starts the future A (`generate_plans`' init);
-    score: 'contingent' G = eq. 7 + `contingent_risk`, 'sample' eq. 7 alone."""
+    score: 'lookahead' G = eq. 7 + `contingent_risk` with the gaps of the samples' tree
+    filled by `exp1_lookahead.imagined_risks`; 'contingent' without them; 'sample' eq. 7."""
     if goal_steps not in GOAL_STEPS:
         raise ValueError(f"goal_steps must be one of {GOAL_STEPS}, got {goal_steps!r}")
     if score not in SCORES:
         raise ValueError(f"score must be one of {SCORES}, got {score!r}")
     from efe_glean_ros.decision import agent_seed
-    from efe_glean_ros.planning.contingent import contingent_risk
+    from efe_glean_ros.exp1_lookahead import imagined_risks
+    from efe_glean_ros.planning.contingent import contingent_risk, untaken_paths
     from efe_glean_ros.planning.efe_terms import expected_free_energy, extrinsic_term
     from efe_glean_ros.planning.error_regression import AdaptiveWindow, error_regression
     from efe_glean_ros.planning.plan_generation import generate_plans
@@ -90,12 +94,19 @@ def first_step(model, seed: int, index: int, samples: int, iterations: int,
     extrinsic = plans.extrinsic if goal_steps == "all" else \
         extrinsic_term(plans.goal_pred[:, -1:], goal_pref, plans.sigma2)
     efe = expected_free_energy(extrinsic, plans.epistemic).numpy().astype(float)
-    contingent = (contingent_risk(places.tolist(), seen.tolist(), extrinsic.tolist())
-                  if score == "contingent" else np.zeros(len(efe)))
+    gaps = (untaken_paths(places.tolist(), seen.tolist(), lambda p: de.TRANSITIONS[p[-2]])
+            if score == "lookahead" else [])
+    imagined = imagined_risks(model, observed, gaps, goal_pref, plans.sigma2,
+                              COLOUR_NAMES.index("red"), n_itr=iterations, lr=lr,
+                              generator=generator, kl_norm=er_kl)
+    contingent = (contingent_risk(places.tolist(), seen.tolist(), extrinsic.tolist(), imagined)
+                  if score != "sample" else np.zeros(len(efe)))
     efe = (efe + contingent).tolist()
     return {"trial_index": index, "goal_side": env.goal_side, "goal_steps": goal_steps,
             "score": score, "contingent_risk": contingent.tolist(),
+            "imagined_risks": [[*path, risk] for path, risk in imagined.items()],
             "policies": [list(p) for p in policies], "final_colours": colours,
+            "seen": seen.tolist(),  # (N, F) colour index per future step
             "preferred": [de.is_preferred(p, c) for p, c in zip(policies, colours, strict=True)],
             "efe": efe,
             "extrinsic": extrinsic.tolist(), "epistemic": plans.epistemic.tolist(),

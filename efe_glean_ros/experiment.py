@@ -87,11 +87,13 @@ def build_parser() -> argparse.ArgumentParser:
                          help="Exp. 1: score the goal-reached channel where the policy ends "
                          "(final, default: the authors' Table 2) or at every future step (all: "
                          "SPEC §3.4's mean; exp1_analysis)")
-    planner.add_argument("--exp1-score", choices=("contingent", "sample"), default="contingent",
+    planner.add_argument("--exp1-score", choices=("lookahead", "contingent", "sample"),
+                         default="lookahead",
                          help="Exp. 1: score each sample by the paper's G plus its policy's "
-                         "risk as a contingent plan (contingent, default: each later move "
-                         "chosen after the colour seen; planning.contingent) or by the "
-                         "paper's G alone (sample)")
+                         "risk as a contingent plan, each later move chosen after the colour "
+                         "seen (planning.contingent), with the moves no sample made asked of "
+                         "the model (lookahead, default; exp1_lookahead) or without them "
+                         "(contingent); or by the paper's G alone (sample)")
     return p
 
 

@@ -130,14 +130,51 @@ def test_exp1_scores_the_goal_where_the_policy_ends_or_at_every_step() -> None:
     assert first_cost.min() >= -1e-5 and not np.allclose(first_cost, 0.0)
     with pytest.raises(ValueError, match="goal_steps"):
         first_step(model, 0, 1, samples=2, iterations=1, goal_steps="last")
-    # the default adds the policy's contingent risk to the paper's G of the same plans
+    # the default adds the policy's contingent risk to the paper's G of the same plans,
+    # the gaps of the samples' tree filled by the model; 'contingent' leaves them open
     alone = first_step(model, 0, 1, samples=8, iterations=5, score="sample")
-    assert final["score"] == "contingent" and alone["policies"] == final["policies"]
+    tree = first_step(model, 0, 1, samples=8, iterations=5, score="contingent")
+    assert final["score"] == "lookahead" and alone["policies"] == final["policies"]
+    assert tree["policies"] == final["policies"] and tree["imagined_risks"] == []
     assert alone["contingent_risk"] == [0.0] * 8 and min(final["contingent_risk"]) >= 0.0
-    np.testing.assert_allclose(final["efe"], np.add(alone["efe"], final["contingent_risk"]),
-                               rtol=1e-5, atol=1e-6)
+    for r in (final, tree):
+        np.testing.assert_allclose(r["efe"], np.add(alone["efe"], r["contingent_risk"]),
+                                   rtol=1e-5, atol=1e-6)
+    taken = {(m1, c1, m2) for (_, m1, m2), (c1, _) in zip(final["policies"], final["seen"],
+                                                         strict=True)}
+    gaps = {tuple(g[:3]) for g in final["imagined_risks"]}
+    assert gaps and not gaps & taken  # 8 samples leave gaps, and only gaps are imagined
+    assert not np.allclose(final["contingent_risk"], tree["contingent_risk"])
     with pytest.raises(ValueError, match="score"):
         first_step(model, 0, 1, samples=2, iterations=1, score="mean")
+
+
+def test_the_shipped_exp1_model_imagines_the_end_the_cs_names() -> None:
+    """`imagined_risks` asks the model what a move brings after an imagined colour: the
+    right end after green at the CS is red (risk under ¼ of the range), the left end white
+    (over ½), and so for blue and the ends; a side end seen red stays red, seen white stays
+    white. σ² = 1: the risk lies in [0, 2]."""
+    import torch
+
+    from efe_glean_ros.exp1_lookahead import imagined_risks
+    from efe_glean_ros.planning.agent import MODELS_DIR
+    from efe_glean_ros.pvrnn.checkpoint import load_model
+    from maze_sim import discrete_env as de
+
+    model = load_model(MODELS_DIR / "exp1.pt")[0].requires_grad_(False)
+    start = torch.as_tensor(de.DiscreteTMaze().reset(0), dtype=model.dtype)[None]
+    blue, green, red, white = range(4)
+    paths = [(de.BOTTOM, green, de.RIGHT), (de.BOTTOM, green, de.LEFT),
+             (de.BOTTOM, blue, de.LEFT), (de.BOTTOM, blue, de.RIGHT),
+             (de.LEFT, red, de.LEFT), (de.LEFT, white, de.LEFT)]
+    risk = imagined_risks(model, start, paths, torch.tensor([1.0, 0.0]), 1.0, red, n_itr=100,
+                          lr=0.1, generator=torch.Generator().manual_seed(0))
+    assert list(risk) == paths and all(0.0 <= v <= 2.0 for v in risk.values())
+    for good, bad in zip(paths[0::2], paths[1::2], strict=True):
+        assert risk[good] < 0.5 < 1.0 < risk[bad], risk
+    with pytest.raises(ValueError, match="same length"):
+        imagined_risks(model, start, [(1, 0, 2), (1,)], torch.tensor([1.0, 0.0]), 1.0, red,
+                       n_itr=1, lr=0.1, generator=torch.Generator().manual_seed(0))
 
 
 def test_table2_and_a1_from_known_trials() -> None:
@@ -228,6 +265,23 @@ def test_the_margin_pool_and_risk_in_force_are_recorded_and_a_run_without_keeps_
         assert agent_config.evidence_margin_in_force == recorded.get("evidence_margin", 0.0)
         assert agent_config.epistemic_pool_in_force == recorded.get("epistemic_pool", 0.0)
         assert agent_config.risk_in_force == recorded.get("risk", "sample")
+
+
+def test_exp1_records_its_score_and_offers_every_score_of_the_analysis():
+    """The lookahead score (the default) and the contingent one are part of an Exp. 1 run's
+    identity; 'sample' is recorded as nothing, so folders from before either resume."""
+    from efe_glean_ros import experiment as ex
+    from efe_glean_ros.exp1_analysis import SCORES
+
+    parser = ex.build_parser()
+    action = next(a for a in parser._actions if a.dest == "exp1_score")
+    assert tuple(action.choices) == SCORES and action.default == SCORES[0] == "lookahead"
+    for score, recorded in (("lookahead", "lookahead"), ("contingent", "contingent"),
+                            ("sample", None)):
+        config = ex.run_config(parser.parse_args(["--exp", "1", "--exp1-score", score,
+                                                  "--out", "x"]))
+        assert config.get("score") == recorded
+    assert "score" not in ex.run_config(parser.parse_args(["--exp", "2", "--out", "x"]))
 
 
 def test_exp3_success_by_goal_and_obstacle_side() -> None:
