@@ -98,7 +98,8 @@ def first_step(model, seed: int, index: int, samples: int, iterations: int,
             if score == "lookahead" else [])
     imagined = imagined_risks(model, observed, gaps, goal_pref, plans.sigma2,
                               COLOUR_NAMES.index("red"), n_itr=iterations, lr=lr,
-                              generator=generator, kl_norm=er_kl)
+                              generator=generator, kl_norm=er_kl,
+                              scored_steps=1 if goal_steps == "final" else len(places[0]))
     contingent = (contingent_risk(places.tolist(), seen.tolist(), extrinsic.tolist(), imagined)
                   if score != "sample" else np.zeros(len(efe)))
     efe = (efe + contingent).tolist()

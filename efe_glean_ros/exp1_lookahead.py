@@ -55,14 +55,19 @@ def imagined_target(model: PVRNN, observed: torch.Tensor, path: Sequence[int],
 def imagined_risks(model: PVRNN, observed: torch.Tensor, paths: Sequence[tuple],
                    goal_pref: torch.Tensor, sigma2: torch.Tensor | float, red: int, *,
                    n_itr: int, lr: float, generator: torch.Generator,
-                   kl_norm: str = "sum") -> dict[tuple, float]:
+                   kl_norm: str = "sum", scored_steps: int = 1) -> dict[tuple, float]:
     """{path: the extrinsic term the model predicts at the path's end} for each path
     (m1, c1, …, mK) after the observed start (1, D), all fitted as one batch; σ² that of
-    the step's plans, so the values compare with the samples' own extrinsic terms."""
+    the step's plans and the term averaged over the last `scored_steps` steps (1: where
+    the policy ends; K: every future step), so that the values compare with the samples'
+    own extrinsic terms."""
     if not paths:
         return {}
     if len({len(p) for p in paths}) != 1:
         raise ValueError(f"imagined paths must all have the same length, got {paths}")
+    if not 1 <= scored_steps <= (len(paths[0]) + 1) // 2:
+        raise ValueError(f"scored_steps must be 1 to the paths' {(len(paths[0]) + 1) // 2} "
+                         f"moves, got {scored_steps}")
     target = torch.stack([imagined_target(model, observed, p, red) for p in paths]
                          ).repeat_interleave(REPLICAS, 0)  # (P · R, T, D)
     batch, steps = target.shape[:2]
@@ -74,5 +79,5 @@ def imagined_risks(model: PVRNN, observed: torch.Tensor, paths: Sequence[tuple],
     with torch.no_grad():
         out = model(a_mu, a_sigma, zeros_eps(model, batch, steps), state=start, first_step=True)
     goal = model.config.head("goal").channels
-    risk = extrinsic_term(out.pred[:, -1:, goal], goal_pref, sigma2)
+    risk = extrinsic_term(out.pred[:, steps - scored_steps:, goal], goal_pref, sigma2)
     return dict(zip(paths, risk.view(len(paths), REPLICAS).mean(1).tolist(), strict=True))

@@ -172,9 +172,15 @@ def test_the_shipped_exp1_model_imagines_the_end_the_cs_names() -> None:
     assert list(risk) == paths and all(0.0 <= v <= 2.0 for v in risk.values())
     for good, bad in zip(paths[0::2], paths[1::2], strict=True):
         assert risk[good] < 0.5 < 1.0 < risk[bad], risk
-    with pytest.raises(ValueError, match="same length"):
-        imagined_risks(model, start, [(1, 0, 2), (1,)], torch.tensor([1.0, 0.0]), 1.0, red,
-                       n_itr=1, lr=0.1, generator=torch.Generator().manual_seed(0))
+    # scored over both future steps (goal_steps 'all'): the CS costs its step, red does not
+    both = imagined_risks(model, start, paths[0::4], torch.tensor([1.0, 0.0]), 1.0, red,
+                          n_itr=100, lr=0.1, generator=torch.Generator().manual_seed(0),
+                          scored_steps=2)
+    assert 0.5 < both[paths[0]] < 1.5 and both[paths[4]] < 0.5, both
+    for bad, match in (([(1, 0, 2), (1,)], "same length"), (paths[:1], "scored_steps")):
+        with pytest.raises(ValueError, match=match):
+            imagined_risks(model, start, bad, torch.tensor([1.0, 0.0]), 1.0, red, n_itr=1,
+                           lr=0.1, generator=torch.Generator().manual_seed(0), scored_steps=3)
 
 
 def test_table2_and_a1_from_known_trials() -> None:
