@@ -22,8 +22,8 @@ How a sample is scored (`SCORES`): 'lookahead' (default) adds to the paper's G_n
 the risk of the sample's policy taken as a contingent plan
 (`planning.contingent.contingent_risk`, over the decoded places and colours): the extrinsic
 term averaged over the outcomes the policy may meet, with each later move the best one
-after the colour seen before it, estimated from the N samples themselves, and the moves no
-sample made after a colour asked of the model (`exp1_lookahead`). Per sample, every
+after the colour seen before it, estimated from the N samples themselves together with the
+model's own answer for every path of moves and colours (`exp1_lookahead`). Per sample, every
 plan that expects red scores the same in eq. 7 (README, "Exp. 1"): going straight to a side
 end expecting red is a coin the agent cannot call, going to the CS first lets it call the
 side, and only the contingent risk tells the two apart. 'contingent': the same tree with
@@ -60,15 +60,15 @@ def first_step(model, seed: int, index: int, samples: int, iterations: int,
     """One seeded Exp. 1 trial's first decision; a JSON-able dict (see the module doc).
     er_kl: how the window's KL enters both fits (`error_regression.kl_scale_of`);
     plan_init: where plan generation starts the future A (`generate_plans`' init);
-    score: 'lookahead' G = eq. 7 + `contingent_risk` with the gaps of the samples' tree
-    filled by `exp1_lookahead.imagined_risks`; 'contingent' without them; 'sample' eq. 7."""
+    score: 'lookahead' G = eq. 7 + `contingent_risk` with the samples' tree pooled with
+    `exp1_lookahead.imagined_risks`; 'contingent' the samples alone; 'sample' eq. 7."""
     if goal_steps not in GOAL_STEPS:
         raise ValueError(f"goal_steps must be one of {GOAL_STEPS}, got {goal_steps!r}")
     if score not in SCORES:
         raise ValueError(f"score must be one of {SCORES}, got {score!r}")
     from efe_glean_ros.decision import agent_seed
     from efe_glean_ros.exp1_lookahead import imagined_risks
-    from efe_glean_ros.planning.contingent import contingent_risk, untaken_paths
+    from efe_glean_ros.planning.contingent import contingent_risk, leaf_paths
     from efe_glean_ros.planning.efe_terms import expected_free_energy, extrinsic_term
     from efe_glean_ros.planning.error_regression import AdaptiveWindow, error_regression
     from efe_glean_ros.planning.plan_generation import generate_plans
@@ -94,9 +94,9 @@ def first_step(model, seed: int, index: int, samples: int, iterations: int,
     extrinsic = plans.extrinsic if goal_steps == "all" else \
         extrinsic_term(plans.goal_pred[:, -1:], goal_pref, plans.sigma2)
     efe = expected_free_energy(extrinsic, plans.epistemic).numpy().astype(float)
-    gaps = (untaken_paths(places.tolist(), seen.tolist(), lambda p: de.TRANSITIONS[p[-2]])
-            if score == "lookahead" else [])
-    imagined = imagined_risks(model, observed, gaps, goal_pref, plans.sigma2,
+    paths = (leaf_paths(places.tolist(), seen.tolist(), lambda p: de.TRANSITIONS[p[-2]])
+             if score == "lookahead" else [])
+    imagined = imagined_risks(model, observed, paths, goal_pref, plans.sigma2,
                               COLOUR_NAMES.index("red"), n_itr=iterations, lr=lr,
                               generator=generator, kl_norm=er_kl,
                               scored_steps=1 if goal_steps == "final" else len(places[0]))
@@ -105,7 +105,7 @@ def first_step(model, seed: int, index: int, samples: int, iterations: int,
     efe = (efe + contingent).tolist()
     return {"trial_index": index, "goal_side": env.goal_side, "goal_steps": goal_steps,
             "score": score, "contingent_risk": contingent.tolist(),
-            "imagined_risks": [[*path, risk] for path, risk in imagined.items()],
+            "imagined_risks": [[*path, float(np.mean(r))] for path, r in imagined.items()],
             "policies": [list(p) for p in policies], "final_colours": colours,
             "seen": seen.tolist(),  # (N, F) colour index per future step
             "preferred": [de.is_preferred(p, c) for p, c in zip(policies, colours, strict=True)],

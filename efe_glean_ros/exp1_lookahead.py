@@ -1,18 +1,20 @@
-"""Exp. 1: the risk of a move no sample made, asked of the model by imagined observations.
+"""Exp. 1: the contingent tree's paths asked of the model by imagined observations.
 
 The contingent risk (`planning.contingent`) scores each sample's policy as a tree of moves
-and colours estimated from the N samples. Where the samples leave a gap — after the colour
-seen at a place, a move none of them made — the tree has no such option, and a policy that
-checks the CS can score as if one of its colours led nowhere (seed 0's trial 85: green at
-the CS in 14 samples and none of them goes right afterwards). `imagined_risks` fills each
-gap with the model's own answer: error regression, as at a real step, over the trial so
-far followed by the imagined observation — the place and the colour seen there — and then
-the move's place alone at the last step, its colour and goal channels left without a
-target; the extrinsic term of the goal the fitted posterior then predicts there (at ε = 0,
-as plan generation scores a plan), averaged over `REPLICAS` fits. Only gaps are filled:
-where samples made a move, their mean is kept, since they carry the model's uncertainty
-(a side end seen from the centre is red in about half of them, a single posterior fit
-commits to one colour).
+and colours whose risks come from the N samples. The samples spread thin over that tree:
+about 20 paths hold 100 samples, some hold one, and some samples are incoherent (a white
+side end that turns red a step later, white imagined at the CS), so that one sample can
+decide a path; after a colour, a move no sample made is no option at all (seed 0's trial
+85: green at the CS in 14 samples, none of which goes right afterwards). `imagined_risks`
+asks the model itself, for every path: error regression, as at a real step, over the
+trial so far followed by the imagined observations — each place and the colour seen there
+— and then the last move's place alone, its colour and goal channels without a target;
+the extrinsic term of the goal the fitted posterior then predicts (at ε = 0, as plan
+generation scores a plan), once per fit of `REPLICAS`. The tree counts each fit as one more
+sample at its path. Both halves are needed (README, "Results: Table 2 and Table A1"): the
+samples hold the model's uncertainty where the imagined colours leave the outcome open (a
+side end seen from the centre is red in about half of them, while a single fit commits to
+one colour), and the fits condition on the imagined colour where the samples are few.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from efe_glean_ros.planning.error_regression import (
 )
 from efe_glean_ros.pvrnn.model import PVRNN
 
-REPLICAS = 8  # posterior fits averaged per gap; 1, 4, 8 and 16 pick alike (README, Exp. 1)
+REPLICAS = 8  # posterior fits per path, each counted as one sample there (README, Exp. 1)
 
 
 def imagined_target(model: PVRNN, observed: torch.Tensor, path: Sequence[int],
@@ -55,12 +57,12 @@ def imagined_target(model: PVRNN, observed: torch.Tensor, path: Sequence[int],
 def imagined_risks(model: PVRNN, observed: torch.Tensor, paths: Sequence[tuple],
                    goal_pref: torch.Tensor, sigma2: torch.Tensor | float, red: int, *,
                    n_itr: int, lr: float, generator: torch.Generator,
-                   kl_norm: str = "sum", scored_steps: int = 1) -> dict[tuple, float]:
-    """{path: the extrinsic term the model predicts at the path's end} for each path
-    (m1, c1, …, mK) after the observed start (1, D), all fitted as one batch; σ² that of
-    the step's plans and the term averaged over the last `scored_steps` steps (1: where
-    the policy ends; K: every future step), so that the values compare with the samples'
-    own extrinsic terms."""
+                   kl_norm: str = "sum", scored_steps: int = 1) -> dict[tuple, list[float]]:
+    """{path: the extrinsic term each of `REPLICAS` fits predicts at the path's end} for
+    each path (m1, c1, …, mK) after the observed start (1, D), all fitted as one batch;
+    σ² that of the step's plans and the term averaged over the last `scored_steps` steps
+    (1: where the policy ends; K: every future step), so that the values compare with the
+    samples' own extrinsic terms."""
     if not paths:
         return {}
     if len({len(p) for p in paths}) != 1:
@@ -80,4 +82,4 @@ def imagined_risks(model: PVRNN, observed: torch.Tensor, paths: Sequence[tuple],
         out = model(a_mu, a_sigma, zeros_eps(model, batch, steps), state=start, first_step=True)
     goal = model.config.head("goal").channels
     risk = extrinsic_term(out.pred[:, steps - scored_steps:, goal], goal_pref, sigma2)
-    return dict(zip(paths, risk.view(len(paths), REPLICAS).mean(1).tolist(), strict=True))
+    return dict(zip(paths, risk.view(len(paths), REPLICAS).tolist(), strict=True))

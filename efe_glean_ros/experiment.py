@@ -91,9 +91,10 @@ def build_parser() -> argparse.ArgumentParser:
                          default="lookahead",
                          help="Exp. 1: score each sample by the paper's G plus its policy's "
                          "risk as a contingent plan, each later move chosen after the colour "
-                         "seen (planning.contingent), with the moves no sample made asked of "
-                         "the model (lookahead, default; exp1_lookahead) or without them "
-                         "(contingent); or by the paper's G alone (sample)")
+                         "seen (planning.contingent), from the samples pooled with the "
+                         "model's answer for every path (lookahead, default; exp1_lookahead) "
+                         "or from the samples alone (contingent); or by the paper's G alone "
+                         "(sample)")
     return p
 
 

@@ -131,7 +131,7 @@ def test_exp1_scores_the_goal_where_the_policy_ends_or_at_every_step() -> None:
     with pytest.raises(ValueError, match="goal_steps"):
         first_step(model, 0, 1, samples=2, iterations=1, goal_steps="last")
     # the default adds the policy's contingent risk to the paper's G of the same plans,
-    # the gaps of the samples' tree filled by the model; 'contingent' leaves them open
+    # the samples' tree pooled with the model's answers; 'contingent' the samples alone
     alone = first_step(model, 0, 1, samples=8, iterations=5, score="sample")
     tree = first_step(model, 0, 1, samples=8, iterations=5, score="contingent")
     assert final["score"] == "lookahead" and alone["policies"] == final["policies"]
@@ -142,8 +142,8 @@ def test_exp1_scores_the_goal_where_the_policy_ends_or_at_every_step() -> None:
                                    rtol=1e-5, atol=1e-6)
     taken = {(m1, c1, m2) for (_, m1, m2), (c1, _) in zip(final["policies"], final["seen"],
                                                          strict=True)}
-    gaps = {tuple(g[:3]) for g in final["imagined_risks"]}
-    assert gaps and not gaps & taken  # 8 samples leave gaps, and only gaps are imagined
+    imagined = {tuple(g[:3]) for g in final["imagined_risks"]}
+    assert taken < imagined  # every path taken, and the gaps that 8 samples leave
     assert not np.allclose(final["contingent_risk"], tree["contingent_risk"])
     with pytest.raises(ValueError, match="score"):
         first_step(model, 0, 1, samples=2, iterations=1, score="mean")
@@ -154,9 +154,10 @@ def test_the_shipped_exp1_model_imagines_the_end_the_cs_names() -> None:
     right end after green at the CS is red (risk under ¼ of the range), the left end white
     (over ½), and so for blue and the ends; a side end seen red stays red, seen white stays
     white. σ² = 1: the risk lies in [0, 2]."""
+    import numpy as np
     import torch
 
-    from efe_glean_ros.exp1_lookahead import imagined_risks
+    from efe_glean_ros.exp1_lookahead import REPLICAS, imagined_risks
     from efe_glean_ros.planning.agent import MODELS_DIR
     from efe_glean_ros.pvrnn.checkpoint import load_model
     from maze_sim import discrete_env as de
@@ -167,16 +168,18 @@ def test_the_shipped_exp1_model_imagines_the_end_the_cs_names() -> None:
     paths = [(de.BOTTOM, green, de.RIGHT), (de.BOTTOM, green, de.LEFT),
              (de.BOTTOM, blue, de.LEFT), (de.BOTTOM, blue, de.RIGHT),
              (de.LEFT, red, de.LEFT), (de.LEFT, white, de.LEFT)]
-    risk = imagined_risks(model, start, paths, torch.tensor([1.0, 0.0]), 1.0, red, n_itr=100,
+    fits = imagined_risks(model, start, paths, torch.tensor([1.0, 0.0]), 1.0, red, n_itr=100,
                           lr=0.1, generator=torch.Generator().manual_seed(0))
-    assert list(risk) == paths and all(0.0 <= v <= 2.0 for v in risk.values())
+    assert list(fits) == paths and all(len(v) == REPLICAS for v in fits.values())
+    assert all(0.0 <= r <= 2.0 for v in fits.values() for r in v)
+    risk = {path: float(np.mean(v)) for path, v in fits.items()}
     for good, bad in zip(paths[0::2], paths[1::2], strict=True):
         assert risk[good] < 0.5 < 1.0 < risk[bad], risk
     # scored over both future steps (goal_steps 'all'): the CS costs its step, red does not
     both = imagined_risks(model, start, paths[0::4], torch.tensor([1.0, 0.0]), 1.0, red,
                           n_itr=100, lr=0.1, generator=torch.Generator().manual_seed(0),
                           scored_steps=2)
-    assert 0.5 < both[paths[0]] < 1.5 and both[paths[4]] < 0.5, both
+    assert 0.5 < np.mean(both[paths[0]]) < 1.5 and np.mean(both[paths[4]]) < 0.5, both
     for bad, match in (([(1, 0, 2), (1,)], "same length"), (paths[:1], "scored_steps")):
         with pytest.raises(ValueError, match=match):
             imagined_risks(model, start, bad, torch.tensor([1.0, 0.0]), 1.0, red, n_itr=1,

@@ -202,24 +202,29 @@ def test_the_contingent_risk_tells_checking_the_cs_from_a_coin_toss() -> None:
         contingent_risk(moves, seen, risk[:-1])
 
 
-def test_moves_no_candidate_made_become_options_at_the_risk_given() -> None:
+def test_imagined_risks_pool_with_the_candidates_and_fill_their_gaps() -> None:
     """Moves and colours as above. The CS candidates both go left; after green none goes
     right, so "CS, then left" scores ½ · 0 + ½ · 8 (the best after green is left, white)
-    like a coin. Given the risk of the untaken "green, then right" (0) it scores 0; the
-    candidate that goes left after green keeps its own 4."""
+    like a coin. Imagined "green, then right" at risk 0 makes it 0; the candidate that goes
+    left after green keeps its own 4. An imagined risk at a path candidates take counts as
+    one more candidate there: "right, white, stay" at 8 and 0 is 4, so straight right
+    scores ½ · 0 + ½ · 4."""
     import numpy as np
 
-    from efe_glean_ros.planning.contingent import contingent_risk, untaken_paths
+    from efe_glean_ros.planning.contingent import contingent_risk, leaf_paths
 
     moves, seen = [(3, 3), (3, 3), (1, 2), (1, 2)], [(2, 2), (3, 3), (0, 2), (1, 3)]
     risk = [0.0, 8.0, 0.0, 8.0]
     np.testing.assert_allclose(contingent_risk(moves, seen, risk), [4, 4, 4, 4])
-    gaps = untaken_paths(moves, seen, lambda prefix: (3,) if prefix[-2] == 3 else (2, 3))
-    assert gaps == [(1, 0, 3), (1, 1, 3)]  # the right end is absorbing: nothing to add there
-    filled = dict(zip(gaps, [8.0, 0.0], strict=True))
-    np.testing.assert_allclose(contingent_risk(moves, seen, risk, filled), [4, 4, 0, 4])
-    for bad in ({(1, 0, 2): 1.0}, {(1, 0): 1.0}):  # taken by a candidate; too short
-        with pytest.raises(ValueError, match="untaken path"):
+    paths = leaf_paths(moves, seen, lambda prefix: (3,) if prefix[-2] == 3 else (2, 3))
+    # the right end is absorbing: nothing to add after it
+    assert paths == [(1, 0, 2), (1, 0, 3), (1, 1, 2), (1, 1, 3), (3, 2, 3), (3, 3, 3)]
+    gaps = {(1, 0, 3): [8.0], (1, 1, 3): [0.0]}
+    np.testing.assert_allclose(contingent_risk(moves, seen, risk, gaps), [4, 4, 0, 4])
+    np.testing.assert_allclose(contingent_risk(moves, seen, risk, {**gaps, (3, 3, 3): [0.0]}),
+                               [2, 2, 0, 4])
+    for bad in ({(1, 0): [1.0]}, {(1, 0, 3): []}):  # too short; no risk
+        with pytest.raises(ValueError, match="imagined path"):
             contingent_risk(moves, seen, risk, bad)
 
 

@@ -16,16 +16,12 @@ tree of moves and the colours seen after them:
 This is the expected free energy of a policy that may depend on what it sees (the
 "sophisticated" form of active inference), estimated by Monte Carlo over the samples.
 
-The N candidates leave gaps: after a colour seen, a last move that no candidate made is no
-option of the tree, however good it would be. `untaken_paths` lists those gaps, and
-`contingent_risk` takes their risks from elsewhere, in Exp. 1 from the model itself
-(`exp1_lookahead`): Exp. 1's trial 85 (seed 0) imagines green at the CS in 14 samples
-and none of them goes right afterwards, so "CS first" scored as if green led nowhere.
-
-Exp. 1's moves and colours are its decoded places (`exp1_analysis`). In the continuous
-maze there is one such decision, which `maze_branches` reads off each plan: check the CS
-or not, the colour imagined there, then which end. The constants below mirror
-`maze_sim.geometry`, which the agent core may not import; a test checks that they agree.
+The N candidates spread thin over the tree: a path of moves and colours holds a handful of
+them, sometimes one, and where none made a move after a colour that move is no option.
+`contingent_risk` therefore pools, at each path, the candidates' risks with risks from
+elsewhere (`imagined`), and takes the paths no candidate made as options too;
+`leaf_paths` lists the paths to ask about. In Exp. 1 the model answers them itself
+(`exp1_lookahead`).
 """
 
 from __future__ import annotations
@@ -44,8 +40,8 @@ NO_CS, NO_END = -1, 2  # the colour of a plan that does not check the CS; not at
 
 
 def contingent_risk(moves: Sequence[Sequence[int]], seen: Sequence[Sequence[int]],
-                    risk: Sequence[float], untaken: Mapping[tuple, float] | None = None
-                    ) -> np.ndarray:
+                    risk: Sequence[float],
+                    imagined: Mapping[tuple, Sequence[float]] | None = None) -> np.ndarray:
     """(N,) each candidate's policy scored as a contingent plan: the expected `risk` (each
     candidate's extrinsic term) when the agent makes the candidate's first move, sees a
     colour, and so on — following the candidate's own moves while it sees the candidate's
@@ -54,9 +50,11 @@ def contingent_risk(moves: Sequence[Sequence[int]], seen: Sequence[Sequence[int]
     moves, seen (N, K): each candidate's k-th move and the colour it sees after it (the
     last colour is the outcome itself and is not used). Ties between moves go to the
     lowest. A candidate whose policy checks the CS and goes where it says scores ≈ 0; one
-    going straight to a side end scores the risk of a coin toss. untaken: the risk of
-    paths (m1, c1, …, mK) that no candidate takes (`untaken_paths`), which become options
-    of the agent after their colours; None: only the candidates' own moves are options.
+    going straight to a side end scores the risk of a coin toss. imagined: further risks
+    of paths (m1, c1, …, mK) (`leaf_paths`), each counted as one more candidate there: a
+    path's risk is the mean of its candidates' and its imagined risks, and a path that no
+    candidate takes becomes an option of the agent after its colours. None: the
+    candidates alone.
     """
     risk = np.asarray(risk, dtype=float)
     paths = [tuple(v for pair in zip(m, c, strict=True) for v in pair)
@@ -68,19 +66,19 @@ def contingent_risk(moves: Sequence[Sequence[int]], seen: Sequence[Sequence[int]
     for n, path in enumerate(paths):
         for k in range(len(path) + 1):
             under[path[:k]].append(n)
-    untaken = dict(untaken or {})
-    extra: dict[tuple, set[int]] = defaultdict(set)  # a prefix → its untaken last moves
-    for path in untaken:
-        if len(path) != last or tuple(path) in under:
-            raise ValueError(f"untaken path {path} must be {last} long and taken by no "
-                             "candidate")
-        extra[tuple(path[:-1])].add(path[-1])
+    imagined = {tuple(path): list(values) for path, values in (imagined or {}).items()}
+    extra: dict[tuple, set[int]] = defaultdict(set)  # a prefix → the last moves imagined
+    for path, values in imagined.items():
+        if len(path) != last or not values:
+            raise ValueError(f"imagined path {path} must be {last} long with at least one "
+                             "risk")
+        extra[path[:-1]].add(path[-1])
 
     def move_risk(prefix: tuple, move: int, own: int | None = None) -> float:
         """Expected risk of `move` after `prefix`; own: follow candidate `own` beyond it."""
         taken = prefix + (move,)
         if len(taken) == last:
-            return float(risk[under[taken]].mean()) if taken in under else untaken[taken]
+            return float(np.mean([*risk[under.get(taken, [])], *imagined.get(taken, [])]))
         out = 0.0
         for colour in sorted({paths[n][len(taken)] for n in under[taken]}):
             after = taken + (colour,)
@@ -98,17 +96,17 @@ def contingent_risk(moves: Sequence[Sequence[int]], seen: Sequence[Sequence[int]
     return np.array([move_risk((), path[0], n) for n, path in enumerate(paths)])
 
 
-def untaken_paths(moves: Sequence[Sequence[int]], seen: Sequence[Sequence[int]],
-                  next_moves: Callable[[tuple], Sequence[int]]) -> list[tuple]:
-    """The paths (m1, c1, …, mK) that no candidate takes but the agent could: after each
-    prefix (m1, c1, …, c_{K−1}) some candidate reached, every move in `next_moves(prefix)`
-    that none of those candidates made. Sorted; `contingent_risk`'s `untaken` keys."""
+def leaf_paths(moves: Sequence[Sequence[int]], seen: Sequence[Sequence[int]],
+               next_moves: Callable[[tuple], Sequence[int]]) -> list[tuple]:
+    """Every path (m1, c1, …, mK) the tree can score: those the candidates take, and after
+    each prefix (m1, c1, …, c_{K−1}) some candidate reached, every move in
+    `next_moves(prefix)`. Sorted; the keys of `contingent_risk`'s `imagined`."""
     reached: dict[tuple, set[int]] = defaultdict(set)
     for m, c in zip(moves, seen, strict=True):
         path = tuple(v for pair in zip(m, c, strict=True) for v in pair)[:-1]
         reached[path[:-1]].add(path[-1])
-    return sorted(prefix + (move,) for prefix, made in reached.items()
-                  for move in next_moves(prefix) if move not in made)
+    return sorted({prefix + (move,) for prefix, made in reached.items()
+                   for move in {*made, *next_moves(prefix)}})
 
 
 def maze_branches(positions: np.ndarray, colours: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
