@@ -22,6 +22,11 @@ them, sometimes one, and where none made a move after a colour that move is no o
 elsewhere (`imagined`), and takes the paths no candidate made as options too;
 `leaf_paths` lists the paths to ask about. In Exp. 1 the model answers them itself
 (`exp1_lookahead`).
+
+Exp. 1's moves and colours are its decoded places (`exp1_analysis`). In the continuous
+maze there is one such decision, which `maze_branches` reads off each plan: check the CS
+or not, the colour imagined there, then which end. The constants below mirror
+`maze_sim.geometry`, which the agent core may not import; a test checks that they agree.
 """
 
 from __future__ import annotations
@@ -37,6 +42,11 @@ BAR_Y0 = 2.0  # m, where the top bar (and the two coloured ends) begins
 CS_REACH = 0.4  # m: a plan checks the CS when it comes this close to CS_POINT, i.e. to
 # within 0.15 m of the bottom end's 0.5 m deep floor; the start is 1.25 m away
 NO_CS, NO_END = -1, 2  # the colour of a plan that does not check the CS; not at an end
+
+
+def interleaved(moves: Sequence[int], seen: Sequence[int]) -> tuple[int, ...]:
+    """One candidate's (m1, c1, m2, c2, …): each move followed by the colour seen after it."""
+    return tuple(v for pair in zip(moves, seen, strict=True) for v in pair)
 
 
 def contingent_risk(moves: Sequence[Sequence[int]], seen: Sequence[Sequence[int]],
@@ -57,8 +67,7 @@ def contingent_risk(moves: Sequence[Sequence[int]], seen: Sequence[Sequence[int]
     candidates alone.
     """
     risk = np.asarray(risk, dtype=float)
-    paths = [tuple(v for pair in zip(m, c, strict=True) for v in pair)
-             for m, c in zip(moves, seen, strict=True)]  # (m1, c1, m2, c2, …)
+    paths = [interleaved(m, c) for m, c in zip(moves, seen, strict=True)]
     if len(paths) != len(risk) or len({len(path) for path in paths}) != 1 or not paths[0]:
         raise ValueError(f"moves and seen must be (N, K ≥ 1) for the {len(risk)} risks")
     last = len(paths[0]) - 1  # the index of the last move's outcome
@@ -103,7 +112,7 @@ def leaf_paths(moves: Sequence[Sequence[int]], seen: Sequence[Sequence[int]],
     `next_moves(prefix)`. Sorted; the keys of `contingent_risk`'s `imagined`."""
     reached: dict[tuple, set[int]] = defaultdict(set)
     for m, c in zip(moves, seen, strict=True):
-        path = tuple(v for pair in zip(m, c, strict=True) for v in pair)[:-1]
+        path = interleaved(m, c)[:-1]  # the outcome is no part of a path
         reached[path[:-1]].add(path[-1])
     return sorted({prefix + (move,) for prefix, made in reached.items()
                    for move in {*made, *next_moves(prefix)}})
