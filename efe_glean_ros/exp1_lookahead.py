@@ -24,12 +24,7 @@ from collections.abc import Sequence
 import torch
 
 from efe_glean_ros.planning.efe_terms import extrinsic_term
-from efe_glean_ros.planning.error_regression import (
-    kl_scale_of,
-    optimise_adaptive,
-    zero_state,
-    zeros_eps,
-)
+from efe_glean_ros.planning.error_regression import AdaptiveWindow, error_regression, zeros_eps
 from efe_glean_ros.pvrnn.model import PVRNN
 
 REPLICAS = 8  # posterior fits per path, each counted as one sample there (README, Exp. 1)
@@ -73,13 +68,12 @@ def imagined_risks(model: PVRNN, observed: torch.Tensor, paths: Sequence[tuple],
     target = torch.stack([imagined_target(model, observed, p, red) for p in paths]
                          ).repeat_interleave(REPLICAS, 0)  # (P · R, T, D)
     batch, steps = target.shape[:2]
-    a = [torch.zeros((batch, steps, lay.z), dtype=model.dtype) for lay in model.config.layers]
-    start = zero_state(model, batch)
-    a_mu, a_sigma, _ = optimise_adaptive(
-        model, a, [x.clone() for x in a], target, start, True, n_itr=n_itr, lr=lr,
-        generator=generator, kl_scale=kl_scale_of(kl_norm, steps))
+    window = AdaptiveWindow.empty(model, batch)  # a trial start: nothing held
+    error_regression(model, window, target, n_itr=n_itr, lr=lr, generator=generator,
+                     kl_norm=kl_norm)
     with torch.no_grad():
-        out = model(a_mu, a_sigma, zeros_eps(model, batch, steps), state=start, first_step=True)
+        out = model(window.a_mu, window.a_sigma, zeros_eps(model, batch, steps),
+                    state=window.held, first_step=True)
     goal = model.config.head("goal").channels
     risk = extrinsic_term(out.pred[:, steps - scored_steps:, goal], goal_pref, sigma2)
     return dict(zip(paths, risk.view(len(paths), REPLICAS).tolist(), strict=True))
