@@ -28,7 +28,7 @@ setup(
     maintainer_email="efe-glean-ros@example.org",
     description="EFE-GLean active-inference agent stack on ROS 2 Jazzy",
     license="Apache-2.0",
-    python_requires=">=3.10",
+    python_requires=">=3.11",
     entry_points={
         "console_scripts": [
             "maze_sim = maze_sim.sim_node:main",

@@ -2,6 +2,8 @@
 
     efe-glean collect --exp N --seed S --out PATH      training set from the simulator + teacher
     efe-glean train --exp N --data PATH --out PATH [--epochs E] [--seed S] [--resume]
+    efe-glean import-model DIR --config TOML --out FILE.pt [--epoch N]
+                                      the authors' LibPvrnn network as a checkpoint
     efe-glean inspect-model [PATH | --exp N] --data PATH [--json]
                                       reconstruction and what the prior generates
     efe-glean side-probe --exp 3 [--model PATH]
@@ -37,6 +39,7 @@ from pathlib import Path
 DELEGATED = {
     "collect": ("efe_glean_ros.data_collection", "main"),
     "train": ("efe_glean_ros.pvrnn.training", "train_main"),
+    "import-model": ("efe_glean_ros.pvrnn.import_command", "import_main"),
     "inspect-model": ("efe_glean_ros.pvrnn.inspect_model", "inspect_main"),
     "side-probe": ("efe_glean_ros.side_probe", "main"),
     "bench": ("efe_glean_ros.bench", "bench_main"),

@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -163,6 +164,55 @@ def test_first_step_prior_is_standard_normal():
         torch.testing.assert_close(first.mu_p[i][:, 1:], later.mu_p[i][:, 1:])
         # with A = 0 the posterior is N(0, I) too: the first step costs no KL
         assert torch.allclose(first.kl[i][:, 0], torch.zeros(4), atol=1e-6)
+
+
+def learned_start_model(heads_kind: str = "linear") -> PVRNN:
+    """Exp. 2's shape with a learned h_0 and first prior (the authors' networks)."""
+    base = preset(2)
+    heads = tuple(replace(h, kind=heads_kind) if h.kind == "linear" else h for h in base.heads)
+    config = replace(base, heads=heads, initial_state="learned", first_prior="learned")
+    model = PVRNN(config, torch.Generator().manual_seed(0)).double()
+    with torch.no_grad():
+        for p in model.layers:
+            p.h0.copy_(torch.linspace(-1.0, 1.0, p.h0.numel(), dtype=torch.float64))
+    return model
+
+
+def test_learned_start_state_and_first_prior():
+    model = learned_start_model()
+    start = model.initial_state(3)
+    for p, s in zip(model.layers, start, strict=True):
+        torch.testing.assert_close(s.h, p.h0.expand(3, -1))
+        torch.testing.assert_close(s.d, torch.tanh(p.h0).expand(3, -1))
+    a_mu, a_sigma = model.zero_adaptive(3, 2)
+    out = model(a_mu, a_sigma, model.zero_eps(3, 2), first_step=True, return_latents=True)
+    roll = model.generate(3, 1, eps=model.zero_eps(3, 1))
+    for i in range(model.config.n_layers):  # step 1's prior is the heads on d_0, not N(0, I)
+        mu, log_sigma = model.prior(i, start[i].d)
+        torch.testing.assert_close(out.mu_p[i][:, 0], mu)
+        torch.testing.assert_close(out.sigma_p[i][:, 0], torch.exp(log_sigma))
+        torch.testing.assert_close(roll.mu_p[i][:, 0], mu)
+        assert not torch.allclose(mu, torch.zeros_like(mu))
+    assert set(k for k in model.state_dict() if k.endswith("h0")) == {"layers.0.h0",
+                                                                      "layers.1.h0"}
+    assert "initial_state" not in preset(2).to_dict()  # defaults keep old configs' digests
+    again = ModelConfig.from_dict(model.config.to_dict())
+    assert (again.initial_state, again.first_prior) == ("learned", "learned")
+
+
+def test_tanh_heads_read_out_bounded_and_score_as_gaussian():
+    model = learned_start_model("tanh")
+    a_mu, a_sigma = model.zero_adaptive(2, 3)
+    out = model(a_mu, a_sigma, model.zero_eps(2, 3))
+    lin = out.state[0].d @ model.w_out.T + model.b_out  # last step, by hand
+    position = model.config.head("position").channels
+    torch.testing.assert_close(out.raw[:, -1, position], torch.tanh(lin[:, position]))
+    torch.testing.assert_close(out.raw[:, -1, 2:], lin[:, 2:])  # logits stay logits
+    target = torch.zeros_like(out.raw)  # an all-zero softmax target costs nothing
+    fe = evidence_free_energy(out.raw, target, out.kl, model.config)
+    torch.testing.assert_close(fe.rec, 0.5 * (out.raw[..., position] ** 2).sum((1, 2)).mean())
+    with pytest.raises(ValueError, match="kind must be one of"):
+        HeadConfig("x", 0, 2, "relu")
 
 
 def test_window_from_held_states_equals_whole_sequence():

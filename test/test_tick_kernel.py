@@ -6,6 +6,8 @@ optimiser; the packed Adam is torch's."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 import torch
 
@@ -26,7 +28,9 @@ def three_layers() -> ModelConfig:
                               HeadConfig("extra", 5, 1, "linear")), obs_dim=6, name="three")
 
 
-CONFIGS = {"exp1": preset(1), "exp2": preset(2), "exp3": preset(3), "three": three_layers()}
+CONFIGS = {"exp1": preset(1), "exp2": preset(2), "exp3": preset(3), "three": three_layers(),
+           # the authors' networks: a learned h_0 and a first prior computed from d_0
+           "learned-start": replace(preset(2), initial_state="learned", first_prior="learned")}
 
 
 def random_case(config: ModelConfig, batch: int, steps: int, first: bool, seed: int = 0):

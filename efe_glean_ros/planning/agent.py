@@ -384,9 +384,9 @@ class EfeGleanAgent:
         names = [h.name for h in model.config.heads]
         if "position" not in names or "goal" not in names:
             raise ValueError(f"the model needs 'position' and 'goal' heads, has {names}")
-        if model.config.head("position").kind != "linear" or \
+        if not model.config.head("position").continuous or \
                 model.config.head("position").size != 2:
-            raise ValueError("the model's position head must be linear (x, y)")
+            raise ValueError("the model's position head must be continuous (x, y)")
         want = len(observation_row(config.exp, _dummy_percept()))
         if model.config.obs_dim != want:
             raise ValueError(f"model {model.config.name!r} has {model.config.obs_dim} "

@@ -85,7 +85,8 @@ def rollout_prior(model: PVRNN, state: Sequence[LayerState], eps: Sequence[Tenso
     """Generate from the prior, top layer first at every step, from held states (no grad).
 
     state: per layer (N, d) after the step before the rollout; eps: per layer (N, F, z);
-    first_step: the rollout's first step is the trial's first (prior N(0, I) there).
+    first_step: the rollout's first step is the trial's first (prior N(0, I) there, where
+    the model's `unit_first_prior`).
     Same arithmetic as `PVRNN.generate`, but every tensor stays on the states' device.
     """
     n_layers = model.config.n_layers
@@ -99,7 +100,7 @@ def rollout_prior(model: PVRNN, state: Sequence[LayerState], eps: Sequence[Tenso
         for t in range(steps):
             for i in reversed(range(n_layers)):
                 lay, p = model.config.layers[i], model.layers[i]
-                if first_step and t == 0:
+                if first_step and t == 0 and model.unit_first_prior:
                     mu_p = torch.zeros_like(eps[i][:, 0])
                     log_p = torch.zeros_like(mu_p)
                 else:

@@ -35,6 +35,7 @@ from efe_glean_ros.pvrnn.config import ModelConfig
 from efe_glean_ros.pvrnn.model import PVRNN
 
 FORMAT = "efe_glean_ros.pvrnn.checkpoint/1"
+UNKNOWN_DATA = "unknown"  # data_sha256 of an imported network whose training set was not at hand
 REQUIRED = ("format", "config", "state_dict", "adaptive", "data_sha256", "seed", "epoch",
             "git_revision", "log", "content_sha256")
 

@@ -10,7 +10,10 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field, replace
 
-HEAD_KINDS = ("linear", "softmax")
+HEAD_KINDS = ("linear", "tanh", "softmax")
+CONTINUOUS_KINDS = ("linear", "tanh")  # Gaussian heads, in normalised units
+INITIAL_STATES = ("zero", "learned")
+FIRST_PRIORS = ("unit", "learned")
 
 
 @dataclass(frozen=True)
@@ -46,7 +49,8 @@ class HeadConfig:
     name: str  # e.g. 'position', 'colour', 'goal'
     start: int  # first channel
     size: int  # number of channels
-    kind: str  # 'linear': Gaussian, σ² = 1, normalised units; 'softmax': categorical
+    kind: str  # 'linear': Gaussian, σ² = 1, normalised units; 'tanh': the same on a tanh
+    # read-out (LibPvrnn's "fc" output layer, bounded to (−1, 1)); 'softmax': categorical
 
     def __post_init__(self) -> None:
         if self.kind not in HEAD_KINDS:
@@ -62,6 +66,11 @@ class HeadConfig:
     def channels(self) -> slice:
         return slice(self.start, self.start + self.size)
 
+    @property
+    def continuous(self) -> bool:
+        """A Gaussian head (squared error in normalised units), not a categorical one."""
+        return self.kind in CONTINUOUS_KINDS
+
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -75,6 +84,10 @@ class ModelConfig:
     sigma_max: float = 5.0  # posterior σ ceiling: stops A^σ running away early (SPEC §1)
     norm_range: float = 0.75  # continuous channels are mapped to [−0.75, 0.75] (SPEC §2)
     name: str = field(default="custom")  # which preset, for messages
+    initial_state: str = "zero"  # h before a trial's first step: 'zero', or 'learned' (a
+    # trained h_0 per layer, d_0 = tanh(h_0): LibPvrnn's fixed_h0 = false)
+    first_prior: str = "unit"  # the prior at a trial's first step: 'unit' N(0, I) (Section
+    # 3.1), or 'learned' from d_0 like every later step (LibPvrnn's fixed_zp0 = false)
 
     def __post_init__(self) -> None:
         if not self.layers:
@@ -94,6 +107,12 @@ class ModelConfig:
                              f"{self.sigma_max}")
         if not (math.isfinite(self.w_first) and self.w_first >= 0):
             raise ValueError(f"w_first must be finite and >= 0, got {self.w_first}")
+        if self.initial_state not in INITIAL_STATES:
+            raise ValueError(f"initial_state must be one of {INITIAL_STATES}, "
+                             f"got {self.initial_state!r}")
+        if self.first_prior not in FIRST_PRIORS:
+            raise ValueError(f"first_prior must be one of {FIRST_PRIORS}, "
+                             f"got {self.first_prior!r}")
 
     @property
     def n_layers(self) -> int:
@@ -121,10 +140,10 @@ class ModelConfig:
         return replace(self, layers=layers)
 
     def continuous_mask(self) -> list[bool]:
-        """(obs_dim,) True for channels of linear heads (the normalised ones)."""
+        """(obs_dim,) True for channels of continuous heads (the normalised ones)."""
         mask = [False] * self.obs_dim
         for head in self.heads:
-            if head.kind == "linear":
+            if head.continuous:
                 mask[head.channels] = [True] * head.size
         return mask
 
@@ -135,6 +154,10 @@ class ModelConfig:
         out["layers"] = [{k: v for k, v in asdict(layer).items()
                           if not (k == "w_first" and v is None)} for layer in self.layers]
         out["heads"] = [asdict(head) for head in self.heads]
+        # the same for the start state and first prior: only where they are not the default
+        for key, default in (("initial_state", "zero"), ("first_prior", "unit")):
+            if out[key] == default:
+                del out[key]
         return out
 
     @classmethod
@@ -150,7 +173,8 @@ class ModelConfig:
                                      size=int(x["size"]), kind=str(x["kind"]))
                           for x in raw["heads"])
             extra = {k: raw[k] for k in ("w_first", "sigma_min", "sigma_max", "norm_range",
-                                          "name") if k in raw}
+                                          "name", "initial_state", "first_prior")
+                     if k in raw}
             return cls(layers=layers, heads=heads, obs_dim=int(raw["obs_dim"]), **extra)
         except (KeyError, TypeError) as exc:
             raise ValueError(f"malformed model config: {exc!r}") from exc

@@ -4,7 +4,7 @@ r"""The evidence free energy of eq. 6, as small named terms.
           \_______________ complexity _______________/   \____ accuracy ____/
 
 Sign convention: every term here is a cost (lower is better). The likelihood is a
-fixed-variance Gaussian (σ² = 1) for linear heads, so −log p is ½ (x − x̂)² up to a constant
+fixed-variance Gaussian (σ² = 1) for continuous heads, so −log p is ½ (x − x̂)² up to a constant
 that is dropped (it moves nothing); softmax heads use the categorical cross-entropy
 −Σ x log softmax(x̂). Both are in the model's own (normalised) units. w_l,t is the layer's
 meta-prior, replaced by `w_first` at a trial's first step (Table 1 caption).
@@ -39,13 +39,13 @@ def gaussian_kl(mu_q: Tensor, log_sigma_q: Tensor, mu_p: Tensor, log_sigma_p: Te
 def reconstruction_nll(raw: Tensor, target: Tensor, heads: Sequence[HeadConfig]) -> Tensor:
     """−log p(x_t | d_t) per step: raw read-out (B, T, D) vs target (B, T, D) → (B, T).
 
-    `raw` is the model's linear read-out before any softmax; targets of softmax heads are
-    one-hot (or any distribution), targets of linear heads are normalised values.
+    `raw` is the model's read-out before any softmax (a tanh head's tanh included); targets
+    of softmax heads are one-hot (or any distribution), of continuous heads normalised values.
     """
     parts = []
     for head in heads:
         out, want = raw[..., head.channels], target[..., head.channels]
-        if head.kind == "linear":
+        if head.continuous:
             parts.append(0.5 * ((out - want) ** 2).sum(-1))
         else:
             parts.append(-(want * torch.log_softmax(out, dim=-1)).sum(-1))

@@ -1,4 +1,4 @@
-"""The model check (issue 3, item 5): does a trained PV-RNN reproduce its data's habits?
+"""The model check: does a trained PV-RNN reproduce its data's habits?
 
 Two questions, answered from the checkpoint alone plus its training set:
 
@@ -7,11 +7,12 @@ Two questions, answered from the checkpoint alone plus its training set:
    (data units) and the share of steps whose colour is decoded right.
    Optionally also for new teacher sequences, through a posterior fitted to them with the
    weights frozen (`posterior_fit`: error regression over the whole sequence).
-2. Prior generation: free-running from the prior (N(0, I) at step 1, the learned prior
-   after), what does the model do? Each sample's trajectory is decoded and classified:
-   visits the CS (y < 0.5 at some step), the end it stops in (left / right), and whether
-   the final colour is red. A model that has learned the teacher's unbiased habits
-   generates CS visits and red endings about half of the time each, and every pattern.
+2. Prior generation: free-running from the prior (at step 1 N(0, I) or the model's learned
+   first prior, the learned prior after), what does the model do? Each sample's trajectory
+   is decoded and classified: visits the CS (y < 0.5 at some step), the end it stops in
+   (left / right), and whether the final colour is red. A model that has learned the
+   teacher's unbiased habits generates CS visits and red endings about half of the time
+   each, and every pattern, in about the data's shares (`pattern_share_gap`).
 
 The maze's landmarks are restated here (the agent core does not import the simulator);
 they are the values of `maze_sim.geometry`.
@@ -30,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from efe_glean_ros.pvrnn.checkpoint import data_sha256, load_model
+from efe_glean_ros.pvrnn.checkpoint import UNKNOWN_DATA, data_sha256, load_model
 from efe_glean_ros.pvrnn.fused import fused_free_energy
 from efe_glean_ros.pvrnn.model import PVRNN
 
@@ -252,6 +253,12 @@ def prior_generation(model: PVRNN, exp: int, samples: int, steps: int, seed: int
         per_pattern = Counter(_pattern_of(exp, k) for k in c["label"].tolist())
     seen = sorted(k for k in wanted if per_pattern.get(k, 0) >= min_count)
     other = sum(v for k, v in per_pattern.items() if k not in wanted) if wanted else 0
+    gap = None
+    if data is not None:  # how far each pattern's prior share is from its share in the data
+        data_shares_ = pattern_shares(exp, data)
+        prior_shares = pattern_shares(exp, rows)
+        gap = max(abs(prior_shares.get(k, 0.0) - data_shares_.get(k, 0.0))
+                  for k in set(data_shares_) | set(prior_shares))
     result = {
         "prior_samples": samples,
         "prior_cs_share": float(c["cs"].mean()),
@@ -259,6 +266,7 @@ def prior_generation(model: PVRNN, exp: int, samples: int, steps: int, seed: int
         "patterns_seen": seen,
         "patterns_expected": wanted,
         "prior_other_share": other / samples,  # trajectories that fit no data pattern
+        "pattern_share_gap": gap,  # max over patterns of |prior share − data share|
         "pattern_counts": dict(sorted(counts.items(), key=lambda kv: -kv[1])),
     }
     if exp == 3:
@@ -266,6 +274,12 @@ def prior_generation(model: PVRNN, exp: int, samples: int, steps: int, seed: int
     if exp in (2, 3):
         result["prior_cs_consistent_share"] = cs_consistency(exp, rows, c)
     return result
+
+
+def pattern_shares(exp: int, rows: np.ndarray) -> dict[str, float]:
+    """Share of each pattern (at `expected_patterns`' granularity) among (S, T, D) rows."""
+    counts = Counter(_pattern_of(exp, k) for k in classify(exp, rows)["label"].tolist())
+    return {k: v / len(rows) for k, v in counts.items()}
 
 
 def cs_consistency(exp: int, rows: np.ndarray, c: dict[str, np.ndarray]) -> float | None:
@@ -310,7 +324,11 @@ def inspect_checkpoint(path: str | Path, data: np.ndarray, samples: int = 1000,
     """
     model, meta = load_model(path)
     data = np.ascontiguousarray(data, dtype=np.float32)
-    if data_sha256(data) != meta["data_sha256"]:
+    if meta["data_sha256"] == UNKNOWN_DATA:  # imported without its set: the shape must fit
+        if list(data.shape) != list(meta.get("data_shape", [])):
+            raise ValueError(f"{path}: was trained on data of shape {meta.get('data_shape')}, "
+                             f"these are {list(data.shape)}")
+    elif data_sha256(data) != meta["data_sha256"]:
         raise ValueError(f"{path}: was trained on other data (sha256 "
                          f"{meta['data_sha256'][:12]}…); pass its own training set")
     exp = _experiment(model, meta)
@@ -342,6 +360,9 @@ def format_report(r: dict) -> str:
     lines.append(f"prior ({r['prior_samples']} samples): CS visited {r['prior_cs_share']:.3f} "
                  f"(data {r['data_cs_share']:.3f}), ends on red {r['prior_red_share']:.3f} "
                  f"(data {r['data_red_share']:.3f})")
+    if r.get("pattern_share_gap") is not None:
+        lines.append(f"pattern shares: prior within {r['pattern_share_gap']:.3f} of the data's "
+                     "(largest gap over the patterns)")
     if r["patterns_expected"]:
         lines.append(f"patterns seen: {len(r['patterns_seen'])} of "
                      f"{len(r['patterns_expected'])}: {', '.join(r['patterns_seen'])}; "

@@ -6,11 +6,15 @@ Per layer l (bottom-up, layer 0 next to the outputs) and step t:
     h_t = (1 − 1/τ) h_{t−1} + (1/τ) (W_dd d_{t−1} + W_dz z_t + W_top d^{l+1}_t + b_h)
     d_t = tanh(h_t)
     prior      μ^p_t = tanh(W_μ d_{t−1} + b_μ),  σ^p_t = exp(W_σ d_{t−1} + b_σ)
-               (N(0, I) at the first step of a trial)
+               (N(0, I) at the first step of a trial, or with `first_prior` 'learned'
+               the same heads applied to d_0)
     posterior  μ^q_t = tanh(A^μ_t),  σ^q_t = clip(exp(A^σ_t), σ_min, σ_max)
-    output     x̂_t = W_out d^0_t + b_out, softmax per categorical head
+    output     x̂_t = W_out d^0_t + b_out, softmax per categorical head, tanh per tanh head
 
-The paper leaves the biases out "for brevity"; they are kept here.
+The paper leaves the biases out "for brevity"; they are kept here. The state before a
+trial's first step is h_0 = 0 (`initial_state` 'zero'), or a learned h_0 per layer with
+d_0 = tanh(h_0) ('learned'): the authors' trained networks have one
+(`docs/authors-models.md`).
 
 Why the adaptive vectors A are *arguments*: the posterior is nothing but A, and three users
 hold different A for the same weights: training (one A per training sequence), error
@@ -91,8 +95,10 @@ class PVRNNLayer(nn.Module):
     """The weights of one layer; the arithmetic lives in `PVRNN` (it spans layers)."""
 
     def __init__(self, d: int, z: int, d_above: int | None,
-                 generator: torch.Generator | None = None) -> None:
+                 generator: torch.Generator | None = None, learned_h0: bool = False) -> None:
         super().__init__()
+        if learned_h0:  # registered only then: zero-start models keep their weight names
+            self.h0 = nn.Parameter(torch.zeros(d))  # (d,) internal state before step 1
         self.w_dd = nn.Parameter(_uniform((d, d), d, generator))  # (d, d) recurrent
         self.b_h = nn.Parameter(torch.zeros(d))  # (d,)
         self.w_dz = nn.Parameter(_uniform((d, z), z, generator))  # (d, z) latent input
@@ -113,7 +119,7 @@ class PVRNN(nn.Module):
         sizes = [layer.d for layer in config.layers]
         self.layers = nn.ModuleList(
             PVRNNLayer(layer.d, layer.z, sizes[i + 1] if i + 1 < len(sizes) else None,
-                       generator)
+                       generator, config.initial_state == "learned")
             for i, layer in enumerate(config.layers))
         self.w_out = nn.Parameter(_uniform((config.obs_dim, sizes[0]), sizes[0], generator))
         self.b_out = nn.Parameter(torch.zeros(config.obs_dim))
@@ -122,6 +128,7 @@ class PVRNN(nn.Module):
         self.register_buffer("norm_centre", torch.zeros(config.obs_dim))  # (D,) data units
         self.register_buffer("norm_half", torch.ones(config.obs_dim))  # (D,) half range
         self._softmax = [h.channels for h in config.heads if h.kind == "softmax"]
+        self._tanh = [h.channels for h in config.heads if h.kind == "tanh"]
 
     # ------------------------------------------------------------------ normalisation
     def set_normalisation(self, data: Tensor | np.ndarray) -> None:
@@ -154,10 +161,19 @@ class PVRNN(nn.Module):
         return self.w_out.dtype
 
     def initial_state(self, batch: int) -> list[LayerState]:
-        """Zero h and d for every layer: the state before a trial's first step."""
-        return [LayerState(torch.zeros(batch, lay.d, dtype=self.dtype),
-                           torch.zeros(batch, lay.d, dtype=self.dtype))
-                for lay in self.config.layers]
+        """(h, d) per layer before a trial's first step, (batch, d) each: zeros, or the
+        learned h_0 and d_0 = tanh(h_0) (`ModelConfig.initial_state`)."""
+        if self.config.initial_state == "zero":
+            return [LayerState(torch.zeros(batch, lay.d, dtype=self.dtype),
+                               torch.zeros(batch, lay.d, dtype=self.dtype))
+                    for lay in self.config.layers]
+        return [LayerState(h, torch.tanh(h)) for h in
+                (p.h0.detach().expand(batch, -1).clone() for p in self.layers)]
+
+    @property
+    def unit_first_prior(self) -> bool:
+        """True if the prior of a trial's first step is N(0, I), not computed from d_0."""
+        return self.config.first_prior == "unit"
 
     def zero_adaptive(self, batch: int, steps: int) -> tuple[list[Tensor], list[Tensor]]:
         """A^μ and A^σ of zeros (μ^q = 0, σ^q = 1), per layer (batch, steps, z)."""
@@ -187,8 +203,15 @@ class PVRNN(nn.Module):
         return (torch.tanh(d_prev @ p.w_mu.T + p.b_mu), d_prev @ p.w_sigma.T + p.b_sigma)
 
     def readout(self, d0: Tensor) -> tuple[Tensor, Tensor]:
-        """Layer-0 d (…, d0) → (raw, pred), each (…, D); softmax over categorical heads."""
+        """Layer-0 d (…, d0) → (raw, pred), each (…, D): raw has the tanh heads' tanh
+        applied, pred also the softmax over categorical heads."""
         raw = d0 @ self.w_out.T + self.b_out
+        if self._tanh:
+            bounded = torch.tanh(raw)
+            keep = torch.ones(raw.shape[-1], dtype=torch.bool, device=raw.device)
+            for sl in self._tanh:
+                keep[sl] = False
+            raw = torch.where(keep, raw, bounded)
         pred = raw
         if self._softmax:
             parts, at = [], 0
@@ -234,7 +257,8 @@ class PVRNN(nn.Module):
         from `generator` (one of the two is required; `zero_eps` gives the posterior mean).
         state: per layer the (h, d) at the step before the window (None: zeros, a trial
         start). first_step: the window's first step is the trial's first step, so its prior
-        is N(0, I) (the meta-prior w_first is applied by the free energy, not here).
+        is N(0, I) where `unit_first_prior` (the meta-prior w_first is applied by the free
+        energy, not here).
         """
         batch, steps = self._check(a_mu, a_sigma)
         eps, state = self._noise_and_state(batch, steps, eps, generator, state)
@@ -260,7 +284,7 @@ class PVRNN(nn.Module):
             d_seq[i] = torch.stack(ds, dim=1)  # (B, T, d)
             d_prev = torch.cat([state[i].d[:, None], d_seq[i][:, :-1]], dim=1)  # (B, T, d)
             mu_p, log_p = self.prior(i, d_prev)  # (B, T, z)
-            if first_step:  # N(0, I) at the trial's first step
+            if first_step and self.unit_first_prior:  # N(0, I) at the trial's first step
                 mu_p = torch.cat([torch.zeros_like(mu_p[:, :1]), mu_p[:, 1:]], dim=1)
                 log_p = torch.cat([torch.zeros_like(log_p[:, :1]), log_p[:, 1:]], dim=1)
             kls[i] = gaussian_kl(mu_q, log_q, mu_p, log_p)  # (B, T)
@@ -292,7 +316,7 @@ class PVRNN(nn.Module):
         for t in range(steps):
             for i in reversed(range(n)):
                 lay, p = self.config.layers[i], self.layers[i]
-                if first_step and t == 0:
+                if first_step and t == 0 and self.unit_first_prior:
                     mu_p = torch.zeros(batch, lay.z, dtype=self.dtype)
                     log_p = torch.zeros_like(mu_p)
                 else:

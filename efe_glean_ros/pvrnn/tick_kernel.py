@@ -65,6 +65,15 @@ from efe_glean_ros.pvrnn.config import ModelConfig
 from efe_glean_ros.pvrnn.free_energy import meta_prior_weights
 from efe_glean_ros.pvrnn.model import PVRNN, LayerState
 
+KERNEL_HEAD_KINDS = ("linear", "softmax")
+
+
+def supports(config: ModelConfig) -> bool:
+    """True if the kernel computes this model: its read-outs are linear or softmax heads.
+    A tanh head's derivative is not in the hand-written backward, so models with one (the
+    authors' imported networks) run on autograd instead, which gives the same values."""
+    return all(head.kind in KERNEL_HEAD_KINDS for head in config.heads)
+
 
 class TickLayout:
     """Where each layer sits in packed features and skewed time, for a window of T steps.
@@ -73,7 +82,8 @@ class TickLayout:
     skew[l]: the tick of its step 0; held_cols[k]: columns [0, held_cols[k]) are held at the
     pre-window state after tick k (the lower layers not started yet; 0 once all run);
     kl_w (K, Z, 1): the meta-prior of each latent at each tick, 0 on padding; prior_mask
-    (K, Z, 1) or None: 0 where the prior is N(0, I) (each layer's step 0 of a trial).
+    (K, Z, 1) or None: 0 where the prior is N(0, I) (each layer's step 0 of a trial, unless
+    the model's first prior is learned).
     """
 
     def __init__(self, config: ModelConfig, steps: int, first_step: bool,
@@ -92,7 +102,7 @@ class TickLayout:
         for i in range(n):
             self.kl_w[self.span(i), self.zcols(i), 0] = w_meta[i][:, None]
         self.prior_mask = None
-        if first_step and steps > 0:
+        if first_step and steps > 0 and config.first_prior == "unit":
             self.prior_mask = torch.ones((self.ticks, self.z, 1), dtype=dtype, device=device)
             for i in range(n):
                 self.prior_mask[self.skew[i], self.zcols(i), 0] = 0.0
@@ -262,6 +272,10 @@ class WindowKernel:
     def __init__(self, model: PVRNN, target: Tensor, first_step: bool,
                  rec_weight: Tensor | None = None, native: bool | None = None,
                  kl_scale: float = 1.0) -> None:
+        if not supports(model.config):
+            raise ValueError(f"model {model.config.name!r} has a read-out the tick kernel "
+                             f"does not compute (heads {[h.kind for h in model.config.heads]}"
+                             f"; it takes {KERNEL_HEAD_KINDS}): use autograd")
         self.config = model.config
         ref = model.w_out
         steps, batch = target.shape[0], target.shape[2]
