@@ -5,6 +5,8 @@ is switched off, cannot compile, or does not apply."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 import torch
 
@@ -26,10 +28,18 @@ def fresh_loader(monkeypatch, tmp_path):
     native_kernel._load.cache_clear()
 
 
-def window_case(exp: int, batch: int, steps: int, first: bool, seed: int = 0):
+# the presets, and Exp. 3's shape as the authors' networks have it: tanh read-outs, a
+# learned h_0 and a first prior computed from d_0
+CASES = {1: preset(1), 2: preset(2), 3: preset(3),
+         "authors": replace(preset(3), heads=tuple(replace(h, kind="tanh")
+                                                   for h in preset(3).heads),
+                            initial_state="learned", first_prior="learned")}
+
+
+def window_case(exp: int | str, batch: int, steps: int, first: bool, seed: int = 0):
     """A float32 model with perturbed weights and a random window (A, ε, state, target)."""
     g = torch.Generator().manual_seed(seed)
-    config = preset(exp)
+    config = CASES[exp]
     model = PVRNN(config, g)
     with torch.no_grad():
         for p in model.parameters():
@@ -78,7 +88,7 @@ def worst_error(result, exact) -> float:
 
 
 @needs_compiler
-@pytest.mark.parametrize("exp", [1, 2, 3])
+@pytest.mark.parametrize("exp", sorted(CASES, key=str))
 @pytest.mark.parametrize("first", [True, False])
 @pytest.mark.parametrize("weighted", [False, True])
 def test_native_ticks_are_as_exact_as_torchs_calls(exp, first, weighted, fresh_loader):

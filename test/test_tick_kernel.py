@@ -30,7 +30,9 @@ def three_layers() -> ModelConfig:
 
 CONFIGS = {"exp1": preset(1), "exp2": preset(2), "exp3": preset(3), "three": three_layers(),
            # the authors' networks: a learned h_0 and a first prior computed from d_0
-           "learned-start": replace(preset(2), initial_state="learned", first_prior="learned")}
+           "learned-start": replace(preset(2), initial_state="learned", first_prior="learned"),
+           "tanh-heads": replace(preset(3), heads=tuple(replace(h, kind="tanh")
+                                                       for h in preset(3).heads))}
 
 
 def random_case(config: ModelConfig, batch: int, steps: int, first: bool, seed: int = 0):

@@ -40,7 +40,7 @@ from torch import Tensor
 from efe_glean_ros.planning.profiles import KL_NORMS
 from efe_glean_ros.pvrnn.free_energy import evidence_free_energy
 from efe_glean_ros.pvrnn.model import PVRNN, LayerState
-from efe_glean_ros.pvrnn.tick_kernel import WindowKernel, supports
+from efe_glean_ros.pvrnn.tick_kernel import WindowKernel
 
 
 # --------------------------------------------------------------------------- helpers
@@ -78,8 +78,7 @@ def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Te
     ε is drawn from `generator` each iteration. The loss is the *sum* over samples, so each
     sample's gradient is that of its own F_e, whatever N. losses: (n_itr,) mean F_e per
     sample at each iteration (before its update), only as many as were run. fused=True
-    runs the tick kernel (`_optimise_packed`) where it `supports` the model, False plain
-    autograd (the reference).
+    runs the tick kernel (`_optimise_packed`), False plain autograd (the reference).
     kl_scale: a factor on every meta-prior of the window (`kl_scale_of`).
 
     tol > 0 stops early once converged: when the mean F_e of the last `CONVERGENCE_WINDOW`
@@ -98,7 +97,7 @@ def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Te
     def noise() -> list[Tensor]:
         return fixed if fixed is not None else draw_eps(model, batch, steps, generator, device)
 
-    if fused and supports(model.config):
+    if fused:
         return _optimise_packed(model, a_mu, a_sigma, target, state, first_step, n_itr, lr,
                                 noise, tol, losses, kl_scale)
     params = [a.detach().clone().requires_grad_(True) for a in (*a_mu, *a_sigma)]

@@ -19,9 +19,9 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
-from efe_glean_ros.pvrnn.free_energy import FreeEnergy, evidence_free_energy
+from efe_glean_ros.pvrnn.free_energy import FreeEnergy
 from efe_glean_ros.pvrnn.model import PVRNN, LayerState
-from efe_glean_ros.pvrnn.tick_kernel import WindowKernel, supports
+from efe_glean_ros.pvrnn.tick_kernel import WindowKernel
 
 
 def _flat_params(model: PVRNN) -> list[Tensor]:
@@ -91,15 +91,10 @@ def fused_free_energy(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Te
     kernel: one from `window_kernel` for this target, first_step and rec_weight, reused
     call after call (a trainer's epochs); its weights are repacked from `model` here.
     `total` is differentiable w.r.t. the weights and A (not ε, target or state).
-    A model the kernel does not compute (`tick_kernel.supports`) runs on autograd.
     """
     batch, _ = model._check(a_mu, a_sigma)
     if state is None:
         state = model.initial_state(batch)
-    if kernel is None and not supports(model.config):
-        out = model(a_mu, a_sigma, eps, state=state, first_step=first_step)
-        return evidence_free_energy(out.raw, target, out.kl, model.config, first_step,
-                                    rec_weight)
     if kernel is None:
         kernel = window_kernel(model, target, first_step, rec_weight)
     else:

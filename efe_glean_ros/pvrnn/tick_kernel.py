@@ -65,14 +65,7 @@ from efe_glean_ros.pvrnn.config import ModelConfig
 from efe_glean_ros.pvrnn.free_energy import meta_prior_weights
 from efe_glean_ros.pvrnn.model import PVRNN, LayerState
 
-KERNEL_HEAD_KINDS = ("linear", "softmax")
-
-
-def supports(config: ModelConfig) -> bool:
-    """True if the kernel computes this model: its read-outs are linear or softmax heads.
-    A tanh head's derivative is not in the hand-written backward, so models with one (the
-    authors' imported networks) run on autograd instead, which gives the same values."""
-    return all(head.kind in KERNEL_HEAD_KINDS for head in config.heads)
+HEAD_CODES = {"linear": 0, "softmax": 1, "tanh": 2}  # a read-out's kind, for the C side
 
 
 class TickLayout:
@@ -272,10 +265,6 @@ class WindowKernel:
     def __init__(self, model: PVRNN, target: Tensor, first_step: bool,
                  rec_weight: Tensor | None = None, native: bool | None = None,
                  kl_scale: float = 1.0) -> None:
-        if not supports(model.config):
-            raise ValueError(f"model {model.config.name!r} has a read-out the tick kernel "
-                             f"does not compute (heads {[h.kind for h in model.config.heads]}"
-                             f"; it takes {KERNEL_HEAD_KINDS}): use autograd")
         self.config = model.config
         ref = model.w_out
         steps, batch = target.shape[0], target.shape[2]
@@ -480,7 +469,7 @@ class _NativeWindow:
         self._per_seq = b.kl.new_empty(b.batch)
         self._rec = b.kl.new_empty((lay.steps, b.batch))
         self._heads = torch.tensor([v for head in kernel.config.heads for v in (
-            head.channels.start, head.size, 0 if head.kind == "linear" else 1)],
+            head.channels.start, head.size, HEAD_CODES[head.kind])],
             dtype=torch.int32)
         self._inputs, self._outputs, self._grads, self._back = \
             b.inputs, b.outputs, b.grads, b.back
@@ -633,7 +622,8 @@ def _tanh(x: Tensor, out: Tensor) -> Tensor:
 
 class _Likelihood:
     """−log p(x_t | d_t) of read-outs against fixed targets, and its gradient (SPEC §1):
-    linear heads Gaussian with σ² = 1, softmax heads categorical. Adjacent linear heads are
+    linear heads Gaussian with σ² = 1, tanh heads the same on tanh of the read-out (its
+    gradient through the tanh), softmax heads categorical. Adjacent linear heads are
     one slice and adjacent softmax heads of one size one (n, size) block, so that Exp. 2's
     colour and goal share their calls; what depends only on the targets is computed once."""
 
@@ -642,9 +632,12 @@ class _Likelihood:
         self.rec_weight = None if rec_weight is None else rec_weight.contiguous()
         target, rec_weight = self.target, self.rec_weight
         self.linear: list[slice] = []
+        self.tanh = [head.channels for head in config.heads if head.kind == "tanh"]
         groups: list[list[int]] = []  # [start, heads, size] of adjacent softmax heads
         for head in config.heads:
             sl = head.channels
+            if head.kind == "tanh":
+                continue
             if head.kind == "linear":
                 if self.linear and self.linear[-1].stop == sl.start:
                     sl = slice(self.linear.pop().start, sl.stop)
@@ -669,6 +662,11 @@ class _Likelihood:
         for sl in self.linear:
             err = g_raw[:, sl]
             rec.add_((err * err).sum(1), alpha=0.5)
+        for sl in self.tanh:
+            y = torch.tanh(raw[:, sl])
+            err = y - self.target[:, sl]
+            rec.add_((err * err).sum(1), alpha=0.5)
+            g_raw[:, sl] = err * (1.0 - y * y)
         for sl, shape, want, neg_want, want_sum in self.softmax:
             logp = torch.log_softmax(raw[:, sl].view(shape), dim=2)
             rec.sub_((want * logp).sum((1, 2)))

@@ -387,11 +387,21 @@ void likelihood(const float *restrict out, int64_t out_stride, const float *rest
         for (int64_t b = 0; b < batch; ++b) r[b] = 0.0f;
         for (int64_t h = 0; h < n_heads; ++h) {
             const int64_t c0 = heads[3 * h], size = heads[3 * h + 1];
-            if (heads[3 * h + 2] == 0) {
+            if (heads[3 * h + 2] == 0) {  /* linear: Gaussian on the read-out */
                 for (int64_t c = c0; c < c0 + size; ++c)
                     for (int64_t b = 0; b < batch; ++b) {
                         const float e = raw[c * batch + b] - want[c * batch + b];
                         grad[c * batch + b] = e;
+                        r[b] += 0.5f * e * e;
+                    }
+                continue;
+            }
+            if (heads[3 * h + 2] == 2) {  /* tanh: Gaussian on tanh of the read-out */
+                for (int64_t c = c0; c < c0 + size; ++c)
+                    for (int64_t b = 0; b < batch; ++b) {
+                        const float y = tanhf(raw[c * batch + b]);
+                        const float e = y - want[c * batch + b];
+                        grad[c * batch + b] = e * (1.0f - y * y);
                         r[b] += 0.5f * e * e;
                     }
                 continue;
