@@ -112,6 +112,8 @@ class Dataset:
     cs_hold: int = 0  # steps the teacher stood on the CS before turning back (Teacher)
     mirror: bool = False  # the goal-right half is the goal-left half's mirror image
     channels: tuple[str, ...] = field(default=())
+    contact: str = WorldParams.contact  # the world it was collected in (`WorldParams`)
+    colour_sensing: str = WorldParams.colour_sensing
 
     def __post_init__(self) -> None:
         if not self.channels:
@@ -153,13 +155,14 @@ def _collect_discrete(seed: int) -> Dataset:
 
 
 def run_teacher_trial(exp: int, pattern: str, goal_side: str, seed: int,
-                      obstacle: bool, cs_hold: int = 0) -> tuple[np.ndarray, float | None]:
+                      obstacle: bool, cs_hold: int = 0, **world: str
+                      ) -> tuple[np.ndarray, float | None]:
     """One teacher trial of full length: (T, D) observation rows and the obstacle's x0.
 
     The rows are the observations after moves 1..T; the goal block is filled in from the
-    final sensation's colour.
+    final sensation's colour. `world`: WorldParams settings (contact, colour_sensing).
     """
-    params = WorldParams(exp=exp, stop_after_red=0)  # full-length sequences, as trained
+    params = WorldParams(exp=exp, stop_after_red=0, **world)  # full-length, as trained
     world = TMazeWorld(params)
     law = ControlLaw(kp=KP_REFERENCE, max_step=params.max_step,
                      interval=params.interval_s)
@@ -176,10 +179,13 @@ def run_teacher_trial(exp: int, pattern: str, goal_side: str, seed: int,
     return rows, (None if rect is None else float(rect.x0))
 
 
-def collect(exp: int, seed: int, cs_hold: int = 0, mirror: bool = False) -> Dataset:
-    """The training set of Exp. `exp` (SPEC §4), reproducible from `seed`; `cs_hold` steps
-    of standing on the CS in the CS patterns (Exp. 2/3; 0: turn back at once); `mirror`:
-    the goal-right half is the mirror image of the goal-left half (module docstring).
+def collect(exp: int, seed: int, cs_hold: int = 0, mirror: bool = False,
+            contact: str = WorldParams.contact,
+            colour_sensing: str = WorldParams.colour_sensing) -> Dataset:
+    """The training set of Exp. `exp` (paper Section 4), reproducible from `seed`; `cs_hold`
+    steps of standing on the CS in the CS patterns (Exp. 2/3; 0: turn back at once);
+    `mirror`: the goal-right half is the mirror image of the goal-left half (module
+    docstring); `contact`, `colour_sensing`: the world's (`WorldParams`).
 
     Sequence i is run with world seed `trial_seed(seed, i)`; the order is pattern-major:
     for each teacher pattern, for each goal side, the repetitions (in Exp. 3 the first
@@ -202,7 +208,8 @@ def collect(exp: int, seed: int, cs_hold: int = 0, mirror: bool = False) -> Data
             for rep in range(reps):
                 ts = trial_seed(seed, cell * reps + rep)  # sequence index, pattern-major
                 with_obstacle = exp == 3 and rep < OBSTACLE_REPETITIONS
-                seq, x0 = run_teacher_trial(exp, pattern, side, ts, with_obstacle, cs_hold)
+                seq, x0 = run_teacher_trial(exp, pattern, side, ts, with_obstacle, cs_hold,
+                                            contact=contact, colour_sensing=colour_sensing)
                 runs[pattern, side].append((seq, x0, ts))
         if mirror:
             for pattern in PATTERNS:
@@ -216,7 +223,8 @@ def collect(exp: int, seed: int, cs_hold: int = 0, mirror: bool = False) -> Data
         data = np.stack(rows).astype(np.float32)  # (S, T, D)
         dataset = Dataset(exp=exp, seed=seed, data=data, patterns=list(patterns),
                           goal_sides=list(sides), obstacles=list(obstacles),
-                          trial_seeds=list(seeds), cs_hold=cs_hold, mirror=mirror)
+                          trial_seeds=list(seeds), cs_hold=cs_hold, mirror=mirror,
+                          contact=contact, colour_sensing=colour_sensing)
     if dataset.data.shape[2] != OBS_DIMS[exp]:
         raise AssertionError(f"collected {dataset.data.shape[2]} channels, want {OBS_DIMS[exp]}")
     dataset.git_revision = git_revision()
@@ -269,7 +277,8 @@ def describe(dataset: Dataset) -> str:
     left = sum(side == "left" for side in dataset.goal_sides)
     lines = [
         f"Exp. {dataset.exp} training set: {s} sequences x {t} steps x {d} channels "
-        f"(seed {dataset.seed}, git {dataset.git_revision[:12]})",
+        f"(seed {dataset.seed}, git {dataset.git_revision[:12]}; world: contact "
+        f"{dataset.contact}, colour sensing {dataset.colour_sensing})",
         "patterns: " + ", ".join(f"{k} {v}" for k, v in counts.items()),
         f"goal side: left {left}, right {s - left}",
         f"CS visited: {cs_visits(dataset.exp, dataset.data).mean():.3f}   "
@@ -314,13 +323,16 @@ def load_dataset(path: str | Path) -> Dataset:
                    obstacles=list(meta["obstacles"]), trial_seeds=list(meta["trial_seeds"]),
                    git_revision=str(meta.get("git_revision", "unknown")),
                    channels=tuple(meta["channels"]), cs_hold=int(meta.get("cs_hold", 0)),
-                   mirror=bool(meta.get("mirror", False)))
+                   mirror=bool(meta.get("mirror", False)),
+                   # sets from before the setting were collected sliding, sensing at the centre
+                   contact=str(meta.get("contact", "slide")),
+                   colour_sensing=str(meta.get("colour_sensing", "centre")))
 
 
 def collect_main(exp: int, seed: int, out: str | Path, cs_hold: int = 0,
-                 mirror: bool = False) -> int:
+                 mirror: bool = False, **world: str) -> int:
     """`efe-glean collect`: collect, save to `out`, print the summary; returns an exit code."""
-    dataset = collect(exp, seed, cs_hold, mirror)
+    dataset = collect(exp, seed, cs_hold, mirror, **world)
     path = save_dataset(out, dataset)
     print(describe(dataset))
     print(f"wrote {path}")
@@ -331,23 +343,27 @@ def main(argv: list[str] | None = None) -> int:
     """`python -m efe_glean_ros.data_collection --exp N --seed S --out PATH`."""
     import argparse
 
+    from efe_glean_ros.world_options import add_world_options, world_settings
+
     p = argparse.ArgumentParser(prog="efe-glean collect", description=__doc__.splitlines()[0])
     p.add_argument("--exp", type=int, choices=EXPERIMENTS, required=True)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True)
     p.add_argument("--cs-hold", type=int, default=0, metavar="STEPS",
                    help="steps the teacher stands on the CS before turning back (default 0; "
-                   "the authors' Exp. 3 set shows the CS on a median of 8 rows, ours on 3 "
-                   "without it, 7 with 4)")
+                   "the authors' Exp. 3 set shows the CS on a median of 8 rows, ours on 5 "
+                   "without it, 8 with 3)")
     p.add_argument("--mirror", action="store_true",
                    help="Exp. 2/3: run the goal-left half only and make the goal-right half "
                    "its mirror image (a set with no side preference; module docstring)")
+    add_world_options(p)
     args = p.parse_args(argv)
     if args.cs_hold < 0:
         p.error(f"--cs-hold must be >= 0, got {args.cs_hold}")
     if args.mirror and args.exp == 1:
         p.error("--mirror is for Exp. 2 and 3")
-    return collect_main(args.exp, args.seed, args.out, args.cs_hold, args.mirror)
+    return collect_main(args.exp, args.seed, args.out, args.cs_hold, args.mirror,
+                        **world_settings(args))
 
 
 if __name__ == "__main__":

@@ -29,6 +29,11 @@ end expecting red is a coin the agent cannot call, going to the CS first lets it
 side, and only the contingent risk tells the two apart. 'contingent': the same tree with
 the samples' own moves only (sessions 17–18). 'sample': eq. 7 alone, the paper's.
 
+What the extrinsic term scores (`GOAL_STEPS`): 'all' the goal channels at both future
+steps, σ² the MAD (eq. 7 as the paper writes it); 'final' the goal channels where the policy
+ends, σ² the MAD; 'masked' the colour (against red) and goal channels where the policy ends,
+σ² = 1 (the authors' Exp. 1 script masks its target so and uses no MAD precision).
+
 The past target is the observation as sensed: in Exp. 1 the goal channels are an
 observation, "standing on red", not a standing goal (the final sensation) as in Exp. 2
 and 3. So the extrinsic term (ḡ − ĝ)² / σ² with ĝ = "reached" is scored where the policy
@@ -50,18 +55,20 @@ from efe_glean_ros.experiment_summary import mean_sd, wilson
 from maze_sim.geometry import COLOUR_NAMES
 
 BETAS = (0.1, 1.0, 10.0, 100.0)  # Table A1
-GOAL_STEPS = ("final", "all")  # where the extrinsic term is scored (module docstring)
+GOAL_STEPS = ("final", "all", "masked")  # what the extrinsic term scores (module docstring)
 SCORES = ("lookahead", "contingent", "sample")  # how a sample is scored (module doc)
 
 
 def first_step(model, seed: int, index: int, samples: int, iterations: int,
                lr: float = 0.1, goal_steps: str = "final", er_kl: str = "sum",
-               plan_init: str = "zero", score: str = "lookahead") -> dict:
+               plan_init: str = "zero", score: str = "sample",
+               extrinsic_scale: float = 0.5) -> dict:
     """One seeded Exp. 1 trial's first decision; a JSON-able dict (see the module doc).
     er_kl: how the window's KL enters both fits (`error_regression.kl_scale_of`);
     plan_init: where plan generation starts the future A (`generate_plans`' init);
     score: 'lookahead' G = eq. 7 + `contingent_risk` with the samples' tree pooled with
-    `exp1_lookahead.imagined_risks`; 'contingent' the samples alone; 'sample' eq. 7."""
+    `exp1_lookahead.imagined_risks`; 'contingent' the samples alone; 'sample' eq. 7.
+    extrinsic_scale: the factor on the extrinsic term (0.5: eq. 7's 1/(2σ²))."""
     if goal_steps not in GOAL_STEPS:
         raise ValueError(f"goal_steps must be one of {GOAL_STEPS}, got {goal_steps!r}")
     if score not in SCORES:
@@ -86,13 +93,22 @@ def first_step(model, seed: int, index: int, samples: int, iterations: int,
                           generator=generator, kl_norm=er_kl)
     plans = generate_plans(model, window, observed, er, de.POLICY_LENGTH - 1, goal_pref,
                            n_itr=iterations, lr=lr, generator=generator, kl_norm=er_kl,
-                           init=plan_init)
+                           init=plan_init, extrinsic_scale=extrinsic_scale)
     places = plans.plan[..., config.head("position").channels].argmax(-1)  # (N, F)
     policies = [(de.CENTRE, *map(int, row)) for row in places]
     seen = plans.plan[..., config.head("colour").channels].argmax(-1)  # (N, F)
     colours = [COLOUR_NAMES[int(k)] for k in seen[:, -1]]
-    extrinsic = plans.extrinsic if goal_steps == "all" else \
-        extrinsic_term(plans.goal_pred[:, -1:], goal_pref, plans.sigma2)
+    if goal_steps == "all":
+        extrinsic = plans.extrinsic
+    elif goal_steps == "final":
+        extrinsic = extrinsic_scale * extrinsic_term(plans.goal_pred[:, -1:], goal_pref,
+                                                     plans.sigma2)
+    else:  # the authors' script: last step's colour (red) and goal channels, σ² = 1
+        red = torch.zeros(config.head("colour").size, dtype=model.dtype)
+        red[COLOUR_NAMES.index("red")] = 1.0
+        colour = plans.plan[:, -1:, config.head("colour").channels]
+        extrinsic = extrinsic_scale * (extrinsic_term(colour, red, 1.0)
+                                       + extrinsic_term(plans.goal_pred[:, -1:], goal_pref, 1.0))
     efe = expected_free_energy(extrinsic, plans.epistemic).numpy().astype(float)
     paths = (leaf_paths(places.tolist(), seen.tolist(), lambda p: de.TRANSITIONS[p[-2]])
              if score == "lookahead" else [])

@@ -37,14 +37,17 @@ from multiprocessing import get_context
 from pathlib import Path
 
 from efe_glean_ros.experiment_summary import summarise, write_summary
+from efe_glean_ros.planning import variants
 from efe_glean_ros.planning.profiles import (
     PROFILE_NAMES,
     SELECTION_CHOICES,
     add_fit_options,
+    add_variant_option,
     check_fit_options,
     resolve_profile,
 )
 from efe_glean_ros.pvrnn import native_kernel
+from efe_glean_ros.world_options import WORLD_DEFAULTS, add_world_options, world_settings
 
 AGENTS = ("efe-glean", "habituation", "t-glean")
 RESULT_KEYS = ("trial_index", "goal_side", "obstacle", "cs_seen", "success", "steps", "positions",
@@ -68,8 +71,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "local Ray instance or the cluster at --address (pip install ray)")
     p.add_argument("--address", default=None,
                    help="--executor ray: the cluster to join (e.g. auto or ray://host:10001)")
-    planner = p.add_argument_group("planner (defaults: the profile's; EFE-GLean selects by "
-                                   "'follow', the baselines by argmin)")
+    planner = p.add_argument_group("planner (defaults: the variant's and the profile's)")
+    add_variant_option(planner)
     planner.add_argument("--profile", choices=PROFILE_NAMES, default="paper")
     planner.add_argument("--samples", type=int, default=0, help="N (0: the profile's, 100)")
     planner.add_argument("--iterations", type=int, default=0,
@@ -83,18 +86,21 @@ def build_parser() -> argparse.ArgumentParser:
                          help="convergence tolerance (0: fixed counts; < 0: the profile's)")
     add_fit_options(planner)
     planner.add_argument("--model", default=None, help="checkpoint (default: shipped model)")
-    planner.add_argument("--exp1-goal-steps", choices=("final", "all"), default="final",
-                         help="Exp. 1: score the goal-reached channel where the policy ends "
-                         "(final, default: the authors' Table 2) or at every future step (all: "
-                         "SPEC §3.4's mean; exp1_analysis)")
+    planner.add_argument("--exp1-goal-steps", choices=("final", "all", "masked"),
+                         default=None,
+                         help="Exp. 1: score the goal-reached channel at every future step "
+                         "(all: eq. 7, the paper variant's) or where the policy ends (final, "
+                         "the extended variant's), or the colour and goal channels where it "
+                         "ends with sigma^2 = 1 (masked: the authors' script, the reference "
+                         "variant's)")
     planner.add_argument("--exp1-score", choices=("lookahead", "contingent", "sample"),
-                         default="lookahead",
-                         help="Exp. 1: score each sample by the paper's G plus its policy's "
-                         "risk as a contingent plan, each later move chosen after the colour "
-                         "seen (planning.contingent), from the samples pooled with the "
-                         "model's answer for every path (lookahead, default; exp1_lookahead) "
-                         "or from the samples alone (contingent); or by the paper's G alone "
-                         "(sample)")
+                         default=None,
+                         help="Exp. 1: score each sample by the paper's G alone (sample: paper "
+                         "and reference), or add its policy's risk as a contingent plan, each "
+                         "later move chosen after the colour seen, from the samples alone "
+                         "(contingent) or pooled with the model's answer for every path "
+                         "(lookahead: extended)")
+    add_world_options(p.add_argument_group("world (Exp. 2 and 3)"))
     return p
 
 
@@ -123,37 +129,24 @@ def model_path(args: argparse.Namespace) -> Path:
     return Path(args.model).resolve() if args.model else default_model_path(args.exp)
 
 
-def selection_in_force(args: argparse.Namespace) -> str:
-    """The rule a run uses, 'auto' resolved (its meaning changed in session 6: a folder
-    started under the old meaning must not resume under the new one). Exp. 1 reports the
-    argmin and Table A1's softmax itself, so its 'auto' stays as given."""
-    from efe_glean_ros.planning.agent import DEFAULT_SELECTION
-
-    if args.selection != "auto" or args.exp == 1:
-        return args.selection
-    return DEFAULT_SELECTION[args.agent]
+EXP1_SETTINGS = ("exp1_score", "exp1_goal_steps", "extrinsic_scale")  # what Exp. 1 uses
+MAZE_SETTINGS = ("selection", "risk", "evidence_margin", "epistemic_pool", "extrinsic_scale")
 
 
-def risk_in_force(args: argparse.Namespace) -> str:
-    """--risk, 'auto' resolved to the agent's own (DEFAULT_RISK), so that a folder started
-    before EFE-GLean's default became 'contingent' does not resume under it; 'sample' in
-    Exp. 1, whose score is --exp1-score."""
-    from efe_glean_ros.planning.agent import DEFAULT_RISK
-
-    if args.exp == 1:
-        return "sample"
-    return DEFAULT_RISK[args.agent] if args.risk == "auto" else args.risk
+def given(args: argparse.Namespace, name: str) -> object:
+    """The option of a variant setting as given (None / 'auto': not given)."""
+    return getattr(args, name)
 
 
-def own_in_force(args: argparse.Namespace, name: str) -> float:
-    """--evidence-margin or --epistemic-pool (`name` underscored), or when it is not given
-    the agent's own (AGENT_OWN); 0 in Exp. 1, whose one decision neither has a past to
-    refute a belief nor pools (`exp1_analysis` uses neither)."""
-    from efe_glean_ros.planning.agent import AGENT_OWN
-
-    if getattr(args, name) is not None:
-        return getattr(args, name)
-    return 0.0 if args.exp == 1 else AGENT_OWN[name][args.agent]
+def settings_in_force(args: argparse.Namespace) -> dict[str, object]:
+    """The variant, every setting it decides as the run uses it (the options given, else the
+    variant's), and which of them were given as overrides: what a run records."""
+    names = EXP1_SETTINGS if args.exp == 1 else MAZE_SETTINGS
+    options = {name: given(args, name) for name in names}
+    return {"variant": args.variant,
+            **{name: variants.in_force(args.variant, name, args.agent, value)
+               for name, value in options.items()},
+            "overrides": variants.overrides(args.variant, args.agent, options)}
 
 
 def run_config(args: argparse.Namespace) -> dict:
@@ -165,21 +158,14 @@ def run_config(args: argparse.Namespace) -> dict:
                                args.exp)
     path = model_path(args)
     return {"exp": args.exp, "agent": args.agent, "seed": args.seed, **settings,
-            "past_window": args.past_window, "selection": selection_in_force(args),
-            "beta": args.beta,
-            "sync": args.sync,
-            # only when set: runs from before the option keep their identity (resume)
+            "past_window": args.past_window, "beta": args.beta, "sync": args.sync,
+            **settings_in_force(args),
+            # only when set: they are not variant settings
             **({"er_kl": args.er_kl} if args.er_kl != "sum" else {}),
             **({"plan_init": args.plan_init} if args.plan_init != "zero" else {}),
-            **({"risk": risk} if (risk := risk_in_force(args)) != "sample" else {}),
-            **{name: value for name in ("evidence_margin", "epistemic_pool")
-               if (value := own_in_force(args, name))},
+            **(world_settings(args) if args.exp != 1 else {}),
             "model": str(path) if args.model else f"shipped models/exp{args.exp}.pt",
             "model_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
-            **({"goal_steps": args.exp1_goal_steps} if args.exp == 1 else {}),
-            # Exp. 1 runs from before the contingent score keep their identity (resume)
-            **({"score": args.exp1_score} if args.exp == 1 and args.exp1_score != "sample"
-               else {}),
             "git_revision": git_revision()}
 
 
@@ -231,12 +217,13 @@ def finished_trials(path: Path) -> dict[int, dict]:
 _WORKER: dict = {}
 
 
-def _worker_init(exp: int, agent: str, path: str, overrides: dict) -> None:
-    """Each worker loads the model once and plans with one torch thread."""
+def _worker_init(exp: int, agent: str, path: str, overrides: dict, world: dict) -> None:
+    """Each worker loads the model once and plans with one torch thread; `world`: the
+    WorldParams fields of every trial (`world_options.world_settings`)."""
     import torch
 
     torch.set_num_threads(1)
-    _WORKER.update(exp=exp, agent=agent, overrides=overrides)
+    _WORKER.update(exp=exp, agent=agent, overrides=overrides, world=world)
     if exp == 1:
         from efe_glean_ros.pvrnn.checkpoint import load_model
 
@@ -259,11 +246,15 @@ def _run_trial(seed: int, index: int) -> dict:
         o = _WORKER["overrides"]
         out = first_step(_WORKER["model"], seed, index, o["samples"], o["er_iterations"],
                          goal_steps=o["goal_steps"], er_kl=o["er_kl"],
-                         plan_init=o["plan_init"], score=o["score"])
+                         plan_init=o["plan_init"], score=o["score"],
+                         extrinsic_scale=o["extrinsic_scale"])
         out["wall_s"] = time.perf_counter() - started
     else:
+        from maze_sim.world import WorldParams
+
         result = run_trial(_WORKER["exp"], _WORKER["agent"], seed, index,
-                           policy=_WORKER["policy"])
+                           policy=_WORKER["policy"],
+                           world=WorldParams(exp=_WORKER["exp"], **_WORKER["world"]))
         out = {k: result[k] for k in RESULT_KEYS}
     out.update(run_seed=seed, world_seed=trial_seed(seed, index),
                agent_seed=agent_seed(seed, index))
@@ -274,17 +265,18 @@ def run_trials(config: dict, model_file: Path, todo: Sequence[int], workers: int
                executor: str = "local", address: str | None = None) -> Iterator[dict]:
     """Finished trials in completion order, from `workers` processes (1: this process) or
     Ray actors (`experiment_ray`)."""
-    from efe_glean_ros.planning.agent import AGENT_OWN, overrides_from_settings
+    from efe_glean_ros.planning.agent import overrides_from_settings
 
-    # a config without a margin, pool or risk ran without one (it records those in force)
-    overrides = overrides_from_settings({**config, "horizon": 0, "device": "cpu",
-                                         "risk": config.get("risk", "sample"),
-                                         **{name: config.get(name, 0.0) for name in AGENT_OWN}})
+    # the config records every variant setting in force (`settings_in_force`)
+    defaults = {"selection": "auto", "risk": "auto"}
+    overrides = overrides_from_settings({**defaults, **config, "horizon": 0, "device": "cpu"})
     del overrides["seed"]  # each trial seeds the planner with agent_seed(seed, i)
+    overrides["extrinsic_scale"] = config["extrinsic_scale"]
     if config["exp"] == 1:
-        overrides["goal_steps"] = config["goal_steps"]
-        overrides["score"] = config.get("score", "sample")  # recorded unless 'sample'
-    init = (config["exp"], config["agent"], str(model_file), overrides)
+        overrides["goal_steps"] = config["exp1_goal_steps"]
+        overrides["score"] = config["exp1_score"]
+    world = {k: config[k] for k in WORLD_DEFAULTS if k in config}
+    init = (config["exp"], config["agent"], str(model_file), overrides, world)
     if executor == "ray":
         from efe_glean_ros.experiment_ray import run_on_ray
 

@@ -26,8 +26,10 @@ from efe_glean_ros.planning.profiles import (
     PROFILE_NAMES,
     SELECTION_CHOICES,
     add_fit_options,
+    add_variant_option,
     check_fit_options,
 )
+from efe_glean_ros.world_options import add_world_options, world_settings
 
 POLICIES = ("efe-glean", "habituation", "t-glean", "teacher")
 
@@ -43,8 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object per trial")
     p.add_argument("--record", action="store_true",
                    help="in-process: also write the trial to a bag in --bag-dir")
-    planner = p.add_argument_group("planner (defaults: the profile's; EFE-GLean selects by "
-                                   "'follow', the baselines by argmin)")
+    planner = p.add_argument_group("planner (defaults: the variant's and the profile's)")
+    add_variant_option(planner)
     planner.add_argument("--model", default=None, help="checkpoint (default: shipped model)")
     planner.add_argument("--profile", choices=PROFILE_NAMES, default="paper",
                          help="paper (default: N 100, 100 + 100 iterations) or realtime (a "
@@ -56,8 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
     planner.add_argument("--past-window", type=int, default=0, help="τ_p (0: whole trial)")
     planner.add_argument("--horizon", type=int, default=0, help="future steps (0: to T)")
     planner.add_argument("--selection", choices=SELECTION_CHOICES,
-                         default="auto", help="auto (default): EFE-GLean follow (the "
-                         "reference code's), T-GLean argmin")
+                         default="auto", help="auto (default): the variant's (argmin in "
+                         "paper; EFE-GLean follows its plan in reference and extended)")
     planner.add_argument("--beta", type=float, default=100.0, help="softmax β (default 100)")
     planner.add_argument("--tol", type=float, default=-1.0, help="stop each optimisation once "
                          "the free energy changes by at most this fraction (0: fixed counts; "
@@ -70,6 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
     world.add_argument("--obstacle", choices=("default", "present", "absent", "random"),
                        default="default")
     world.add_argument("--trial-steps", type=int, default=0, help="0: the experiment's")
+    add_world_options(world)
     ros = p.add_argument_group("bags (--ros, --record)")
     ros.add_argument("--bag-dir", default="runs", help="where the bag goes (default runs/)")
     ros.add_argument("--bag-name", default=None, help="default: date-exp-agent-seed")
@@ -91,9 +94,10 @@ def agent_params(args: argparse.Namespace) -> dict:
                    past_window=args.past_window, horizon=args.horizon,
                    selection=args.selection, beta=args.beta, device=args.device,
                    convergence_tol=args.tol, sync=args.sync, er_kl=args.er_kl,
-                   plan_init=args.plan_init, risk=args.risk,
+                   plan_init=args.plan_init, risk=args.risk, variant=args.variant,
                    **{name: -1.0 if getattr(args, name) is None else getattr(args, name)
-                      for name in ("evidence_margin", "epistemic_pool")},  # −1: the agent's
+                      for name in ("evidence_margin", "epistemic_pool", "extrinsic_scale")},
+                   # −1: the variant's
                    model=str(Path(args.model).resolve()) if args.model else "")
     return out
 
@@ -115,6 +119,7 @@ RESEND_PERIOD_S = 5.0  # a planner at N = 100 takes about a second per step: the
 def sim_params(args: argparse.Namespace) -> dict:
     return {"exp": args.exp, "seed": args.seed, "goal_side": args.goal_side,
             "obstacle": args.obstacle, "trial_steps": args.trial_steps,
+            **world_settings(args),
             "resend_period": RESEND_PERIOD_S, "step_mode": args.step_mode}
 
 
@@ -128,7 +133,8 @@ def run_inprocess(args: argparse.Namespace, seed: int, policy=None,
     from maze_sim.world import OBSTACLE_WORDS, WorldParams
 
     world = WorldParams(exp=args.exp, trial_steps=args.trial_steps or None,
-                        goal_side=args.goal_side, obstacle=OBSTACLE_WORDS[args.obstacle])
+                        goal_side=args.goal_side, obstacle=OBSTACLE_WORDS[args.obstacle],
+                        **world_settings(args))
     if policy is None and args.agent == "teacher":
         from efe_glean_ros.teacher_policy import TeacherPolicy
 

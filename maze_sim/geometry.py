@@ -147,6 +147,17 @@ def floor_colour(x: float, y: float, goal_side: str) -> str:
     return "white"
 
 
+def sensed_colour(x: float, y: float, goal_side: str, reach: float = 0.0) -> str:
+    """What the colour sensor of a disc centred at (x, y) reads: the colour of a coloured end
+    within `reach` m of the centre, white elsewhere. reach = the disc's radius reads any end
+    the disc overlaps (the authors' maze); reach 0 the floor under the centre, as
+    `floor_colour`."""
+    for rect, colour in floor_regions(goal_side):
+        if colour != "white" and rect.signed_distance(x, y) <= reach:
+            return colour
+    return "white"
+
+
 def floor_regions(goal_side: str) -> list[tuple[Rect, str]]:
     """The three coloured ends with their colours for this goal (for drawing)."""
     _check_goal_side(goal_side)

@@ -36,7 +36,15 @@ from visualization_msgs.msg import MarkerArray
 from efe_glean_ros.nodes.node_params import Param, declare_params
 from efe_glean_ros.nodes.spin import StopNode, run_node
 from maze_sim.sim_messages import start_extra, trial_event, world_markers
-from maze_sim.world import OBSTACLE_WORDS, Observation, TMazeWorld, WorldParams, trial_seed
+from maze_sim.world import (
+    COLOUR_SENSING_CHOICES,
+    CONTACT_CHOICES,
+    OBSTACLE_WORDS,
+    Observation,
+    TMazeWorld,
+    WorldParams,
+    trial_seed,
+)
 from msg_defs import contract as c
 from msg_defs import conversions as conv
 
@@ -55,6 +63,12 @@ PARAMS = (
     Param("noise_moving", 0.01, "position noise sigma while moving, m", low=0.0, high=1.0),
     Param("noise_still", 0.005, "position noise sigma while stationary, m", low=0.0, high=1.0),
     Param("range_noise", 0.0, "range sensor noise sigma, m", low=0.0, high=1.0),
+    Param("contact", WorldParams.contact, "stop: a move that would hit a wall ends at its "
+          "last collision-free point (the authors' maze); slide: the disc slides along walls",
+          choices=CONTACT_CHOICES),
+    Param("colour_sensing", WorldParams.colour_sensing, "overlap: the colour of any coloured "
+          "end the disc overlaps (the authors' maze); centre: the floor under its centre",
+          choices=COLOUR_SENSING_CHOICES),
     Param("wait_for_subscribers", 1, "matched subscriptions of each observation topic "
           "(position, colour, range) before a trial starts", low=0, high=100),
     Param("resend_period", 1.0, "lockstep: re-send the current step after this many wall "
@@ -114,6 +128,8 @@ class MazeSimNode(Node):
             range_noise=p["range_noise"],
             goal_side=p["goal_side"],
             obstacle=OBSTACLE_WORDS[p["obstacle"]],
+            contact=p["contact"],
+            colour_sensing=p["colour_sensing"],
         )
 
     def _on_params(self, changes: dict) -> None:

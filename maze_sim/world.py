@@ -6,8 +6,11 @@ seconds, pymunk resolves the contacts with walls and obstacle, and the world ans
 obstacle, sensor noise) comes from one generator seeded by `reset(seed)`, so a seed fixes a
 trial bit for bit.
 
-How a command meets the walls (why the stepping looks the way it does): Chipmunk, under
-pymunk, integrates positions *first* in `Space.step`, then finds contacts and solves
+How a command meets the walls. With `contact` 'stop' (the default, the authors' maze) the
+disc moves along the commanded segment and stops at its last collision-free point: it never
+slides along a wall or the obstacle. With 'slide' pymunk integrates the velocity against the
+walls, and the disc slides along them. Why the sliding steps look the way they do: Chipmunk,
+under pymunk, integrates positions *first* in `Space.step`, then finds contacts and solves
 velocities. A velocity written to the body just before `Space.step` is therefore integrated
 unchecked, and the solver's correction is thrown away by the next write: the disc sinks into
 walls. The command is instead applied in the body's `velocity_func`, i.e. in the velocity
@@ -42,6 +45,9 @@ COLLISION_SLOP = 1e-4  # m, overlap the solver tolerates (pymunk default 0.1 is 
 COLLISION_BIAS = 0.0  # fraction of overlap left after 1 s: 0 = push out fully each step
 DISC_MASS = 1.0  # kg; irrelevant to the kinematics (velocity is commanded) but must be > 0
 GOAL_CHOICES = ("left", "right", "random")
+CONTACT_CHOICES = ("stop", "slide")  # how a move meets a wall (`WorldParams.contact`)
+COLOUR_SENSING_CHOICES = ("overlap", "centre")  # where colour is read (`colour_sensing`)
+STOP_GAP = 1e-4  # m: a stopped disc halts this far short of the wall it would touch
 OBSTACLE_CHOICES = ("on", "off", "random")
 # The words the simulator node and `efe-glean trial` take for the obstacle. (Not on/off: ROS
 # parameter values are parsed as YAML, in which on/off/yes/no are booleans, so
@@ -74,6 +80,11 @@ class WorldParams:
     stop_after_red: int = 3  # end a trial after this many consecutive steps on red; 0: never
     goal_side: str = "random"  # 'left' | 'right' | 'random' (fair coin per trial)
     obstacle: str | None = None  # 'on' | 'off' | 'random'; None → 'on' in Exp. 3, 'off' in 2
+    contact: str = "stop"  # 'stop': a move that would hit a wall or the obstacle ends at its
+    # last collision-free point (the authors' maze); 'slide': pymunk resolves the contact and
+    # the disc slides along the wall
+    colour_sensing: str = "overlap"  # 'overlap': the colour of any coloured end the disc
+    # overlaps (the authors' maze); 'centre': the floor under the disc's centre
 
     def __post_init__(self) -> None:
         self.validate()
@@ -105,6 +116,11 @@ class WorldParams:
         if self.obstacle is not None and self.obstacle not in OBSTACLE_CHOICES:
             raise ValueError(
                 f"obstacle must be one of {OBSTACLE_CHOICES} or None, got {self.obstacle!r}")
+        if self.contact not in CONTACT_CHOICES:
+            raise ValueError(f"contact must be one of {CONTACT_CHOICES}, got {self.contact!r}")
+        if self.colour_sensing not in COLOUR_SENSING_CHOICES:
+            raise ValueError(f"colour_sensing must be one of {COLOUR_SENSING_CHOICES}, got "
+                             f"{self.colour_sensing!r}")
         if self.exp == 2 and self.obstacle_mode != "off":
             raise ValueError(f"Exp. 2 has no obstacle; obstacle must be 'off', got "
                              f"{self.obstacle!r}")
@@ -143,6 +159,11 @@ class WorldParams:
         return self.interval_s / self.substeps
 
     @property
+    def colour_reach(self) -> float:
+        """m from the disc centre within which a coloured end is sensed."""
+        return g.DISC_RADIUS if self.colour_sensing == "overlap" else 0.0
+
+    @property
     def obstacle_mode(self) -> str:
         """'on', 'off' or 'random', with the experiment's default filled in."""
         if self.obstacle is not None:
@@ -157,7 +178,7 @@ class Observation:
     step: int  # index in the trial; 0 = at START, before any command
     time: float  # s since the trial start: step × interval
     position: np.ndarray  # (2,) m, disc centre plus Gaussian noise
-    colour: str  # floor colour name under the true centre (see geometry.COLOUR_NAMES)
+    colour: str  # the sensed floor colour's name (geometry.COLOUR_NAMES; `colour_sensing`)
     rgb: np.ndarray  # (3,) that colour in [0, 1]
     ranges: np.ndarray  # (4,) m in [0, RANGE_MAX]: beams NE, NW, SW, SE from the centre
     true_position: np.ndarray  # (2,) m, noise-free disc centre
@@ -233,7 +254,30 @@ class TMazeWorld:
         body.velocity = self._command
 
     def _integrate(self, velocity: tuple[float, float]) -> None:
-        """Hold `velocity` for one interval (see the module docstring for the two extra steps)."""
+        """Hold `velocity` for one interval: slide (pymunk's contacts) or stop at contact."""
+        if self.params.contact == "stop":
+            self._move_until_contact(velocity)
+        else:
+            self._slide(velocity)
+
+    def _move_until_contact(self, velocity: tuple[float, float]) -> None:
+        """The authors' move: the disc travels the commanded segment (velocity × interval)
+        up to its last collision-free point, found by sweeping the disc along the segment
+        through pymunk's space (a segment query as thick as the disc), and stops there."""
+        start = self.body.position
+        end = start + pymunk.Vec2d(*velocity) * self.params.interval_s
+        length = (end - start).length
+        if length == 0.0:
+            return
+        hit = self.space.segment_query_first(start, end, g.DISC_RADIUS, self._beam_filter)
+        if hit is not None:
+            end = start + (end - start) * (max(0.0, hit.alpha * length - STOP_GAP) / length)
+        self.body.position = end
+        self.space.reindex_shapes_for_body(self.body)
+
+    def _slide(self, velocity: tuple[float, float]) -> None:
+        """pymunk integrates the command against the walls (module docstring: the two extra
+        steps)."""
         dt = self.params.substep_s
         self._command = velocity
         for _ in range(self.params.substeps):
@@ -320,7 +364,7 @@ class TMazeWorld:
         position = true + self._rng.normal(0.0, sigma, 2)
         ranges = self.true_ranges() + self._rng.normal(0.0, self.params.range_noise, 4)
         ranges = np.clip(ranges, 0.0, g.RANGE_MAX)
-        colour = g.floor_colour(true[0], true[1], self._goal_side)
+        colour = g.sensed_colour(true[0], true[1], self._goal_side, self.params.colour_reach)
         self._cs_seen |= colour in ("blue", "green")
         self._red_streak = self._red_streak + 1 if colour == "red" else 0
         arrays = [position, np.array(g.COLOUR_RGB[colour]), ranges, true]
@@ -378,9 +422,9 @@ class TMazeWorld:
 
     @property
     def colour(self) -> str:
-        """Floor colour under the disc now."""
+        """The colour the sensor reads now (`WorldParams.colour_sensing`)."""
         x, y = self.true_position
-        return g.floor_colour(x, y, self._goal_side)
+        return g.sensed_colour(x, y, self._goal_side, self.params.colour_reach)
 
     @property
     def cs_seen(self) -> bool:

@@ -76,6 +76,26 @@ def test_the_first_prior_is_the_one_the_stored_posterior_was_fitted_to(exp, tmp_
     assert learned < 1.0 and unit > 2.5 and unit > 3 * learned
 
 
+def test_the_authors_range_beams_are_ne_nw_se_sw_and_the_import_reorders_them(tmp_path):
+    """Near the start, right of the stem's axis, the downward beam towards the right wall is
+    the shorter: in the authors' set that is their third beam (so SE), in our world the
+    fourth (our order NE, NW, SW, SE); the imported network reads out in our order."""
+    from maze_sim.world import TMazeWorld, WorldParams
+
+    data = np.load(DATA / AUTHORS[3][2])
+    right = data[:, 0, 0] > 1.5  # first rows right of the axis
+    assert right.sum() > 10 and np.all(data[right, 0, 7] < data[right, 0, 8])
+    world = TMazeWorld(WorldParams(exp=3))
+    world.reset(seed=0)
+    world.step((0.05 / world.params.interval_s, 0.0))  # 5 cm right of the axis
+    ranges = world.true_ranges()
+    assert ranges[3] < ranges[2]  # SE < SW
+    out = tmp_path / "authors-exp3.pt"
+    assert import_authors(3, out) == 0
+    _, meta = load_model(out)
+    assert meta["data_meta"]["channel_permutation"] == [0, 1, 2, 3, 4, 5, 6, 8, 7, 9, 10, 11]
+
+
 def test_an_earlier_epoch_that_was_not_saved_is_refused(tmp_path, capsys):
     assert import_authors(2, tmp_path / "x.pt", "--epoch", "123") == 2
     err = capsys.readouterr().err.strip()

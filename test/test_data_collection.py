@@ -133,13 +133,16 @@ def test_collection_is_seeded(datasets):
 
 
 def test_cs_rows_ours_and_the_reference(datasets):
-    """Our teacher turns back off the CS at once (3 rows); the authors' looks at it for 8
-    (README, Table 4), and --cs-hold closes most of the gap."""
-    assert cs_and_red_rows(3, datasets[3].data) == (3.0, 11.0, 32.0)
+    """Our teacher turns back off the CS at once: sensing by overlap, as the authors' maze
+    does, it shows the CS on 5 rows (3 under the disc's centre); the authors' teacher looks
+    at it for 8, and --cs-hold 3 closes the gap."""
+    assert cs_and_red_rows(3, datasets[3].data) == (5.0, 12.0, 31.0)
     assert cs_and_red_rows(3, reference(3)) == (8.0, 14.5, 31.0)
-    held = collect(3, seed=0, cs_hold=4).data
+    assert cs_and_red_rows(3, collect(3, seed=0, colour_sensing="centre").data) == \
+        (3.0, 11.0, 32.0)
+    held = collect(3, seed=0, cs_hold=3).data
     rows, last, red = cs_and_red_rows(3, held)
-    assert rows == 7.0 and last == 15.0 and red > 32.0
+    assert rows == 8.0 and last == 15.0 and red > 32.0
 
 
 def test_save_load_and_describe(datasets, tmp_path):
@@ -152,7 +155,7 @@ def test_save_load_and_describe(datasets, tmp_path):
         assert set(npz.files) == {"data", "meta"}
     text = describe(ds)
     for piece in ("64 sequences", "cs-left 16", "left 32, right 32", "CS visited: 0.500",
-                  "ends on red: 0.500", "32 with", "CS shown on 3 rows"):
+                  "ends on red: 0.500", "32 with", "CS shown on 5 rows"):
         assert piece in text, piece
     bad = tmp_path / "bad.npz"
     np.savez(bad, something=np.zeros(3))

@@ -116,8 +116,9 @@ def test_exp1_scores_the_goal_where_the_policy_ends_or_at_every_step() -> None:
     from efe_glean_ros.pvrnn.checkpoint import load_model
 
     model = load_model(MODELS_DIR / "exp1.pt")[0].requires_grad_(False)
-    final = first_step(model, 0, 1, samples=8, iterations=5)
-    every = first_step(model, 0, 1, samples=8, iterations=5, goal_steps="all")
+    final = first_step(model, 0, 1, samples=8, iterations=5, score="lookahead")
+    every = first_step(model, 0, 1, samples=8, iterations=5, goal_steps="all",
+                       score="lookahead")
     assert final["goal_steps"] == "final" and every["goal_steps"] == "all"
     assert final["policies"] == every["policies"]  # the same plans, scored two ways
     np.testing.assert_allclose(final["epistemic"], every["epistemic"])
@@ -130,7 +131,7 @@ def test_exp1_scores_the_goal_where_the_policy_ends_or_at_every_step() -> None:
     assert first_cost.min() >= -1e-5 and not np.allclose(first_cost, 0.0)
     with pytest.raises(ValueError, match="goal_steps"):
         first_step(model, 0, 1, samples=2, iterations=1, goal_steps="last")
-    # the default adds the policy's contingent risk to the paper's G of the same plans,
+    # the look-ahead adds the policy's contingent risk to the paper's G of the same plans,
     # the samples' tree pooled with the model's answers; 'contingent' the samples alone
     alone = first_step(model, 0, 1, samples=8, iterations=5, score="sample")
     tree = first_step(model, 0, 1, samples=8, iterations=5, score="contingent")
@@ -229,68 +230,54 @@ def test_plan_classes_group_samples_by_decoded_plan() -> None:
     assert "| centre → left → left, red | 50.0 % | 1 |" in "\n".join(plan_classes_markdown(classes))
 
 
-def test_auto_selection_is_recorded_as_the_rule_in_force() -> None:
-    from efe_glean_ros.experiment import build_parser, selection_in_force
-
-    parse = build_parser().parse_args
-    assert selection_in_force(parse(["--exp", "3", "--out", "x"])) == "follow"
-    assert selection_in_force(parse(["--exp", "2", "--agent", "t-glean", "--out", "x"])) == \
-        "argmin"
-    assert selection_in_force(parse(["--exp", "2", "--selection", "softmax", "--out", "x"])) \
-        == "softmax"
-    assert selection_in_force(parse(["--exp", "1", "--out", "x"])) == "auto"
-
-
-def test_the_margin_pool_and_risk_in_force_are_recorded_and_a_run_without_keeps_its_identity():
-    """EFE-GLean's default margin (3 nats), pool (1 m) and contingent risk are part of a
-    run's identity; a run without one (a baseline, `--evidence-margin 0` / `--epistemic-pool
-    0` / `--risk sample`, or a folder from before the default) records none and plans
-    without it, so that an earlier EFE-GLean folder resumes with the option off and is
-    refused without it."""
+def test_a_run_records_its_variant_every_setting_in_force_and_the_overrides() -> None:
     from efe_glean_ros import experiment as ex
 
     parse = ex.build_parser().parse_args
-    for name, own in (("evidence_margin", 3.0), ("epistemic_pool", 1.0)):
-        option = "--" + name.replace("_", "-")
-        assert ex.own_in_force(parse(["--exp", "3", "--out", "x"]), name) == own
-        assert ex.own_in_force(parse(["--exp", "2", "--agent", "t-glean", "--out", "x"]),
-                               name) == 0.0
-        assert ex.own_in_force(parse(["--exp", "2", option, "0", "--out", "x"]), name) == 0.0
-        assert ex.own_in_force(parse(["--exp", "1", "--out", "x"]), name) == 0.0
-    assert [ex.risk_in_force(parse([*line, "--out", "x"])) for line in (
-        ["--exp", "3"], ["--exp", "2", "--agent", "t-glean"], ["--exp", "2", "--risk", "sample"],
-        ["--exp", "1"])] == ["contingent", "sample", "sample", "sample"]
-    config = ex.run_config(parse(["--exp", "2", "--out", "x"]))
-    assert (config["evidence_margin"], config["epistemic_pool"], config["risk"]) == (
-        3.0, 1.0, "contingent")
-    assert "risk" not in ex.run_config(parse(["--exp", "2", "--risk", "sample", "--out", "x"]))
-    assert "epistemic_pool" not in ex.run_config(parse(["--exp", "2", "--epistemic-pool", "0",
-                                                        "--out", "x"]))
+    config = ex.run_config(parse(["--exp", "3", "--out", "x"]))
+    assert config["variant"] == "paper" and config["overrides"] == []
+    assert (config["selection"], config["risk"], config["evidence_margin"],
+            config["epistemic_pool"], config["extrinsic_scale"]) == ("argmin", "sample", 0.0,
+                                                                     0.0, 0.5)
+    assert (config["contact"], config["colour_sensing"]) == ("stop", "overlap")
+    extended = ex.run_config(parse(["--exp", "2", "--variant", "extended", "--epistemic-pool",
+                                    "0", "--out", "x"]))
+    assert (extended["selection"], extended["risk"], extended["evidence_margin"],
+            extended["epistemic_pool"], extended["extrinsic_scale"]) == ("follow",
+                                                                         "contingent", 3.0,
+                                                                         0.0, 1.0)
+    assert extended["overrides"] == ["epistemic_pool"]
+    baseline = ex.run_config(parse(["--exp", "2", "--variant", "extended", "--agent", "t-glean",
+                                    "--out", "x"]))
+    assert (baseline["selection"], baseline["risk"], baseline["evidence_margin"]) == (
+        "argmin", "sample", 0.0)
+    exp1 = ex.run_config(parse(["--exp", "1", "--out", "x"]))
+    assert (exp1["exp1_score"], exp1["exp1_goal_steps"], exp1["extrinsic_scale"]) == (
+        "sample", "all", 0.5)
+    assert "selection" not in exp1 and "contact" not in exp1
+    assert ex.run_config(parse(["--exp", "1", "--variant", "extended", "--out", "x"]))[
+        "exp1_score"] == "lookahead"
     path = ex.model_path(parse(["--exp", "2", "--out", "x"]))
-    for dropped in ((), ("evidence_margin",), ("epistemic_pool",), ("risk",)):
-        recorded = {k: v for k, v in config.items() if k not in dropped}
+    for recorded in (ex.run_config(parse(["--exp", "2", "--out", "x"])), extended):
         assert list(ex.run_trials(recorded, path, [], workers=1)) == []  # the agent only
         agent_config = ex._WORKER["policy"].config
-        assert agent_config.evidence_margin_in_force == recorded.get("evidence_margin", 0.0)
-        assert agent_config.epistemic_pool_in_force == recorded.get("epistemic_pool", 0.0)
-        assert agent_config.risk_in_force == recorded.get("risk", "sample")
+        in_force = agent_config.settings_in_force()
+        for name in ex.MAZE_SETTINGS:
+            assert in_force[name] == recorded[name], name
 
 
-def test_exp1_records_its_score_and_offers_every_score_of_the_analysis():
-    """The lookahead score (the default) and the contingent one are part of an Exp. 1 run's
-    identity; 'sample' is recorded as nothing, so folders from before either resume."""
+def test_exp1_offers_every_score_of_the_analysis():
     from efe_glean_ros import experiment as ex
     from efe_glean_ros.exp1_analysis import SCORES
 
     parser = ex.build_parser()
     action = next(a for a in parser._actions if a.dest == "exp1_score")
-    assert tuple(action.choices) == SCORES and action.default == SCORES[0] == "lookahead"
-    for score, recorded in (("lookahead", "lookahead"), ("contingent", "contingent"),
-                            ("sample", None)):
+    assert tuple(action.choices) == SCORES and action.default is None
+    for score in SCORES:
         config = ex.run_config(parser.parse_args(["--exp", "1", "--exp1-score", score,
                                                   "--out", "x"]))
-        assert config.get("score") == recorded
-    assert "score" not in ex.run_config(parser.parse_args(["--exp", "2", "--out", "x"]))
+        assert config["exp1_score"] == score
+        assert config["overrides"] == ([] if score == "sample" else ["exp1_score"])
 
 
 def test_exp3_success_by_goal_and_obstacle_side() -> None:

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from maze_sim import geometry as g
-from maze_sim.world import Observation, TMazeWorld, WorldParams, trial_seed
+from maze_sim.world import STOP_GAP, Observation, TMazeWorld, WorldParams, trial_seed
 
 REPO = Path(__file__).resolve().parents[1]
 ROOT2 = math.sqrt(2.0)
@@ -122,25 +122,32 @@ CORNERS = [(0.0, 3.0), (3.0, 3.0), (0.0, 2.0), (3.0, 2.0), (1.0, 0.0), (2.0, 0.0
            (1.0, 2.0), (2.0, 2.0), (0.5, 1.0), (2.5, 1.0), (-1.0, 4.0), (1.5, -2.0)]
 
 
+CONTACTS = ("stop", "slide")
+PRESSED = {"stop": STOP_GAP + 1e-6, "slide": 1e-6}  # m beyond the radius when pressed on a wall
+
+
+@pytest.mark.parametrize("contact", CONTACTS)
 @pytest.mark.parametrize("exp", [2, 3])
-def test_disc_never_overlaps_walls_under_attack(exp):
-    world = TMazeWorld(endless(exp, obstacle="off"))
+def test_disc_never_overlaps_walls_under_attack(exp, contact):
+    world = TMazeWorld(endless(exp, obstacle="off", contact=contact))
     world.reset(seed=exp)
     worst = attack(world, 3000, np.random.default_rng(exp), CORNERS)
-    assert worst < g.DISC_RADIUS + 1e-6  # it did get pressed against walls
+    assert worst < g.DISC_RADIUS + PRESSED[contact]  # it did get pressed against walls
 
 
+@pytest.mark.parametrize("contact", CONTACTS)
 @pytest.mark.parametrize("x0", [0.6, 0.9, 1.6, 1.9])
-def test_disc_never_overlaps_the_obstacle_under_attack(x0):
+def test_disc_never_overlaps_the_obstacle_under_attack(x0, contact):
     rect = g.obstacle_rect(x0)
-    world = TMazeWorld(endless(3))
+    world = TMazeWorld(endless(3, contact=contact))
     world.reset(seed=4, obstacle=rect)
     assert world.obstacle_rect == rect
     obstacle_points = [(rect.x0, rect.y0), (rect.x1, rect.y0), rect.centre,
                        (rect.x0 - 0.05, 3.0), (rect.x1 + 0.05, 3.0)]
     rng = np.random.default_rng(int(x0 * 10))
     attack(world, 1000, rng, obstacle_points + CORNERS[:4])
-    drive_to(world, g.JUNCTION, 10)
+    world.reset(seed=4, obstacle=rect)  # a stopped disc may sit where no straight path leads
+    drive_to(world, (g.STEM_X, 2.25), 10)  # below the obstacle's corner: 'stop' never slides
     drive_to(world, (rect.centre[0], 2.25), 20)
     for _ in range(5):  # press up against the obstacle's underside, far too fast
         y = world.step((0.0, 50.0)).true_position[1]
@@ -160,14 +167,30 @@ def test_commands_faster_than_the_limit_are_clamped_and_free_motion_is_exact():
     np.testing.assert_allclose(moved, (0.0, limit * 0.5), atol=1e-9)
 
 
-def test_wall_stops_the_disc_at_its_radius():
-    world = TMazeWorld(endless(2))
+@pytest.mark.parametrize("contact", CONTACTS)
+def test_wall_stops_the_disc_at_its_radius(contact):
+    world = TMazeWorld(endless(2, contact=contact))
     world.reset(seed=0)
     for _ in range(5):
         world.step((1.0, 0.0))  # into the stem's right wall x = 2
     x = world.true_position[0]
     assert 2.0 - g.DISC_RADIUS - 1e-3 <= x <= 2.0 - g.DISC_RADIUS + 1e-3
     assert world.true_position[1] == pytest.approx(1.5, abs=1e-6)  # no sideways drift
+
+
+def test_a_move_into_a_wall_stops_at_its_last_free_point_or_slides():
+    """From the start, half a metre right and a quarter up per step: 'stop' halts where the
+    disc first touches the stem's wall (x = 1.9, a fifth of the way short: y = 1.7) and
+    stays there; 'slide' keeps the upward part of every move."""
+    stops, slides = TMazeWorld(endless(2, contact="stop")), TMazeWorld(endless(2, contact="slide"))
+    for world in (stops, slides):
+        world.reset(seed=0)
+    for _ in range(2):
+        stops.step((1.0, 0.5))
+        slides.step((1.0, 0.5))
+        np.testing.assert_allclose(stops.true_position, (1.9, 1.7), atol=STOP_GAP)
+        assert stops.true_position[0] < 1.9
+    np.testing.assert_allclose(slides.true_position, (1.9, 2.0), atol=2e-3)
 
 
 # ----------------------------------------------------------------------------- commands
@@ -208,6 +231,24 @@ def test_floor_colours_per_goal_side(goal, left, right, bottom):
         assert g.floor_colour(x, y, goal) == "white"
     with pytest.raises(ValueError):
         g.floor_colour(1.5, 1.5, "up")
+
+
+def test_overlap_sensing_reads_an_end_the_disc_overlaps_centre_sensing_only_under_it():
+    assert g.sensed_colour(1.5, 0.59, "left", g.DISC_RADIUS) == "blue"  # rim over the CS
+    assert g.sensed_colour(1.5, 0.61, "left", g.DISC_RADIUS) == "white"
+    assert g.sensed_colour(0.59, 2.5, "left", g.DISC_RADIUS) == "red"
+    assert g.sensed_colour(0.59, 2.5, "left") == "white" == g.floor_colour(0.59, 2.5, "left")
+    for x, y in [(0.25, 2.5), (0.5, 2.0), (2.75, 2.9), (1.5, 0.5), g.START, (1.5, 0.51)]:
+        for goal in g.GOAL_SIDES:
+            assert g.sensed_colour(x, y, goal) == g.floor_colour(x, y, goal)
+    worlds = {mode: TMazeWorld(endless(2, colour_sensing=mode)) for mode in ("overlap", "centre")}
+    seen = {}
+    for mode, world in worlds.items():
+        world.reset(seed=0, goal_side="left")
+        world.step((0.0, -1.0))  # to (1.5, 1.0)
+        world.step((0.0, -0.82))  # to (1.5, 0.59): the disc's rim is over the CS
+        seen[mode] = (world.observation.colour, world.cs_seen)
+    assert seen == {"overlap": ("blue", True), "centre": ("white", False)}
 
 
 def drive_to(world: TMazeWorld, target: tuple[float, float], steps: int) -> list[Observation]:

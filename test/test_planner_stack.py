@@ -149,8 +149,10 @@ def test_the_planning_agent_shows_the_contract(stack, tmp_path: Path) -> None:
     agent = stack.start("agent", exp=2, policy="efe-glean", samples=5, iterations=3, seed=1,
                         wait_for_subscribers=2)
     stack.spin_until(lambda: ended, 120.0, "the end of the planner's trial")
-    # the node's −1: EFE-GLean's own
-    assert "evidence margin 3 nats, epistemic pool 1 m, risk contingent" in agent.log()
+    # the node's auto and −1: the default variant's, the paper's
+    assert "efe-glean (paper variant)" in agent.log()
+    assert "selection argmin, evidence margin 0 nats, epistemic pool 0 m, risk sample" in \
+        agent.log()
     stack.spin_until(lambda: len(status) >= 4 and candidates, 30.0, "the agent's views")
 
     seen = dict(node.get_topic_names_and_types())

@@ -291,10 +291,15 @@ def test_the_contingent_risk_adds_to_g_and_leaves_the_plans_as_they_are():
         AgentConfig(agent="t-glean", risk="contingent")
 
 
-def test_auto_selection_is_follow_for_efe_glean_and_argmin_for_t_glean():
-    assert AgentConfig().selection_rule == "follow" and AgentConfig().beta == 100.0
-    assert AgentConfig(agent="t-glean").selection_rule == "argmin"
+def test_auto_selection_is_the_variants_argmin_in_paper_follow_in_reference_and_extended():
+    assert AgentConfig().variant == "paper" and AgentConfig().selection_rule == "argmin"
+    assert AgentConfig().beta == 100.0
+    for variant in ("reference", "extended"):
+        assert AgentConfig(variant=variant).selection_rule == "follow"
+        assert AgentConfig(variant=variant, agent="t-glean").selection_rule == "argmin"
     assert AgentConfig(agent="t-glean", selection="sticky").selection_rule == "sticky"
+    with pytest.raises(ValueError, match="variant must be one of"):
+        AgentConfig(variant="better")
     agent = tiny_agent(selection="softmax", beta=1e9, evidence_margin=0.0)  # huge β: argmin
     for percept in percepts(3):
         assert agent.step(percept).selected == int(np.argmin(agent.terms.efe))
@@ -371,15 +376,26 @@ def test_follow_drops_a_belief_the_past_refutes_and_never_picks_one():
         AgentConfig(evidence_margin=-1.0)
 
 
-def test_efe_glean_defaults_to_a_margin_a_pool_and_the_contingent_risk_the_baselines_to_none():
-    assert AgentConfig().evidence_margin_in_force == 3.0
-    assert AgentConfig().epistemic_pool_in_force == 1.0
-    assert AgentConfig().risk_in_force == "contingent"
-    assert AgentConfig(risk="sample").risk_in_force == "sample"
+def test_only_the_extended_variant_adds_a_margin_a_pool_and_the_contingent_risk():
+    extended = AgentConfig(variant="extended")
+    assert extended.evidence_margin_in_force == 3.0
+    assert extended.epistemic_pool_in_force == 1.0
+    assert extended.risk_in_force == "contingent" and extended.extrinsic_scale_in_force == 1.0
+    assert AgentConfig(variant="extended", risk="sample").risk_in_force == "sample"
+    for variant in ("paper", "reference"):
+        faithful = AgentConfig(variant=variant)
+        assert (faithful.evidence_margin_in_force, faithful.epistemic_pool_in_force,
+                faithful.risk_in_force, faithful.extrinsic_scale_in_force) == (
+            0.0, 0.0, "sample", 0.5)
     for baseline in ("t-glean", "habituation"):
-        assert AgentConfig(agent=baseline).evidence_margin_in_force == 0.0
-        assert AgentConfig(agent=baseline).epistemic_pool_in_force == 0.0
-        assert AgentConfig(agent=baseline).risk_in_force == "sample"
+        config = AgentConfig(agent=baseline, variant="extended")
+        assert config.evidence_margin_in_force == 0.0
+        assert config.epistemic_pool_in_force == 0.0
+        assert config.risk_in_force == "sample"
+    record = AgentConfig(variant="extended", epistemic_pool=0.0).settings_in_force()
+    assert record["variant"] == "extended" and record["overrides"] == ["epistemic_pool"]
+    assert AgentConfig(variant="paper", selection="argmin").settings_in_force()["overrides"] \
+        == []
     assert AgentConfig(evidence_margin=0.0).evidence_margin_in_force == 0.0
     assert AgentConfig(epistemic_pool=0.0).epistemic_pool_in_force == 0.0
     assert AgentConfig(agent="t-glean", evidence_margin=2.5).evidence_margin_in_force == 2.5
@@ -620,3 +636,15 @@ def test_plan_init_prior_starts_every_plans_future_at_each_samples_prior():
                 a[:, 1:] += 0.25  # a synced A that is not 0, as after real iterations
     with pytest.raises(ValueError, match="plan_init"):
         AgentConfig(plan_init="mean")
+
+
+def test_the_extrinsic_scale_multiplies_the_extrinsic_term_and_nothing_else():
+    """eq. 7's 1/(2σ²) (the paper and reference variants) against 1/σ² (extended): the same
+    seed plans the same candidates, whose extrinsic terms differ by exactly the factor."""
+    half, whole = tiny_agent(variant="paper"), tiny_agent(variant="paper", extrinsic_scale=1.0)
+    for agent in (half, whole):
+        agent.reset(3)
+        agent.step(percepts(1)[0])
+    np.testing.assert_allclose(half.terms.extrinsic, 0.5 * whole.terms.extrinsic, rtol=1e-6)
+    np.testing.assert_allclose(half.terms.epistemic, whole.terms.epistemic, rtol=1e-6)
+    assert whole.config.settings_in_force()["overrides"] == ["extrinsic_scale"]

@@ -30,8 +30,10 @@ def shipped(request):
     if not path.exists():
         pytest.skip(f"no shipped model at {path}")
     model, meta = load_model(path)
-    data = collect(exp, int(meta["data_meta"]["seed"]),
-                   mirror=bool(meta["data_meta"].get("mirror", False))).data
+    made = meta["data_meta"]  # models from before the world settings: sliding, centre-sensed
+    data = collect(exp, int(made["seed"]), mirror=bool(made.get("mirror", False)),
+                   contact=made.get("contact", "slide"),
+                   colour_sensing=made.get("colour_sensing", "centre")).data
     return exp, path, model, meta, data
 
 

@@ -52,6 +52,7 @@ from efe_glean_ros.planning.profiles import (
     SYNC_HELP,
     SYNC_MODES,
 )
+from efe_glean_ros.planning.variants import DEFAULT_VARIANT, VARIANTS
 from efe_glean_ros.teacher_policy import TEACHER_PATTERNS, TeacherPolicy
 from msg_defs import contract as c
 from msg_defs import conversions as conv
@@ -79,9 +80,12 @@ PARAMS = (
           low=0, high=100000, read_only=True),
     Param("horizon", 0, "planner: future steps planned (0: to the trial's end)", low=0,
           high=100000, read_only=True),
-    Param("selection", "auto", "planner: auto (EFE-GLean follow, T-GLean argmin), softmax "
-          "(P ~ exp(-beta G)), argmin (paper's Appendix A), sticky or follow (the reference "
-          "code's)",
+    Param("variant", DEFAULT_VARIANT, "planner: where every setting left at auto / < 0 takes "
+          "its value: paper (the paper's text), reference (the authors' scripts where they "
+          "differ), extended (this project's additions)", choices=VARIANTS, read_only=True),
+    Param("selection", "auto", "planner: auto (the variant's: argmin in paper, follow for "
+          "EFE-GLean in reference and extended), softmax (P ~ exp(-beta G)), argmin (paper's "
+          "Appendix A), sticky or follow (the reference code's)",
           choices=SELECTION_CHOICES, read_only=True),
     Param("beta", 100.0, "planner: softmax inverse temperature", low=1e-9, high=1e9,
           read_only=True),
@@ -90,10 +94,12 @@ PARAMS = (
     Param("plan_init", "zero", f"planner: {PLAN_INIT_HELP}", choices=PLAN_INITS,
           read_only=True),
     Param("risk", "auto", f"planner: {RISK_HELP}", choices=RISK_CHOICES, read_only=True),
-    Param("evidence_margin", -1.0, f"planner: {EVIDENCE_MARGIN_HELP}; < 0: the agent's",
+    Param("evidence_margin", -1.0, f"planner: {EVIDENCE_MARGIN_HELP}; < 0: the variant's",
           low=-1.0, high=1e6, read_only=True),
-    Param("epistemic_pool", -1.0, f"planner: {EPISTEMIC_POOL_HELP}; < 0: the agent's",
+    Param("epistemic_pool", -1.0, f"planner: {EPISTEMIC_POOL_HELP}; < 0: the variant's",
           low=-1.0, high=1e3, read_only=True),
+    Param("extrinsic_scale", -1.0, "planner: factor on the extrinsic term of G (0.5: eq. 7's "
+          "1/(2 sigma^2)); < 0: the variant's", low=-1.0, high=1e6, read_only=True),
     Param("convergence_tol", -1.0, "planner: stop each optimisation once the free energy "
           "changes by at most this fraction (0: the full iteration counts; < 0: the "
           "profile's, paper 0)", low=-1.0, high=1.0, read_only=True),
@@ -114,7 +120,8 @@ class AgentNode(Node):
         if self.p["policy"] != "teacher":
             cfg = self.policy.config
             self.get_logger().info(
-                f"{cfg.agent} on {self.p['model'] or 'the shipped Exp. ' + str(cfg.exp)} "
+                f"{cfg.agent} ({cfg.variant} variant) on "
+                f"{self.p['model'] or 'the shipped Exp. ' + str(cfg.exp)} "
                 f"model: N {cfg.samples}, {cfg.er_iterations} iterations, selection "
                 f"{cfg.selection_rule}, evidence margin {cfg.evidence_margin_in_force:g} nats, "
                 f"epistemic pool {cfg.epistemic_pool_in_force:g} m, risk {cfg.risk_in_force}, "

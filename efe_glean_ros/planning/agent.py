@@ -35,7 +35,10 @@ Agent types (Table 3):
   evidence free energy after error regression — VFE minimisation, no EFE); its A are not
   averaged, and its future columns take the rollout's prior (what it believes before seeing).
 
-Selection (config.selection, 'auto' = DEFAULT_SELECTION per agent): 'argmin' (the paper's),
+Every setting left at 'auto' / None takes the value of the agent's variant (config.variant:
+'paper', 'reference' or 'extended', `variants`).
+
+Selection (config.selection): 'argmin' (the paper's),
 'softmax' (P ∝ exp(−β G)), or
 'sticky': slot 0 of the N samples carries the plan selected at the previous step (its A,
 and as future targets its own remaining predictions), so it is re-fitted to the new
@@ -45,14 +48,14 @@ unless another candidate's G is strictly lower.
 index — with sync 'plan' index n is error-regression sample n's belief, re-planned every
 step — until some candidate's G is strictly below the G recorded when the followed one was
 chosen; then follow that one and record its G.
-With an evidence margin > 0 (config.evidence_margin, None = DEFAULT_EVIDENCE_MARGIN per
-agent: EFE-GLean 3 nats, the baselines 0) every rule passes over the candidates whose
+With an evidence margin > 0 (config.evidence_margin; extended: EFE-GLean 3 nats) every
+rule passes over the candidates whose
 belief explains the past worse than the best one's by more than the margin, and 'follow'
 drops a followed one that the past refutes (`efe_terms.refuted_by_the_past`). With an
-epistemic pool > 0 (config.epistemic_pool, None = DEFAULT_EPISTEMIC_POOL: EFE-GLean 1 m)
+epistemic pool > 0 (config.epistemic_pool; extended: EFE-GLean 1 m)
 each candidate is scored with its route's mean epistemic term
-(`efe_terms.pooled_over_routes`). With risk 'contingent' (config.risk, 'auto' = DEFAULT_RISK:
-EFE-GLean contingent, the baselines sample) each candidate's G adds the excess of its policy's
+(`efe_terms.pooled_over_routes`). With risk 'contingent' (config.risk; extended: EFE-GLean)
+each candidate's G adds the excess of its policy's
 contingent risk over the best policy's (`contingent`).
 
 Two sets of adaptive vectors, as in the paper's Fig. 1a (config.sync = 'plan', default):
@@ -80,6 +83,7 @@ import torch
 from torch import Tensor
 
 from efe_glean_ros.decision import Decision, Percept
+from efe_glean_ros.planning import variants
 from efe_glean_ros.planning.contingent import contingent_risk, maze_branches
 from efe_glean_ros.planning.efe_terms import (
     MAD_FLOOR,
@@ -108,39 +112,13 @@ from efe_glean_ros.planning.profiles import (
     SYNC_MODES,
     resolve_profile,
 )
+from efe_glean_ros.planning.variants import DEFAULT_VARIANT, check_variant
 from efe_glean_ros.pvrnn import native_kernel
 from efe_glean_ros.pvrnn.checkpoint import load_model
 from efe_glean_ros.pvrnn.model import PVRNN
 
 AGENT_TYPES = ("efe-glean", "habituation", "t-glean")
-# Selection with `selection='auto'`. EFE-GLean: 'follow', the reference code's rule (keep
-# executing one sample's plan until a candidate beats the G recorded when it was chosen):
-# with sync 'plan' a sample index is one error-regression belief, so the agent holds one
-# hypothesis about the hidden side from step to step instead of hopping between candidates
-# whose G differ by ~1e-3 after the first step (paper profile, N = 100, seeds 0–19, README
-# "Selection"): Exp. 3 CS 17/20, success 15/20 (softmax β 100 over 100 trials: 31 %, 57 %);
-# Exp. 2 CS 18/20, success 20/20. T-GLean: argmin, the authors' earlier model's rule (its
-# best plan by the extrinsic term); habituation does not select by G.
-DEFAULT_SELECTION = {"efe-glean": "follow", "t-glean": "argmin", "habituation": "argmin"}
-# The evidence margin with `evidence_margin=None`, nats. EFE-GLean: 3, above the nat or
-# more by which error regression's noise moves a sound belief between steps (a margin of 1
-# lost three Exp. 2 trials so) and below the gap of a belief a green CS contradicts (3.2–4.7
-# nats); at full size it won six Exp. 3 trials at τ_p 60 and changed no Exp. 2 trial
-# (README "Beliefs the past refutes"). The baselines keep the paper's selection (0: off).
-DEFAULT_EVIDENCE_MARGIN = {"efe-glean": 3.0, "t-glean": 0.0, "habituation": 0.0}
-# The epistemic pool with `epistemic_pool=None`, metres. EFE-GLean: 1, which at full size
-# took Exp. 2 from CS 95 % / success 98 % to 99 / 99 % and Exp. 3 at τ_p 60 and 30 from
-# 87 % to 95 %: with each candidate's own future KL an outlier of its optimisation wins the
-# first pick, with its route's mean it does not (README "The epistemic term pooled over
-# routes"). The baselines have no epistemic term to pool (0: off).
-DEFAULT_EPISTEMIC_POOL = {"efe-glean": 1.0, "t-glean": 0.0, "habituation": 0.0}
-# The extrinsic term with `risk='auto'`. EFE-GLean: 'contingent', each candidate's own risk
-# plus its policy's as a contingent plan (`contingent`), which at full size took Exp. 3 at
-# τ_p 60 from CS 86 % / success 95 % to 99 / 100 % and raised CS and success at τ_p 30 and
-# 1, success in Exp. 2 (README "The contingent risk"). The baselines score each sample's
-# own ('sample': T-GLean's is its whole G, habituation has none).
-DEFAULT_RISK = {"efe-glean": "contingent", "t-glean": "sample", "habituation": "sample"}
-AGENT_OWN = {"evidence_margin": DEFAULT_EVIDENCE_MARGIN, "epistemic_pool": DEFAULT_EPISTEMIC_POOL}
+AGENT_OWN = ("evidence_margin", "epistemic_pool")  # numeric settings a variant decides
 TRIAL_STEPS = {2: 25, 3: 60}  # model steps per trial: the training sequences' length (SPEC §4)
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"  # shipped expN.pt
 
@@ -167,11 +145,14 @@ class AgentConfig:
     past_window: int | None = None  # τ_p in model steps; None: the whole trial (Table 4's 60)
     horizon: int | None = None  # F in steps; None: to the trial's end T (the paper's choice)
     trial_steps: int | None = None  # T; None: the training length, 25 (Exp. 2) / 60 (Exp. 3)
+    variant: str = DEFAULT_VARIANT  # 'paper' | 'reference' | 'extended' (`variants`): the
+    # values of every setting below left at 'auto' / None
     selection: str = "auto"  # 'follow' | 'softmax' | 'argmin' (paper, Appendix A) | 'sticky' |
-    # 'auto': each agent's own default (DEFAULT_SELECTION): EFE-GLean follow, T-GLean argmin.
+    # 'auto': the variant's (paper: argmin; reference, extended: follow for EFE-GLean)
     beta: float = 100.0  # softmax inverse temperature (Table A1 tries 0.1 … 100)
-    epistemic_weight: float = 1.0  # EFE-GLean's weight on the epistemic term (SPEC §3.4's
-    # G); 2 ranks candidates as the paper's eq. 7 does, whose extrinsic term has 1/(2σ²)
+    epistemic_weight: float = 1.0  # EFE-GLean's weight on the epistemic term of G
+    extrinsic_scale: float | None = None  # the factor on (ḡ − ĝ)²/σ²: 0.5 is eq. 7's
+    # 1/(2σ²); None: the variant's (paper, reference 0.5; extended 1)
     seed: int = 0  # seeds the agent's noise generator when reset() gets none
     device: str = "cpu"  # torch device ('cuda' when present: the same kernel runs there)
     dtype: str = "float32"  # the model was trained in float32; 'float64' for checks
@@ -203,22 +184,25 @@ class AgentConfig:
     evidence_margin: float | None = None  # > 0: a candidate whose error-regression free
     # energy is more than this many nats above the best sample's is refuted by the past:
     # selection passes it over, and 'follow' drops it when it is the one followed
-    # (`efe_terms.refuted_by_the_past`, README "Beliefs the past refutes"); 0: off;
-    # None: the agent's own (DEFAULT_EVIDENCE_MARGIN: EFE-GLean 3, the baselines 0)
+    # (`efe_terms.refuted_by_the_past`); 0: off; None: the variant's (extended: EFE-GLean 3)
     risk: str = "auto"  # EFE-GLean's extrinsic term: 'sample' each candidate's own
     # (eq. 7, the paper's); 'contingent' plus the risk of its policy as a contingent plan,
-    # checking the CS or not and then which end (`contingent`, README "The contingent
-    # risk"); 'auto': the agent's own (DEFAULT_RISK: EFE-GLean contingent, the baselines sample)
+    # checking the CS or not and then which end (`contingent`); 'auto': the variant's
+    # (extended: contingent for EFE-GLean)
     epistemic_pool: float | None = None  # > 0: metres, the bandwidth over which each
     # candidate's epistemic term is averaged with the candidates planning similar paths
-    # (`efe_terms.pooled_over_routes`); 0: each its own (the paper's); None: the agent's
-    # own (DEFAULT_EPISTEMIC_POOL: EFE-GLean 1 m, the baselines 0)
+    # (`efe_terms.pooled_over_routes`); 0: each its own (the paper's); None: the
+    # variant's (extended: EFE-GLean 1 m)
 
     def __post_init__(self) -> None:
         if self.exp not in TRIAL_STEPS:
             raise ValueError(f"exp must be 2 or 3, got {self.exp!r}")
         if self.agent not in AGENT_TYPES:
             raise ValueError(f"agent must be one of {AGENT_TYPES}, got {self.agent!r}")
+        check_variant(self.variant)
+        if self.extrinsic_scale is not None and not (math.isfinite(self.extrinsic_scale)
+                                                     and self.extrinsic_scale > 0):
+            raise ValueError(f"extrinsic_scale must be > 0, got {self.extrinsic_scale}")
         if self.selection not in SELECTION_CHOICES:
             raise ValueError(f"selection must be one of {SELECTION_CHOICES}, got "
                              f"{self.selection!r}")
@@ -265,20 +249,31 @@ class AgentConfig:
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0 (0: off), got {value}")
 
+    def in_force(self, name: str) -> object:
+        """The value in force of a setting a variant decides (`variants.SETTINGS`): as
+        given, or the variant's for 'auto' / None."""
+        return variants.in_force(self.variant, name, self.agent, getattr(self, name))
+
     @property
     def selection_rule(self) -> str:
-        """The rule in force: `selection`, or the agent's default for 'auto'."""
-        return DEFAULT_SELECTION[self.agent] if self.selection == "auto" else self.selection
+        """The rule in force: `selection`, or the variant's for 'auto'."""
+        return self.in_force("selection")
 
     @property
     def risk_in_force(self) -> str:
-        """The extrinsic term in force: `risk`, or the agent's default for 'auto'."""
-        return DEFAULT_RISK[self.agent] if self.risk == "auto" else self.risk
+        """The extrinsic term in force: `risk`, or the variant's for 'auto'."""
+        return self.in_force("risk")
 
-    def in_force(self, name: str) -> float:
-        """The value in force of an AGENT_OWN setting: as given, or the agent's for None."""
-        value = getattr(self, name)
-        return AGENT_OWN[name][self.agent] if value is None else value
+    @property
+    def extrinsic_scale_in_force(self) -> float:
+        return self.in_force("extrinsic_scale")
+
+    def settings_in_force(self) -> dict[str, object]:
+        """Every setting a variant decides, as this agent runs it (for records)."""
+        names = ("selection", "risk", "evidence_margin", "epistemic_pool", "extrinsic_scale")
+        return {"variant": self.variant, **{n: self.in_force(n) for n in names},
+                "overrides": variants.overrides(self.variant, self.agent,
+                                                {n: getattr(self, n) for n in names})}
 
     @property
     def evidence_margin_in_force(self) -> float:
@@ -516,6 +511,7 @@ class EfeGleanAgent:
                               n_itr=cfg.plan_iterations, lr=cfg.lr, generator=self.generator,
                               epistemic_weight=(cfg.epistemic_weight
                                                 if cfg.agent == "efe-glean" else 0.0),
+                              extrinsic_scale=cfg.extrinsic_scale_in_force,
                               use_mad=cfg.agent == "efe-glean", resample=cfg.resample_eps,
                               fused=self.fused, mad_floor=cfg.mad_floor,
                               held_target=held if sticky else None,
@@ -644,7 +640,8 @@ def overrides_from_settings(p: Mapping[str, object]) -> dict:
     """AgentConfig fields from the flat planner settings of the agent node and of
     `efe-glean trial` (profile, samples, iterations for both optimisations, past_window and
     horizon with 0 = the default, selection, beta, seed, device, convergence_tol, sync,
-    er_kl, plan_init, evidence_margin and epistemic_pool (unset or < 0: the agent's); unset
+    er_kl, plan_init, variant, evidence_margin and epistemic_pool (unset or < 0: the
+    variant's); unset
     samples / iterations / tolerance come from the profile, `profiles.resolve_profile`):
     one mapping, so that both paths configure the same agent."""
     p = resolve_profile(p, int(p["exp"]))
@@ -654,12 +651,15 @@ def overrides_from_settings(p: Mapping[str, object]) -> dict:
             "seed": p["seed"], "device": p["device"], "convergence_tol": p["convergence_tol"],
             "sync": str(p.get("sync") or "plan"), "er_kl": str(p.get("er_kl") or "sum"),
             "plan_init": str(p.get("plan_init") or "zero"), "risk": str(p.get("risk") or "auto"),
+            "variant": str(p.get("variant") or DEFAULT_VARIANT),
+            "extrinsic_scale": own_or_given(p.get("extrinsic_scale")),
             **{name: own_or_given(p.get(name)) for name in AGENT_OWN}}
 
 
 def own_or_given(value: object) -> float | None:
-    """An AGENT_OWN setting (evidence_margin, epistemic_pool) from a flat one: None or < 0
-    (the agent node's −1) is the agent's own (None), anything else the value given."""
+    """A numeric variant setting (evidence_margin, epistemic_pool, extrinsic_scale) from a
+    flat one: None or < 0 (the agent node's −1) is the variant's (None), anything else the
+    value given."""
     return None if value is None or float(value) < 0 else float(value)
 
 

@@ -145,7 +145,8 @@ class PlanResult:
 def generate_plans(model: PVRNN, window: AdaptiveWindow, past_target: Tensor,
                    er: ErrorRegressionResult, n_future: int, goal_pref: Tensor, *,
                    n_itr: int, lr: float, generator: torch.Generator,
-                   epistemic_weight: float = 1.0, use_mad: bool = True,
+                   epistemic_weight: float = 1.0, extrinsic_scale: float = 1.0,
+                   use_mad: bool = True,
                    resample: bool = True, fused: bool = True,
                    mad_floor: float = MAD_FLOOR, held_target: Tensor | None = None,
                    plan_source: str = "posterior", tol: float = 0.0,
@@ -157,7 +158,8 @@ def generate_plans(model: PVRNN, window: AdaptiveWindow, past_target: Tensor,
     er: the error-regression result of this step (its state is the rollout's start, its
     ε the past noise when `resample` is False); n_future F ≥ 1; goal_pref (G,) ĝ in model
     units. epistemic_weight / use_mad select the agent: EFE-GLean (1, True) or T-GLean
-    (0, False: σ² = 1). With `resample` False each sample keeps one ε for the whole step
+    (0, False: σ² = 1); extrinsic_scale multiplies the extrinsic term (0.5: eq. 7's
+    1/(2σ²)). With `resample` False each sample keeps one ε for the whole step
     (past: ER's posterior sample; future: the rollout's noise) and is scored under it;
     otherwise ε is redrawn every iteration and the plan is scored at ε = 0.
     held_target (F', D): for sticky selection, slot 0 carries the plan kept from the last
@@ -215,7 +217,7 @@ def generate_plans(model: PVRNN, window: AdaptiveWindow, past_target: Tensor,
     w = meta_prior_weights(config, width, first, model.dtype, device)[:, steps:]  # (L, F)
     mad = preference_variance(rollout.pred[..., pos], floor=mad_floor)
     sigma2 = mad if use_mad else torch.ones((), dtype=model.dtype, device=device)
-    extrinsic = extrinsic_term(plan[..., goal], goal_pref, sigma2)
+    extrinsic = extrinsic_scale * extrinsic_term(plan[..., goal], goal_pref, sigma2)
     positions = model.denormalise(plan)[..., pos]
     epistemic = pooled_over_routes(epistemic_term(kl_future, w), positions, pool_bandwidth)
     efe = expected_free_energy(extrinsic, epistemic, epistemic_weight)

@@ -20,6 +20,8 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
+from efe_glean_ros.planning.variants import DEFAULT_VARIANT, VARIANTS
+
 PROFILES: dict[str, dict[int, dict[str, int | float]]] = {
     "paper": {exp: {"samples": 100, "iterations": 100, "convergence_tol": 0.0}
               for exp in (1, 2, 3)},
@@ -42,25 +44,29 @@ PLAN_INIT_HELP = ("where plan generation starts the future steps: zero (the pape
 RISK_CHOICES = ("auto", "sample", "contingent")  # AgentConfig.risk: 'auto' = the agent's
 RISK_HELP = ("EFE-GLean's extrinsic term: sample (each candidate's own, the paper's eq. 7) "
              "or contingent (plus the risk of its policy as a contingent plan: checking "
-             "the CS or not, then the end, each choice made after what it has seen; README "
-             "'The contingent risk'); auto (default): the agent's, contingent for "
-             "EFE-GLean, sample for the baselines")
+             "the CS or not, then the end, each choice made after what it has seen); auto "
+             "(default): the variant's, contingent for EFE-GLean in extended, else sample")
 EVIDENCE_MARGIN_HELP = ("nats: a candidate whose error-regression free energy exceeds the best "
                         "sample's by more than this is refuted by the past; selection passes "
-                        "it over and follow drops it (default: the agent's, 3 for EFE-GLean, "
-                        "which won six Exp. 3 trials and changed no Exp. 2 trial, README "
-                        "'Beliefs the past refutes'; 0, off, for the baselines)")
+                        "it over and follow drops it (default: the variant's, 3 for EFE-GLean "
+                        "in extended, else 0: off)")
 EPISTEMIC_POOL_HELP = ("metres: average each candidate's epistemic term over the candidates "
                        "whose planned paths lie within about this distance of its own, so "
                        "that it scores its route rather than its own optimisation (default: "
-                       "the agent's, 1 for EFE-GLean, which raised success in Exp. 2 and at "
-                       "every past window of Exp. 3, README 'The epistemic term pooled over "
-                       "routes'; 0: off, the paper's)")
+                       "the variant's, 1 for EFE-GLean in extended, else 0: off)")
 SELECTION_RULES = ("argmin", "softmax", "sticky", "follow")  # efe_terms.select
 SELECTION_CHOICES = ("auto", *SELECTION_RULES)  # AgentConfig.selection: 'auto' = the agent's
 SYNC_HELP = ("after selection average the plan-generation A only (plan, default: the "
              "paper's; each error-regression sample keeps its own belief) or the belief too "
              "(all: as before session 5)")
+
+
+def add_variant_option(group) -> None:
+    """--variant: where every setting left unset takes its value (`variants`)."""
+    group.add_argument("--variant", choices=VARIANTS, default=DEFAULT_VARIANT,
+                       help=f"paper: the paper's text; reference: the authors' scripts where "
+                       f"they differ; extended: this project's additions (default "
+                       f"{DEFAULT_VARIANT}; docs/agent.md)")
 
 
 def add_fit_options(group) -> None:
@@ -75,6 +81,10 @@ def add_fit_options(group) -> None:
                        help=EVIDENCE_MARGIN_HELP)
     group.add_argument("--epistemic-pool", type=float, default=None, metavar="M",
                        help=EPISTEMIC_POOL_HELP)
+    group.add_argument("--extrinsic-scale", type=float, default=None, metavar="K",
+                       help="factor on the extrinsic term (ḡ − ĝ)²/σ² of G (default: the "
+                       "variant's, 0.5 as eq. 7's 1/(2σ²) in paper and reference, 1 in "
+                       "extended)")
 
 
 def check_fit_options(args) -> None:
@@ -83,6 +93,9 @@ def check_fit_options(args) -> None:
     if args.risk == "contingent" and args.agent != "efe-glean":
         raise ValueError(f"--risk contingent is EFE-GLean's; {args.agent} scores each "
                          "sample's own (--risk sample or auto)")
+    if args.extrinsic_scale is not None and not (math.isfinite(args.extrinsic_scale)
+                                                 and args.extrinsic_scale > 0):
+        raise ValueError(f"--extrinsic-scale must be a number > 0, got {args.extrinsic_scale}")
     for option, unit in (("evidence_margin", "nats"), ("epistemic_pool", "metres")):
         value = getattr(args, option)
         if value is None:  # the agent's own

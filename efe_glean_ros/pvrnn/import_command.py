@@ -68,7 +68,9 @@ def import_main(argv: Sequence[str] | None = None) -> int:
             data_shape=shape, seed=got.seed, epoch=got.epoch, log=[],
             data_meta={"exp": got.exp, "source": "LibPvrnn", "folder": folder.resolve().name,
                        "config": Path(args.config).name, "config_sha256": got.config_sha256,
-                       "dataset": data_path.name if data_path else None},
+                       "dataset": data_path.name if data_path else None,
+                       **({"channel_permutation": got.channel_permutation}
+                          if got.channel_permutation else {})},
             train_settings={"libpvrnn": got.settings})
     except ValueError as exc:
         print(f"efe-glean import-model: {exc}", file=sys.stderr)
@@ -77,7 +79,8 @@ def import_main(argv: Sequence[str] | None = None) -> int:
     print(f"imported {args.folder} epoch {got.epoch} as Exp. {got.exp} → {args.out} "
           f"(sha256 {digest[:12]}…, {shape[0]} training sequences)")
     if data is not None:
-        r = reconstruction(got.model, got.a_mu, got.a_sigma, data, got.exp)
+        ours = data if got.channel_permutation is None else data[..., got.channel_permutation]
+        r = reconstruction(got.model, got.a_mu, got.a_sigma, ours, got.exp)
         pos = (f"position MAE {r['rec_position_mae']:.4f}" if r["rec_position_mae"] is not None
                else f"position accuracy {r['position_accuracy']:.3f}")
         print(f"reconstruction of {data_path.name} from the stored A: {pos}, colour accuracy "

@@ -331,6 +331,9 @@ def inspect_checkpoint(path: str | Path, data: np.ndarray, samples: int = 1000,
     elif data_sha256(data) != meta["data_sha256"]:
         raise ValueError(f"{path}: was trained on other data (sha256 "
                          f"{meta['data_sha256'][:12]}…); pass its own training set")
+    perm = meta["data_meta"].get("channel_permutation")
+    if perm is not None:  # an imported network's set, in this project's channel order
+        data = data[..., perm]
     exp = _experiment(model, meta)
     result = {"path": str(path), "exp": exp, "epochs": int(meta["epoch"]),
               "seed": int(meta["seed"]), "git_revision": meta["git_revision"]}

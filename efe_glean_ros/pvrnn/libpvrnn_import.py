@@ -37,6 +37,11 @@ from efe_glean_ros.pvrnn.model import PVRNN
 from efe_glean_ros.pvrnn.training import in_library_units
 
 HEAD_KINDS = {"fc": "tanh", "sm_out": "softmax"}  # LibPvrnn output layer → our head kind
+# Heads whose channels the authors ordered otherwise, per experiment: our channel k of the
+# head is their channel order[k]. Their Exp. 3 range beams are NE, NW, SE, SW (read off
+# their training set: at the start, slightly right of the stem's axis, the third beam is the
+# shorter downward one, towards the right wall); this project's are NE, NW, SW, SE.
+CHANNEL_ORDERS = {3: {"ranges": (0, 1, 3, 2)}}
 LAYER_KEYS = {"W.npz": ("Wdh", "Wzh", "Wdmp", "Wdsp"), "B.npz": ("Bh", "Bmp", "Bsp"),
               "h.npz": ("h_0",)}
 
@@ -57,6 +62,7 @@ class Imported:
     settings: dict  # the TOML, as read
     config_sha256: str
     seed: int  # the authors' training seed
+    channel_permutation: list[int] | None  # our channel c holds their channel [c]; None: same
 
 
 def _fail(path: Path, what: str) -> LibPvrnnError:
@@ -221,19 +227,27 @@ def import_libpvrnn(folder: str | Path, config_path: str | Path, epoch: int | No
                          first_prior="unit" if fixed_zp0 else "learned")
     config = in_library_units(config, first_step=True)
     model = PVRNN(config)
-    a_mu, a_sigma = _load_weights(model, params, layers, slices, n_seq, seq_len, fixed_h0)
-    model.norm_centre.copy_(torch.tensor(centre, dtype=model.norm_centre.dtype))
-    model.norm_half.copy_(torch.tensor(half, dtype=model.norm_half.dtype))
+    perm = list(range(at))
+    for head in heads:
+        for k, theirs in enumerate(CHANNEL_ORDERS.get(exp, {}).get(head.name, ())):
+            perm[head.start + k] = head.start + theirs
+    a_mu, a_sigma = _load_weights(model, params, layers, slices, n_seq, seq_len, fixed_h0,
+                                  perm)
+    model.norm_centre.copy_(torch.tensor([centre[c] for c in perm],
+                                         dtype=model.norm_centre.dtype))
+    model.norm_half.copy_(torch.tensor([half[c] for c in perm], dtype=model.norm_half.dtype))
     seed = int(toml.get("training", {}).get("rng_seed", 0))
     return Imported(model=model.eval(), a_mu=a_mu, a_sigma=a_sigma, exp=exp, epoch=epoch,
                     settings=toml, config_sha256=hashlib.sha256(config_path.read_bytes())
-                    .hexdigest(), seed=seed)
+                    .hexdigest(), seed=seed,
+                    channel_permutation=None if perm == sorted(perm) else perm)
 
 
 def _load_weights(model: PVRNN, params: Path, layers: tuple[LayerConfig, ...],
-                  slices: list[int], n_seq: int, seq_len: int, fixed_h0: bool
-                  ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-    """Copy every layer's and head's arrays into `model`; the training sequences' A."""
+                  slices: list[int], n_seq: int, seq_len: int, fixed_h0: bool,
+                  perm: list[int]) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """Copy every layer's and head's arrays into `model`, the read-out's rows in our
+    channel order (`perm`); the training sequences' A."""
     state = {}
     a_mu, a_sigma = [], []
     for i, lay in enumerate(layers):
@@ -274,7 +288,8 @@ def _load_weights(model: PVRNN, params: Path, layers: tuple[LayerConfig, ...],
         where = params / f"output{k}"
         w_out.append(_shape(where / "W.npy", "W", _npy(where / "W.npy"), (size, layers[0].d)))
         b_out.append(_shape(where / "b.npy", "b", _npy(where / "b.npy"), (size,)))
-    state["w_out"], state["b_out"] = np.concatenate(w_out), np.concatenate(b_out)
+    state["w_out"] = np.concatenate(w_out)[perm]
+    state["b_out"] = np.concatenate(b_out)[perm]
     own = model.state_dict()
     for key, value in state.items():
         own[key] = torch.tensor(value, dtype=own[key].dtype)

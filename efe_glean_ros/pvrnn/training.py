@@ -92,7 +92,9 @@ def load_training_array(path: str | Path) -> tuple[np.ndarray, dict]:
         raise ValueError(f"{path}: cannot read a training array ({exc})") from None
     if data.ndim != 3:
         raise ValueError(f"{path}: training data must be (S, T, D), got shape {data.shape}")
-    return data, {k: meta[k] for k in ("exp", "seed", "format", "git_revision") if k in meta}
+    keys = ("exp", "seed", "format", "git_revision", "cs_hold", "mirror", "contact",
+            "colour_sensing")  # what made the set: enough to collect it again
+    return data, {k: meta[k] for k in keys if k in meta}
 
 
 def _seeds(seed: int) -> tuple[int, int]:
