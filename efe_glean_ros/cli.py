@@ -13,6 +13,7 @@
                                       one trial in-process, or through the whole ROS stack
     efe-glean experiment --exp N --agent A --trials 100 --out DIR [--workers W]
                                       a table's worth of seeded trials, resumable, summarised
+    efe-glean results [--check]       results/README.md from every row's summary.json
     efe-glean report BAG --out FILE.png [--figures DIR] | --internals DIR [--seed S ...]
                                       figures of a run: path, plans, EFE, variance, Fig. 6–9, A2–A5
     efe-glean node-params NODE        parameter names a node declares (used by the scripts)
@@ -46,6 +47,7 @@ DELEGATED = {
     "trial": ("efe_glean_ros.trial_command", "trial_main"),
     "experiment": ("efe_glean_ros.experiment", "experiment_main"),
     "report": ("efe_glean_ros.report", "report_main"),
+    "results": ("efe_glean_ros.results_index", "results_main"),
 }
 
 NODE_MODULES = {

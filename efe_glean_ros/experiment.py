@@ -1,6 +1,6 @@
 """`efe-glean experiment`: a table's worth of seeded trials, in parallel, resumable.
 
-    efe-glean experiment --exp 2 --agent efe-glean --trials 100 --out results/table3-efe-glean
+    efe-glean experiment --exp 2 --trials 100 --out results/table3/paper-ours-efe-glean
     efe-glean experiment --exp 3 --past-window 30 --workers 2 --out runs/tau30
     efe-glean experiment --exp 3 --executor ray --address auto --workers 64 --out runs/big
 
@@ -164,12 +164,33 @@ def run_config(args: argparse.Namespace) -> dict:
             **({"er_kl": args.er_kl} if args.er_kl != "sum" else {}),
             **({"plan_init": args.plan_init} if args.plan_init != "zero" else {}),
             **(world_settings(args) if args.exp != 1 else {}),
-            "model": str(path) if args.model else f"shipped models/exp{args.exp}.pt",
+            "model": shown_path(path) if args.model else f"shipped models/exp{args.exp}.pt",
+            "model_origin": model_origin(path),
             "model_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
             "git_revision": git_revision()}
 
 
-IDENTITY_EXEMPT = ("git_revision", "model")  # a run may resume on a newer checkout / moved file
+IDENTITY_EXEMPT = ("git_revision", "model", "model_origin")  # a run may resume on a newer
+# checkout or a moved file; the model's identity is its sha256
+
+
+def shown_path(path: Path) -> str:
+    """`path` relative to the working directory when inside it (results name no machine)."""
+    try:
+        return str(path.relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
+def model_origin(path: Path) -> str:
+    """Where a checkpoint's network comes from: 'authors: FOLDER' for an imported LibPvrnn
+    network, else 'ours: exp N trained on seed S'."""
+    from efe_glean_ros.pvrnn.checkpoint import load_checkpoint
+
+    made = load_checkpoint(path)["data_meta"]
+    if made.get("source") == "LibPvrnn":
+        return f"authors: {made.get('folder')}"
+    return f"ours: Exp. {made.get('exp')} trained on seed {made.get('seed')}"
 
 
 def open_run(out: Path, config: dict) -> dict:

@@ -1,0 +1,52 @@
+"""`efe-glean results`: results/README.md is made from the committed summaries alone, and
+says "reproduced" exactly where a faithful row's interval holds the paper's figure."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from efe_glean_ros.results_index import index_markdown, inside, results_main
+
+RESULTS = Path(__file__).resolve().parents[1] / "results"
+
+
+def test_the_committed_index_is_what_the_committed_summaries_give():
+    assert (RESULTS / "README.md").read_text() == index_markdown(RESULTS), \
+        "results/README.md is stale: run efe-glean results"
+
+
+def maze_row(root: Path, table: str, name: str, *, variant: str, agent: str, cs: int,
+             success: int, past_window: int = 0) -> None:
+    folder = root / table / name
+    folder.mkdir(parents=True)
+    summary = {"config": {"variant": variant, "agent": agent, "seed": 0,
+                          "past_window": past_window, "model_origin": "ours: Exp. 2",
+                          "model_sha256": "ab" * 32, "contact": "stop",
+                          "colour_sensing": "overlap"},
+               "results": {"trials": 100, "cs": cs, "success": success},
+               "run": {"command": f"efe-glean experiment --out {name}"}}
+    (folder / "summary.json").write_text(json.dumps(summary))
+
+
+def test_reproduced_means_a_faithful_row_whose_intervals_hold_the_paper(tmp_path, capsys):
+    maze_row(tmp_path, "table3", "a-close", variant="paper", agent="efe-glean", cs=97,
+             success=92)
+    maze_row(tmp_path, "table3", "b-far", variant="reference", agent="habituation", cs=90,
+             success=70)
+    maze_row(tmp_path, "table3", "c-extended", variant="extended", agent="efe-glean", cs=96,
+             success=94)
+    maze_row(tmp_path, "table4", "d-tau30", variant="paper", agent="efe-glean", cs=95,
+             success=75, past_window=30)
+    text = index_markdown(tmp_path)
+    rows = {line.split(" | ")[0][2:]: line for line in text.splitlines()
+            if line.startswith("| ") and " | " in line}
+    assert "| yes |" in rows["a-close"] and "97 % [92, 99]" in rows["a-close"]
+    assert "| no |" in rows["b-far"]  # CS 90 % against the paper's 55 %
+    assert "(not a faithful variant)" in rows["c-extended"]
+    assert "| 30 |" in rows["d-tau30"] and "| yes |" in rows["d-tau30"]
+    assert results_main(["--root", str(tmp_path), "--check"]) == 1  # no README yet
+    assert results_main(["--root", str(tmp_path)]) == 0
+    assert results_main(["--root", str(tmp_path), "--check"]) == 0
+    assert "up to date" in capsys.readouterr().out
+    assert inside(96, 100, 0.96) and not inside(50, 100, 0.96)
