@@ -49,7 +49,7 @@ from efe_glean_ros.planning.profiles import (
 from efe_glean_ros.pvrnn import native_kernel
 from efe_glean_ros.world_options import WORLD_DEFAULTS, add_world_options, world_settings
 
-AGENTS = ("efe-glean", "habituation", "t-glean")
+AGENTS = ("efe-glean", "habituation", "t-glean", "t-glean-sampled")
 RESULT_KEYS = ("trial_index", "goal_side", "obstacle", "cs_seen", "success", "steps", "positions",
                "waypoints", "selected", "efe", "extrinsic", "epistemic",
                "preference_variance", "step_ms", "iterations", "wall_s")

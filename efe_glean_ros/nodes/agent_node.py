@@ -58,7 +58,7 @@ from msg_defs import contract as c
 from msg_defs import conversions as conv
 from msg_defs.observation import is_red
 
-PLANNERS = ("efe-glean", "habituation", "t-glean")  # = planning.agent.AGENT_TYPES (a test
+PLANNERS = ("efe-glean", "habituation", "t-glean", "t-glean-sampled")  # = AGENT_TYPES (a test
 # checks), spelled out so that a teacher-only node does not import torch
 PARAMS = (
     Param("exp", 2, "experiment the policy plays", low=2, high=3, read_only=True),

@@ -28,12 +28,15 @@ F = T − c future steps (at least 1; at the last world step it extrapolates one
 Agent types (Table 3):
 - 'efe-glean': error regression, plan generation, G = extrinsic(1/MAD) − epistemic, select,
   sync A.
-- 't-glean': the same plan generation scored by the extrinsic term only, σ² = 1 (no
-  epistemic term, no MAD precision), select, sync A.
-- 'habituation': error regression only. Each sample's posterior is rolled forward on the
-  prior; the waypoint is the prediction of the sample that explains the past best (lowest
-  evidence free energy after error regression — VFE minimisation, no EFE); its A are not
-  averaged, and its future columns take the rollout's prior (what it believes before seeing).
+- 't-glean': the paper's T-GLean: one posterior fitted by gradient to the past and to the
+  preferred goal in the future, no EFE sampling (`goal_directed`).
+- 't-glean-sampled': EFE-GLean's sampled plan generation scored by the extrinsic term only,
+  σ² = 1 (no epistemic term, no MAD precision), select, sync A.
+- 'habituation': error regression without the goal (the past's goal channels carry no
+  target). Each sample's posterior is rolled forward on the prior; the waypoint is the
+  prediction of the sample that explains the past best (lowest evidence free energy after
+  error regression — VFE minimisation, no EFE); its A are not averaged, and its future
+  columns take the rollout's prior (what it believes before seeing).
 
 Every setting left at 'auto' / None takes the value of the agent's variant (config.variant:
 'paper', 'reference' or 'extended', `variants`).
@@ -97,6 +100,7 @@ from efe_glean_ros.planning.error_regression import (
     draw_eps,
     error_regression,
 )
+from efe_glean_ros.planning.goal_directed import goal_directed_plan, without_goal
 from efe_glean_ros.planning.plan_generation import (
     PLAN_SOURCES,
     average_adaptive,
@@ -117,7 +121,7 @@ from efe_glean_ros.pvrnn import native_kernel
 from efe_glean_ros.pvrnn.checkpoint import load_model
 from efe_glean_ros.pvrnn.model import PVRNN
 
-AGENT_TYPES = ("efe-glean", "habituation", "t-glean")
+AGENT_TYPES = ("efe-glean", "habituation", "t-glean", "t-glean-sampled")
 AGENT_OWN = ("evidence_margin", "epistemic_pool")  # numeric settings a variant decides
 TRIAL_STEPS = {2: 25, 3: 60}  # model steps per trial: the training sequences' length (SPEC §4)
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"  # shipped expN.pt
@@ -430,10 +434,12 @@ class EfeGleanAgent:
 
     def _empty_windows(self) -> None:
         """The error-regression belief (`window`) and the plan-generation A (`plan_window`;
-        the same object when config.sync is 'all')."""
-        self.window = AdaptiveWindow.empty(self.model, self.config.samples, self.device)
-        self.plan_window = self.window if self.config.sync == "all" else \
-            AdaptiveWindow.empty(self.model, self.config.samples, self.device)
+        the same object when config.sync is 'all', and for T-GLean's one posterior)."""
+        single = self.config.agent == "t-glean"
+        samples = 1 if single else self.config.samples
+        self.window = AdaptiveWindow.empty(self.model, samples, self.device)
+        self.plan_window = self.window if self.config.sync == "all" or single else \
+            AdaptiveWindow.empty(self.model, samples, self.device)
 
     def snapshot(self) -> AgentSnapshot:
         """Everything the next `step` depends on besides the model and config: restoring it
@@ -496,13 +502,18 @@ class EfeGleanAgent:
                                  device=self.device))  # (P, D)
         clock.lap("observe")
 
-        er = error_regression(model, self.window, past, n_itr=cfg.er_iterations, lr=cfg.lr,
+        fitted, unobserved = (without_goal(model.config, past) if cfg.agent == "habituation"
+                              else (past, None))  # habituation has no goal
+        er = error_regression(model, self.window, fitted, n_itr=cfg.er_iterations, lr=cfg.lr,
                               generator=self.generator, resample=cfg.resample_eps,
-                              fused=self.fused, tol=cfg.convergence_tol, kl_norm=cfg.er_kl)
+                              fused=self.fused, tol=cfg.convergence_tol, kl_norm=cfg.er_kl,
+                              head_weights=unobserved)
         clock.lap("error_regression")
         self.terms = StepTerms(past_fe=er.fe.cpu().numpy(), er_losses=er.losses.numpy())
         if cfg.agent == "habituation":
             return self._habituate(er, past.shape[0], n_future, clock, timings)
+        if cfg.agent == "t-glean":
+            return self._goal_directed(past, n_future, clock, timings)
 
         rule = cfg.selection_rule
         sticky = rule == "sticky"
@@ -578,6 +589,22 @@ class EfeGleanAgent:
                 self.followed = (index, float(efe[index]))
             return index
         return select(efe, rule, self.config.beta, self.generator)
+
+    def _goal_directed(self, past: Tensor, n_future: int, clock: _Clock,
+                       timings: dict[str, float]) -> Decision:
+        """T-GLean: one posterior fitted to the past and to ĝ in the future
+        (`goal_directed.goal_directed_plan`); its predicted next position is the waypoint."""
+        cfg, model = self.config, self.model
+        pred, losses = goal_directed_plan(model, self.window, past, n_future, self.goal_pref,
+                                          n_itr=cfg.plan_iterations, lr=cfg.lr,
+                                          generator=self.generator, resample=cfg.resample_eps,
+                                          kl_norm=cfg.er_kl)
+        clock.lap("plan_generation")
+        self.terms.plan_losses = losses.numpy()
+        pos = model.config.head("position").channels
+        plan = model.denormalise(pred)[..., pos].cpu().numpy().astype(float)  # (1, F, 2) m
+        return Decision(waypoint=plan[0, 0].copy(), plan=plan[0].copy(), candidates=plan,
+                        selected=0, timings_ms=timings)
 
     def _habituate(self, er: ErrorRegressionResult, steps: int, n_future: int, clock: _Clock,
                    timings: dict[str, float]) -> Decision:

@@ -68,7 +68,8 @@ def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Te
                       target: Tensor, state: Sequence[LayerState], first_step: bool, *,
                       n_itr: int, lr: float, generator: torch.Generator,
                       eps: Sequence[Tensor] | None = None, resample: bool = True,
-                      fused: bool = True, tol: float = 0.0, kl_scale: float = 1.0
+                      fused: bool = True, tol: float = 0.0, kl_scale: float = 1.0,
+                      head_weights: Tensor | None = None
                       ) -> tuple[list[Tensor], list[Tensor], Tensor]:
     """`n_itr` Adam steps on A minimising Σ_n F_e,n over a window; returns (A^μ, A^σ, losses).
 
@@ -79,7 +80,9 @@ def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Te
     sample's gradient is that of its own F_e, whatever N. losses: (n_itr,) mean F_e per
     sample at each iteration (before its update), only as many as were run. fused=True
     runs the tick kernel (`_optimise_packed`), False plain autograd (the reference).
-    kl_scale: a factor on every meta-prior of the window (`kl_scale_of`).
+    kl_scale: a factor on every meta-prior of the window (`kl_scale_of`). head_weights
+    (H, T): a factor per head and step on the accuracy term (`reconstruction_nll`); the
+    tick kernel has none, so a fit with them runs on autograd.
 
     tol > 0 stops early once converged: when the mean F_e of the last `CONVERGENCE_WINDOW`
     iterations differs from that of the window before by at most tol × its size (means over
@@ -97,7 +100,7 @@ def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Te
     def noise() -> list[Tensor]:
         return fixed if fixed is not None else draw_eps(model, batch, steps, generator, device)
 
-    if fused:
+    if fused and head_weights is None:
         return _optimise_packed(model, a_mu, a_sigma, target, state, first_step, n_itr, lr,
                                 noise, tol, losses, kl_scale)
     params = [a.detach().clone().requires_grad_(True) for a in (*a_mu, *a_sigma)]
@@ -106,7 +109,7 @@ def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Te
         optimiser.zero_grad(set_to_none=True)
         out = model(params[:n], params[n:], noise(), state=state, first_step=first_step)
         fe = evidence_free_energy(out.raw, target, out.kl, model.config, first_step=first_step,
-                                  kl_scale=kl_scale)
+                                  kl_scale=kl_scale, head_weights=head_weights)
         (fe.total * batch).backward()
         optimiser.step()
         losses[it] = float(fe.total.detach())
@@ -241,11 +244,12 @@ class ErrorRegressionResult:
 
 
 def past_free_energy(model: PVRNN, window: AdaptiveWindow, target: Tensor,
-                     eps: Sequence[Tensor] | None = None) -> tuple[Tensor, list[LayerState]]:
+                     eps: Sequence[Tensor] | None = None, head_weights: Tensor | None = None
+                     ) -> tuple[Tensor, list[LayerState]]:
     """(F_e per sample (N,), state after the window) of the past columns, no gradient.
 
     target (P, D) or (N, P, D): the normalised past observations (goal block = ĝ);
-    eps per layer (N, P, z), or None for the posterior mean (ε = 0).
+    eps per layer (N, P, z), or None for the posterior mean (ε = 0); head_weights (H, P).
     """
     n, steps = window.samples, target.shape[-2]
     target = target.expand(n, *target.shape[-2:])
@@ -256,7 +260,7 @@ def past_free_energy(model: PVRNN, window: AdaptiveWindow, target: Tensor,
         out = model([a[:, :steps] for a in window.a_mu], [a[:, :steps] for a in window.a_sigma],
                     eps, state=window.held, first_step=window.start == 0)
         fe = evidence_free_energy(out.raw, target, out.kl, model.config,
-                                  first_step=window.start == 0)
+                                  first_step=window.start == 0, head_weights=head_weights)
     return fe.per_sequence, list(out.state)
 
 
@@ -275,8 +279,8 @@ def kl_scale_of(kl_norm: str, width: int) -> float:
 
 def error_regression(model: PVRNN, window: AdaptiveWindow, target: Tensor, *, n_itr: int,
                      lr: float, generator: torch.Generator, resample: bool = True,
-                     fused: bool = True, tol: float = 0.0,
-                     kl_norm: str = "sum") -> ErrorRegressionResult:
+                     fused: bool = True, tol: float = 0.0, kl_norm: str = "sum",
+                     head_weights: Tensor | None = None) -> ErrorRegressionResult:
     """Fit the past columns [0, P) of `window` to the observations; updates `window` in place.
 
     target (P, D) or (N, P, D): the normalised observations of model steps
@@ -284,6 +288,7 @@ def error_regression(model: PVRNN, window: AdaptiveWindow, target: Tensor, *, n_
     yet in model time) does nothing and returns the held state. Afterwards one posterior
     sample per sample is drawn (fresh ε from `generator`) and run to the window's end: its
     state at t_c is where the prior rollout of the planner starts. kl_norm: `kl_scale_of`.
+    head_weights (H, P): which heads are observed (`reconstruction_nll`; None: all).
     """
     n, steps = window.samples, target.shape[-2]
     device = window.a_mu[0].device
@@ -297,12 +302,13 @@ def error_regression(model: PVRNN, window: AdaptiveWindow, target: Tensor, *, n_
     a_mu, a_sigma, losses = optimise_adaptive(
         model, [a[:, :steps] for a in window.a_mu], [a[:, :steps] for a in window.a_sigma],
         target, window.held, first, n_itr=n_itr, lr=lr, generator=generator,
-        resample=resample, fused=fused, tol=tol, kl_scale=kl_scale_of(kl_norm, steps))
+        resample=resample, fused=fused, tol=tol, kl_scale=kl_scale_of(kl_norm, steps),
+        head_weights=head_weights)
     for i in range(model.config.n_layers):
         window.a_mu[i] = torch.cat([a_mu[i], window.a_mu[i][:, steps:]], 1)
         window.a_sigma[i] = torch.cat([a_sigma[i], window.a_sigma[i][:, steps:]], 1)
     eps = draw_eps(model, n, steps, generator, device)
-    fe, state = past_free_energy(model, window, target, eps)
+    fe, state = past_free_energy(model, window, target, eps, head_weights)
     return ErrorRegressionResult(losses=losses, fe=fe, state=state, eps=eps)
 
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 VARIANTS = ("paper", "reference", "extended")
 DEFAULT_VARIANT = "paper"
-AGENTS = ("efe-glean", "t-glean", "habituation")
+AGENTS = ("efe-glean", "t-glean", "t-glean-sampled", "habituation")
 
 
 def _same(value: object) -> dict[str, object]:
@@ -30,7 +30,7 @@ def _same(value: object) -> dict[str, object]:
 
 
 def _efe_glean_only(value: object, baselines: object) -> dict[str, object]:
-    return {"efe-glean": value, "t-glean": baselines, "habituation": baselines}
+    return {agent: value if agent == "efe-glean" else baselines for agent in AGENTS}
 
 
 # setting → variant → agent → value

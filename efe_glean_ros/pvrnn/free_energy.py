@@ -36,11 +36,14 @@ def gaussian_kl(mu_q: Tensor, log_sigma_q: Tensor, mu_p: Tensor, log_sigma_p: Te
     return (log_sigma_p - log_sigma_q + 0.5 * (var_ratio + mean_term) - 0.5).sum(-1)
 
 
-def reconstruction_nll(raw: Tensor, target: Tensor, heads: Sequence[HeadConfig]) -> Tensor:
+def reconstruction_nll(raw: Tensor, target: Tensor, heads: Sequence[HeadConfig],
+                       head_weights: Tensor | None = None) -> Tensor:
     """−log p(x_t | d_t) per step: raw read-out (B, T, D) vs target (B, T, D) → (B, T).
 
     `raw` is the model's read-out before any softmax (a tanh head's tanh included); targets
     of softmax heads are one-hot (or any distribution), of continuous heads normalised values.
+    head_weights (H, T): a factor per head and step, 0 where a head is not observed (a
+    baseline without a goal; a plan whose future is given only its goal).
     """
     parts = []
     for head in heads:
@@ -49,7 +52,10 @@ def reconstruction_nll(raw: Tensor, target: Tensor, heads: Sequence[HeadConfig])
             parts.append(0.5 * ((out - want) ** 2).sum(-1))
         else:
             parts.append(-(want * torch.log_softmax(out, dim=-1)).sum(-1))
-    return torch.stack(parts, dim=0).sum(0)
+    stacked = torch.stack(parts, dim=0)  # (H, B, T)
+    if head_weights is not None:
+        stacked = stacked * head_weights.to(stacked)[:, None, :]
+    return stacked.sum(0)
 
 
 def meta_prior_weights(config: ModelConfig, steps: int, first_step: bool,
@@ -84,16 +90,17 @@ class FreeEnergy:
 
 def evidence_free_energy(raw: Tensor, target: Tensor, kl_layers: Sequence[Tensor],
                          config: ModelConfig, first_step: bool = True,
-                         rec_weight: Tensor | None = None, kl_scale: float = 1.0
-                         ) -> FreeEnergy:
+                         rec_weight: Tensor | None = None, kl_scale: float = 1.0,
+                         head_weights: Tensor | None = None) -> FreeEnergy:
     """Eq. 6 over a window from the model's read-out and per-layer KL.
 
     raw (B, T, D): `PVRNNOutput.raw`; target (B, T, D): normalised observations;
     kl_layers: per layer (B, T); first_step: the window starts the trial (w = w_first at
     column 0); rec_weight: optional (T,) or (B, T) factor on the accuracy term per step
-    (e.g. 0 where nothing was observed); kl_scale: a factor on every meta-prior.
+    (e.g. 0 where nothing was observed); kl_scale: a factor on every meta-prior;
+    head_weights (H, T): `reconstruction_nll`'s.
     """
-    rec_bt = reconstruction_nll(raw, target, config.heads)  # (B, T)
+    rec_bt = reconstruction_nll(raw, target, config.heads, head_weights)  # (B, T)
     if rec_weight is not None:
         rec_bt = rec_bt * rec_weight
     kl = torch.stack(list(kl_layers), dim=0)  # (L, B, T)
