@@ -51,8 +51,9 @@ from efe_glean_ros.world_options import WORLD_DEFAULTS, add_world_options, world
 
 AGENTS = ("efe-glean", "habituation", "t-glean", "t-glean-sampled")
 RESULT_KEYS = ("trial_index", "goal_side", "obstacle", "cs_seen", "success", "steps", "positions",
-               "waypoints", "selected", "efe", "extrinsic", "epistemic",
-               "preference_variance", "step_ms", "iterations", "wall_s")
+               "colours", "waypoints", "plan_ends", "selected", "efe", "extrinsic",
+               "epistemic", "preference_variance", "step_ms", "iterations",
+               "obstacle_contacts", "wall_s")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -163,6 +164,8 @@ def run_config(args: argparse.Namespace) -> dict:
             # only when set: they are not variant settings
             **({"er_kl": args.er_kl} if args.er_kl != "sum" else {}),
             **({"plan_init": args.plan_init} if args.plan_init != "zero" else {}),
+            **({"past_window_scope": args.past_window_scope}
+               if args.past_window_scope != "both" else {}),
             **(world_settings(args) if args.exp != 1 else {}),
             "model": shown_path(path) if args.model else f"shipped models/exp{args.exp}.pt",
             "model_origin": model_origin(path),

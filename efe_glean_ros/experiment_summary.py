@@ -66,7 +66,8 @@ def summarise(trials: Sequence[Mapping], config: Mapping, planned: int, run: Map
         "failed_trials": [t["trial_index"] for t in done if not t["success"]],
         **({"by_goal_and_obstacle": by_goal_and_obstacle(done)}
            if config["exp"] == 3 and all("obstacle" in t for t in done) else {}),
-        **({"timeline": timeline(done)} if done and all("positions" in t for t in done)
+        **({"timeline": timeline(done, config.get("past_window") or None)}
+           if done and all("positions" in t for t in done)
            else {}),
     }
     timing = {

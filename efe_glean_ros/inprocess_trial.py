@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 
 import numpy as np
 
 from efe_glean_ros.controller_law import KP_REFERENCE, ControlLaw
 from efe_glean_ros.decision import Percept, agent_seed
 from efe_glean_ros.planning.agent import AGENT_TYPES, load_agent
+from maze_sim.geometry import DISC_RADIUS, Rect
 from maze_sim.world import TMazeWorld, WorldParams, trial_seed
 
 POLICIES = (*AGENT_TYPES, "teacher")
@@ -51,7 +53,8 @@ def run_trial(exp: int, agent_type: str, seed: int, trial_index: int = 0,
     cs_seen, success, steps, waypoints (list of [x, y]), positions (true, per step from 0),
     colours, selected, efe, extrinsic, epistemic, preference_variance, step_ms, timings_ms
     (per step: phase → ms), iterations (per step: [error regression, plan generation]
-    iterations run), wall_s.
+    iterations run), plan_ends (per step: the selected plan's last position [x, y], or
+    None), obstacle_contacts (steps that end with the disc touching the obstacle), wall_s.
     """
     if agent_type not in POLICIES:
         raise ValueError(f"agent must be one of {POLICIES}, got {agent_type!r}")
@@ -79,7 +82,7 @@ def run_trial(exp: int, agent_type: str, seed: int, trial_index: int = 0,
                  "waypoints": [], "positions": [],
                  "colours": [], "selected": [], "efe": [], "extrinsic": [], "epistemic": [],
                  "preference_variance": [], "step_ms": [], "timings_ms": [],
-                 "iterations": []}
+                 "iterations": [], "plan_ends": []}
     t0 = time.perf_counter()
     try:
         if recorder is not None:
@@ -92,6 +95,8 @@ def run_trial(exp: int, agent_type: str, seed: int, trial_index: int = 0,
             decision = policy.step(percept_of(obs))
             out["step_ms"].append((time.perf_counter() - t) * 1e3)
             out["waypoints"].append(np.asarray(decision.waypoint, float).tolist())
+            plan = np.asarray(decision.plan, float).reshape(-1, 2)  # the selected plan, m
+            out["plan_ends"].append(plan[-1].tolist() if len(plan) else None)
             out["selected"].append(int(decision.selected))
             for key in ("efe", "extrinsic", "epistemic", "preference_variance"):
                 out[key].append(_finite(getattr(decision, key)))
@@ -115,5 +120,18 @@ def run_trial(exp: int, agent_type: str, seed: int, trial_index: int = 0,
     out["positions"].append(obs.true_position.tolist())
     out["colours"].append(obs.colour)
     out.update(cs_seen=bool(world.cs_seen), success=bool(world.success),
-               steps=int(world.step_index), wall_s=time.perf_counter() - t0)
+               steps=int(world.step_index), wall_s=time.perf_counter() - t0,
+               obstacle_contacts=obstacle_contacts(out["positions"], world.obstacle_rect))
     return out
+
+
+CONTACT_TOLERANCE = 1e-3  # m beyond the disc's radius that still counts as touching
+
+
+def obstacle_contacts(positions: Sequence[Sequence[float]], rect: Rect | None) -> int:
+    """The steps whose true position leaves the disc touching the obstacle `rect` (None:
+    no obstacle): its clearance at most the radius plus `CONTACT_TOLERANCE`."""
+    if rect is None:
+        return 0
+    return sum(rect.signed_distance(x, y) <= DISC_RADIUS + CONTACT_TOLERANCE
+               for x, y in positions)

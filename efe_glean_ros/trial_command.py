@@ -95,6 +95,7 @@ def agent_params(args: argparse.Namespace) -> dict:
                    selection=args.selection, beta=args.beta, device=args.device,
                    convergence_tol=args.tol, sync=args.sync, er_kl=args.er_kl,
                    plan_init=args.plan_init, risk=args.risk, variant=args.variant,
+                   past_window_scope=args.past_window_scope,
                    **{name: -1.0 if getattr(args, name) is None else getattr(args, name)
                       for name in ("evidence_margin", "epistemic_pool", "extrinsic_scale")},
                    # −1: the variant's

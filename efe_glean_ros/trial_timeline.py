@@ -1,11 +1,18 @@
-"""When a maze trial reads the CS and when it takes its side, from its recorded positions
-(the summary's timeline, README Table 4).
+"""When a maze trial reads the CS, when the CS leaves its past window and when it takes
+its side, from its recorded steps (the summary's timeline and per-trial records, Table 4).
 
-Two steps of each trial's `positions` (index k: where the agent was at world step k):
+Per trial (index k: world step k):
 
-- `cs_step`: the first step with the CS (a blue or green floor) under the agent;
+- `cs_step`: the first step whose sensed colour (`colours`; else the floor under the
+  recorded position) is the CS's blue or green;
+- `cs_leaves_window`: the first step whose past window of τ_p steps no longer holds a step
+  that sensed the CS (None with the whole trial as the window, or no CS seen): with START
+  as model step 0 the window at step j holds steps j − τ_p + 1 … j;
 - `side_step`: the step of its last crossing of the stem's centre line, after which it
-  stays on one side, the side of the arm it ends in.
+  stays on one side, the side of the arm it ends in;
+- `last_side_change`: the last step at which the side of the chosen plan's end
+  (`plan_ends`) differs from the step before's (0 if it never changes);
+- `obstacle_contacts`: the steps that end with the disc touching the obstacle.
 
 They tell which past windows a trial's outcome can depend on. Error regression over the
 last τ_p steps sees the whole past until step τ_p, so two runs that differ only in τ_p are
@@ -21,13 +28,46 @@ from collections.abc import Mapping, Sequence
 from maze_sim.geometry import CS_COLOURS, STEM_X, floor_colour
 
 
-def cs_step(positions: Sequence[Sequence[float]], goal_side: str) -> int | None:
-    """The first step with the CS under the agent; None if it never stands on it."""
-    cs = CS_COLOURS[goal_side]
-    for step, (x, y) in enumerate(positions):
-        if floor_colour(x, y, goal_side) == cs:
-            return step
-    return None
+def sensed(trial: Mapping) -> list[str]:
+    """The colour sensed at each step: recorded, or the floor under the recorded position."""
+    if "colours" in trial:
+        return list(trial["colours"])
+    return [floor_colour(x, y, trial["goal_side"]) for x, y in trial["positions"]]
+
+
+def cs_steps(trial: Mapping) -> list[int]:
+    """Every step that sensed the trial's CS colour."""
+    cs = CS_COLOURS[trial["goal_side"]]
+    return [step for step, colour in enumerate(sensed(trial)) if colour == cs]
+
+
+def cs_step(trial: Mapping) -> int | None:
+    """The first step that sensed the CS; None if it never did."""
+    steps = cs_steps(trial)
+    return steps[0] if steps else None
+
+
+def cs_leaves_window(trial: Mapping, past_window: int | None) -> int | None:
+    """The first step whose window of `past_window` steps holds no CS step (module
+    docstring); None for the whole trial as the window or a trial that never sensed it."""
+    steps = cs_steps(trial)
+    if not past_window or not steps:
+        return None
+    return steps[-1] + past_window
+
+
+def last_side_change(plan_ends: Sequence[Sequence[float] | None]) -> int:
+    """The last step whose chosen plan ends on the other side of the stem's centre line
+    than the step before's plan (0 if the side never changes)."""
+    last, before = 0, None
+    for step, end in enumerate(plan_ends):
+        if end is None:
+            continue
+        side = end[0] > STEM_X
+        if before is not None and side != before:
+            last = step
+        before = side
+    return last
 
 
 def side_step(positions: Sequence[Sequence[float]]) -> int:
@@ -46,12 +86,24 @@ def _spread(values: Sequence[int]) -> dict:
              "max": max(values)} if values else {"trials": 0})
 
 
-def timeline(trials: Sequence[Mapping]) -> dict:
-    """{'cs_step': ..., 'side_step': ...}, each the trials it counts with the median, min
-    and max step (cs_step over the trials that stood on the CS)."""
-    cs = [s for t in trials if (s := cs_step(t["positions"], t["goal_side"])) is not None]
-    return {"cs_step": _spread(cs), "side_step": _spread([side_step(t["positions"])
-                                                          for t in trials])}
+def per_trial(trial: Mapping, past_window: int | None) -> dict:
+    """One trial's record: the steps of the module docstring."""
+    return {"trial_index": trial["trial_index"], "cs_step": cs_step(trial),
+            "cs_leaves_window": cs_leaves_window(trial, past_window),
+            "side_step": side_step(trial["positions"]),
+            "last_side_change": (last_side_change(trial["plan_ends"])
+                                 if "plan_ends" in trial else None),
+            "obstacle_contacts": trial.get("obstacle_contacts")}
+
+
+def timeline(trials: Sequence[Mapping], past_window: int | None = None) -> dict:
+    """The per-trial records, and for each step the trials it counts with the median, min
+    and max (over the trials where it is defined)."""
+    records = [per_trial(t, past_window) for t in trials]
+    spans = {key: _spread([r[key] for r in records if r[key] is not None])
+             for key in ("cs_step", "cs_leaves_window", "side_step", "last_side_change",
+                         "obstacle_contacts")}
+    return {**spans, "trials": records}
 
 
 def timeline_markdown(spans: Mapping) -> list[str]:
@@ -63,5 +115,11 @@ def timeline_markdown(spans: Mapping) -> list[str]:
         return (f"{span['median']:g} (median; {span['min']}–{span['max']}, {n} "
                 f"trial{'s' if n != 1 else ''})")
 
-    return [f"Timeline (world steps): the CS first underfoot at {one(spans['cs_step'])}; the "
-            f"last crossing of the stem's centre line at {one(spans['side_step'])}.", ""]
+    lines = [f"Timeline (world steps): the CS first sensed at {one(spans['cs_step'])}; the "
+             f"last crossing of the stem's centre line at {one(spans['side_step'])}."]
+    for key, what in (("cs_leaves_window", "the CS leaves the past window"),
+                      ("last_side_change", "the chosen plan last changes side"),
+                      ("obstacle_contacts", "steps touching the obstacle")):
+        if spans.get(key, {}).get("trials"):
+            lines.append(f"{what}: {one(spans[key])}.")
+    return lines + [""]

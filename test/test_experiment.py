@@ -266,6 +266,15 @@ def test_a_run_records_its_variant_every_setting_in_force_and_the_overrides() ->
             assert in_force[name] == recorded[name], name
 
 
+def test_obstacle_contacts_count_the_steps_that_end_touching_the_obstacle():
+    from efe_glean_ros.inprocess_trial import obstacle_contacts
+    from maze_sim.geometry import obstacle_rect
+
+    rect = obstacle_rect(0.6)  # x 0.6–1.1, y 2.5–3.0
+    path = [(1.5, 2.0), (0.85, 2.4), (0.85, 2.3999), (0.85, 2.35), (1.2, 2.6)]
+    assert obstacle_contacts(path, rect) == 3 and obstacle_contacts(path, None) == 0
+
+
 def test_exp1_offers_every_score_of_the_analysis():
     from efe_glean_ros import experiment as ex
     from efe_glean_ros.exp1_analysis import SCORES
@@ -309,27 +318,47 @@ def test_exp3_success_by_goal_and_obstacle_side() -> None:
 def test_the_timeline_gives_when_a_trial_reads_the_cs_and_takes_its_side() -> None:
     """Made-up walks: down the stem to the bottom end (blue/green from y < 0.5 m), back up,
     a wobble across the centre line, then into one arm; a trial that never reaches the CS
-    counts only for the side step."""
+    counts only for the side steps. With τ_p 3 the CS (last sensed at step 3) leaves the
+    window at step 6; the chosen plan's end changes side at steps 2 and 5."""
     from efe_glean_ros.experiment_summary import summarise, summary_markdown
-    from efe_glean_ros.trial_timeline import cs_step, side_step
+    from efe_glean_ros.trial_timeline import cs_step, last_side_change, side_step
 
     via_cs = [(1.5, 1.5), (1.5, 0.9), (1.49, 0.4), (1.51, 0.3), (1.5, 1.4), (1.52, 2.5),
               (1.48, 2.5), (1.2, 2.5), (0.5, 2.5)]
     straight = [(1.5, 1.5), (1.6, 2.0), (1.7, 2.5), (2.5, 2.5)]
-    assert cs_step(via_cs, "left") == 2 and cs_step(straight, "right") is None
+    ends = [[1.5, 0.2], [0.3, 2.5], [2.7, 2.5], [2.7, 2.5], None, [0.3, 2.5], [0.3, 2.5],
+            [0.3, 2.5]]
+
+    def trial(i, positions, plan_ends=None, colours=None):
+        out = {"trial_index": i, "goal_side": "left", "cs_seen": i == 0, "success": True,
+               "steps": len(positions) - 1, "step_ms": [1.0, 2.0], "wall_s": 1.0,
+               "positions": positions, "obstacle_contacts": i}
+        if plan_ends is not None:
+            out["plan_ends"] = plan_ends
+        if colours is not None:
+            out["colours"] = colours
+        return out
+
+    assert cs_step(trial(0, via_cs)) == 2 and cs_step(trial(1, straight)) is None
+    sensed_early = ["white", "blue", "blue", "blue", "white"] + ["white"] * 4  # by overlap
+    assert cs_step(trial(0, via_cs, colours=sensed_early)) == 1
     assert side_step(via_cs) == 6 and side_step(straight) == 1
     assert side_step([(1.2, 2.5), (0.5, 2.5)]) == 0
+    assert last_side_change(ends) == 5 and last_side_change([[0.2, 2.5]] * 3) == 0
 
-    def trial(i, positions):
-        return {"trial_index": i, "goal_side": "left", "cs_seen": i == 0, "success": True,
-                "steps": len(positions) - 1, "step_ms": [1.0, 2.0], "wall_s": 1.0,
-                "positions": positions}
-
-    s = summarise([trial(0, via_cs), trial(1, straight)], {"exp": 2, "agent": "efe-glean",
-                                                           "seed": 0}, 2,
+    s = summarise([trial(0, via_cs, ends), trial(1, straight)],
+                  {"exp": 2, "agent": "efe-glean", "seed": 0, "past_window": 3}, 2,
                   {"command": "c", "workers": 1, "elapsed_s": 1.0})
-    assert s["results"]["timeline"] == {
-        "cs_step": {"trials": 1, "median": 2, "min": 2, "max": 2},
-        "side_step": {"trials": 2, "median": 3.5, "min": 1, "max": 6}}
-    assert ("the CS first underfoot at 2 (median; 2–2, 1 trial); the last crossing of the "
-            "stem's centre line at 3.5 (median; 1–6, 2 trials)") in summary_markdown(s)
+    line = s["results"]["timeline"]
+    assert line["cs_step"] == {"trials": 1, "median": 2, "min": 2, "max": 2}
+    assert line["side_step"] == {"trials": 2, "median": 3.5, "min": 1, "max": 6}
+    assert line["cs_leaves_window"] == {"trials": 1, "median": 6, "min": 6, "max": 6}
+    assert line["last_side_change"]["max"] == 5
+    assert line["trials"][0] == {"trial_index": 0, "cs_step": 2, "cs_leaves_window": 6,
+                                 "side_step": 6, "last_side_change": 5,
+                                 "obstacle_contacts": 0}
+    assert line["trials"][1]["last_side_change"] is None
+    text = summary_markdown(s)
+    assert ("the CS first sensed at 2 (median; 2–2, 1 trial); the last crossing of the "
+            "stem's centre line at 3.5 (median; 1–6, 2 trials)") in text
+    assert "the CS leaves the past window: 6 (median; 6–6, 1 trial)" in text

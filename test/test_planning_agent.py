@@ -183,6 +183,21 @@ def test_the_past_window_slides_when_tau_p_is_shorter_than_the_trial():
             assert agent.terms.er_losses.shape == (4,)
 
 
+def test_the_past_window_can_limit_error_regression_alone():
+    """τ_p over error regression only: the belief slides, the plan window keeps the whole
+    past (its columns span every observation and the future)."""
+    agent = tiny_agent(past_window=2, start_is_step_zero=False, past_window_scope="er")
+    for k, percept in enumerate(percepts(6)):
+        agent.step(percept)
+        assert agent.window.start == max(0, k - 2)
+        assert agent.plan_window.start == 0 and agent.plan_window.width == T_TINY
+        assert agent.terms.past_steps == k
+    with pytest.raises(ValueError, match="past_window_scope"):
+        AgentConfig(past_window_scope="plan")
+    with pytest.raises(ValueError, match="plan window of its own"):
+        AgentConfig(past_window_scope="er", sync="all")
+
+
 def test_plan_generation_is_batched_and_a_is_averaged_after_selection():
     model = tiny_model().requires_grad_(False)
     gen = torch.Generator().manual_seed(2)

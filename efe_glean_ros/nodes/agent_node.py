@@ -43,6 +43,8 @@ from efe_glean_ros.planning.profiles import (
     ER_KL_HELP,
     EVIDENCE_MARGIN_HELP,
     KL_NORMS,
+    PAST_WINDOW_SCOPE_HELP,
+    PAST_WINDOW_SCOPES,
     PLAN_INIT_HELP,
     PLAN_INITS,
     PROFILE_NAMES,
@@ -78,6 +80,8 @@ PARAMS = (
           read_only=True),
     Param("past_window", 0, "planner: past window tau_p in steps (0: the whole trial)",
           low=0, high=100000, read_only=True),
+    Param("past_window_scope", "both", f"planner: {PAST_WINDOW_SCOPE_HELP}",
+          choices=PAST_WINDOW_SCOPES, read_only=True),
     Param("horizon", 0, "planner: future steps planned (0: to the trial's end)", low=0,
           high=100000, read_only=True),
     Param("variant", DEFAULT_VARIANT, "planner: where every setting left at auto / < 0 takes "

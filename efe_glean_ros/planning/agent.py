@@ -110,6 +110,7 @@ from efe_glean_ros.planning.plan_generation import (
 )
 from efe_glean_ros.planning.profiles import (
     KL_NORMS,
+    PAST_WINDOW_SCOPES,
     PLAN_INITS,
     RISK_CHOICES,
     SELECTION_CHOICES,
@@ -147,6 +148,9 @@ class AgentConfig:
     plan_iterations: int = 100  # Adam steps of plan generation per step (paper: 100)
     lr: float = 0.1  # Adam step size on A at test time (paper: "increased" to 0.1)
     past_window: int | None = None  # τ_p in model steps; None: the whole trial (Table 4's 60)
+    past_window_scope: str = "both"  # which fits τ_p limits: 'both' error regression and
+    # plan generation (the plan is fitted to the same past), 'er' error regression only
+    # (plan generation's past is the whole trial, as the authors' [planning] window_size)
     horizon: int | None = None  # F in steps; None: to the trial's end T (the paper's choice)
     trial_steps: int | None = None  # T; None: the training length, 25 (Exp. 2) / 60 (Exp. 3)
     variant: str = DEFAULT_VARIANT  # 'paper' | 'reference' | 'extended' (`variants`): the
@@ -239,6 +243,12 @@ class AgentConfig:
             raise ValueError(f"sync must be one of {SYNC_MODES}, got {self.sync!r}")
         if self.er_kl not in KL_NORMS:
             raise ValueError(f"er_kl must be one of {KL_NORMS}, got {self.er_kl!r}")
+        if self.past_window_scope not in PAST_WINDOW_SCOPES:
+            raise ValueError(f"past_window_scope must be one of {PAST_WINDOW_SCOPES}, got "
+                             f"{self.past_window_scope!r}")
+        if self.past_window_scope == "er" and (self.sync == "all" or self.agent == "t-glean"):
+            raise ValueError("past_window_scope 'er' needs a plan window of its own (sync "
+                             "'plan', not T-GLean's one posterior)")
         if self.plan_init not in PLAN_INITS:
             raise ValueError(f"plan_init must be one of {PLAN_INITS}, got {self.plan_init!r}")
         if self.risk not in RISK_CHOICES:
@@ -493,8 +503,9 @@ class EfeGleanAgent:
         self._observe(percept)
         c = len(self.observations)
         start = 0 if cfg.past_window is None else max(0, c - cfg.past_window)
+        plan_start = start if cfg.past_window_scope == "both" else 0
         self.window.slide_to(model, start)
-        self.plan_window.slide_to(model, start)  # a no-op when it is the same window
+        self.plan_window.slide_to(model, plan_start)  # a no-op when it is the same window
         n_future = cfg.horizon if cfg.horizon is not None else \
             max(1, cfg.steps - c - self.unseen)
         past = (torch.stack(self.observations[start:c]) if c > start
@@ -518,7 +529,8 @@ class EfeGleanAgent:
         rule = cfg.selection_rule
         sticky = rule == "sticky"
         held = None if self.held_target is None else self.held_target[1:]  # one step on
-        plan = generate_plans(model, self.plan_window, past, er, n_future, self.goal_pref,
+        plan_past = past if plan_start == start else torch.stack(self.observations[:c])
+        plan = generate_plans(model, self.plan_window, plan_past, er, n_future, self.goal_pref,
                               n_itr=cfg.plan_iterations, lr=cfg.lr, generator=self.generator,
                               epistemic_weight=(cfg.epistemic_weight
                                                 if cfg.agent == "efe-glean" else 0.0),
@@ -532,6 +544,7 @@ class EfeGleanAgent:
         if self.plan_window is not self.window:
             self.window.ensure_width(past.shape[0] + n_future)
             start_at_prior(model, self.window, plan.rollout, past.shape[0])
+        past = plan_past  # the candidates' columns, for the terms below
         efe = plan.efe
         if cfg.risk_in_force == "contingent":
             efe = efe + torch.as_tensor(self._contingent_risk(plan)).to(efe)
@@ -678,6 +691,7 @@ def overrides_from_settings(p: Mapping[str, object]) -> dict:
             "seed": p["seed"], "device": p["device"], "convergence_tol": p["convergence_tol"],
             "sync": str(p.get("sync") or "plan"), "er_kl": str(p.get("er_kl") or "sum"),
             "plan_init": str(p.get("plan_init") or "zero"), "risk": str(p.get("risk") or "auto"),
+            "past_window_scope": str(p.get("past_window_scope") or "both"),
             "variant": str(p.get("variant") or DEFAULT_VARIANT),
             "extrinsic_scale": own_or_given(p.get("extrinsic_scale")),
             **{name: own_or_given(p.get(name)) for name in AGENT_OWN}}

@@ -37,6 +37,10 @@ ER_KL_HELP = ("how the window's KL enters error regression and plan generation: 
               "as in training, default) or window-mean (divided by the window's width, as "
               "the authors' library does)")
 PLAN_INITS = ("zero", "prior")  # AgentConfig.plan_init, `plan_generation.generate_plans`
+PAST_WINDOW_SCOPES = ("both", "er")  # AgentConfig.past_window_scope
+PAST_WINDOW_SCOPE_HELP = ("which fits --past-window limits: both (default: error regression "
+                          "and plan generation) or er (error regression only; plan generation "
+                          "fits the whole past, as the authors' separate [planning] window)")
 PLAN_INIT_HELP = ("where plan generation starts the future steps: zero (the paper's: A = 0 "
                   "at a trial's first plan, then the A synced over the candidates; default) "
                   "or prior (at every step each sample's own prior rollout, so its future KL "
@@ -76,6 +80,8 @@ def add_fit_options(group) -> None:
     group.add_argument("--sync", choices=SYNC_MODES, default="plan", help=SYNC_HELP)
     group.add_argument("--er-kl", choices=KL_NORMS, default="sum", help=ER_KL_HELP)
     group.add_argument("--plan-init", choices=PLAN_INITS, default="zero", help=PLAN_INIT_HELP)
+    group.add_argument("--past-window-scope", choices=PAST_WINDOW_SCOPES, default="both",
+                       help=PAST_WINDOW_SCOPE_HELP)
     group.add_argument("--risk", choices=RISK_CHOICES, default="auto", help=RISK_HELP)
     group.add_argument("--evidence-margin", type=float, default=None, metavar="NATS",
                        help=EVIDENCE_MARGIN_HELP)
