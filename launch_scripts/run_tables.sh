@@ -44,6 +44,10 @@ for model in authors ours; do
       for tau in 60 45 30 15 5 1; do
         row "table4/$variant-$model-tau$tau" --exp 3 --past-window "$tau" --variant "$variant" $m3
       done
+      for tau in 45 30 15 5 1; do  # the other reading of tau_p: error regression's window only
+        row "table4/$variant-$model-tau$tau-er" --exp 3 --past-window "$tau" \
+          --past-window-scope er --variant "$variant" $m3
+      done
     }
   done
 done
