@@ -38,11 +38,18 @@ class TrialRecorder:
             self.bag.close()  # a readable (empty) bag, not a torn file
             raise
         self.policy = policy
+        self.settings: dict | None = None  # the planner's record() (None: the teacher)
         self.last_ns = -1
         self.start_ns = 0
         self.interval_ns = 0
         self.cs_seen = False
         self.trial = 0
+
+    def note_agent(self, settings: dict) -> None:
+        """The planner's record() (variant, settings in force, model sha256): kept in the
+        bag's custom_data and sent with every status, as the agent node does."""
+        self.settings = settings
+        self.bag.update_custom_data({"agent": settings})
 
     def _write(self, topic: c.Topic, msg, stamp: int) -> None:
         self.last_ns = max(self.last_ns + 1, stamp)  # keeps the publishing order on replay
@@ -74,7 +81,8 @@ class TrialRecorder:
         stamp = self._stamp(int(obs.step))
         self._write(c.WAYPOINT, conv.point_msg(stamp, decision.waypoint), stamp)
         views = decision_views(stamp, int(obs.step), np.asarray(obs.position), decision,
-                               self.policy, self.trial, self.interval_ns / 1e6)
+                               self.policy, self.trial, self.interval_ns / 1e6,
+                               settings=self.settings)
         for topic, msg in zip((c.PLAN, c.CANDIDATES, c.STATUS), views, strict=True):
             self._write(topic, msg, stamp)
 

@@ -75,6 +75,8 @@ def run_trial(exp: int, agent_type: str, seed: int, trial_index: int = 0,
         policy.reset(world.goal_side)
     else:
         policy.reset(agent_seed(seed, trial_index))
+        if recorder is not None and hasattr(policy, "record"):
+            recorder.note_agent(policy.record())
     out: dict = {"exp": exp, "agent": agent_type, "seed": seed, "trial_index": trial_index,
                  "goal_side": world.goal_side,
                  "obstacle": (None if world.obstacle_rect is None

@@ -8,6 +8,7 @@ these tests check plumbing and equality of the two paths, not the agent's skill 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 import subprocess
@@ -31,7 +32,7 @@ from msg_defs.conversions import point_xy, stamp_ns, status_values
 SHORT = ["--exp", "2", "--agent", "efe-glean", "--seed", "3", "--samples", "4",
          "--iterations", "5", "--trial-steps", "6"]
 STATUS_KEYS = {"step", "selected", "efe", "extrinsic", "epistemic", "preference_variance",
-               "planning_ms", "period_ms", "overrun", "policy", "trial"}
+               "planning_ms", "period_ms", "overrun", "policy", "trial", "settings"}
 
 
 def efe_glean(args: list[str], env: dict[str, str] | None = None,
@@ -81,6 +82,15 @@ def test_an_inprocess_trial_records_the_stacks_bag(ros_trial: dict, tmp_path: Pa
         assert sum(1 for con, _, raw in reader.messages()
                    if reader.deserialize(raw, con.msgtype) is not None) == sum(
             n for _, n in mine.values())
+    # both bags say which agent they hold: variant, settings in force, model sha256
+    from efe_glean_ros.planning.agent import default_model_path
+    from efe_glean_ros.recording.bag_reader import read_bag
+
+    sha = hashlib.sha256(default_model_path(2).read_bytes()).hexdigest()
+    for bag in (local["bag"], ros_trial["bag"]):
+        agent = json.loads(read_bag(Path(bag)).custom_data["agent"])
+        assert agent["variant"] == "paper" and agent["selection"] == "argmin", bag
+        assert agent["model_sha256"] == sha and agent["overrides"] == [], bag
 
 
 def test_report_draws_the_run_from_its_bag(ros_trial: dict, tmp_path: Path) -> None:

@@ -298,9 +298,10 @@ class AgentNode(Node):
                 f"step {step} planned for {decision.planning_ms:.0f} ms, longer than the "
                 f"{period_ms:.0f} ms control period (profile {self.p['profile']}); the "
                 "controller keeps driving to the last waypoint", throttle_duration_sec=5.0)
+        settings = self.policy.record() if self.p["policy"] != "teacher" else None
         plan, candidates, status = decision_views(stamp, step, xy, decision, self.p["policy"],
                                                   self.trial.trial if self.trial else -1,
-                                                  period_ms, overrun)
+                                                  period_ms, overrun, settings)
         self.pub_plan.publish(plan)
         self.pub_candidates.publish(candidates)
         self.pub_status.publish(status)

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from nav_msgs.msg import Path
@@ -16,12 +18,15 @@ SELECTED_RGBA = (0.0, 0.0, 0.0, 1.0)
 
 
 def decision_views(stamp: int, step: int, xy: np.ndarray, decision: Decision, policy: str,
-                   trial: int, period_ms: float, overrun: bool = False
+                   trial: int, period_ms: float, overrun: bool = False,
+                   settings: Mapping[str, object] | None = None
                    ) -> tuple[Path, MarkerArray, DiagnosticStatus]:
     """(plan, candidates, status) answering the observation stamped `stamp` at `xy`.
 
     period_ms: the control period Δt; overrun: the step planned for longer than that while
-    the simulator runs in realtime (the status is then a WARN).
+    the simulator runs in realtime (the status is then a WARN). settings: the planner's
+    `record()` (variant, settings in force, model sha256), sent as the status value
+    'settings' (JSON) so that every recording says which agent it holds.
 
     The plan starts at the waypoint (plan[0]); each candidate line and the selected one
     start at the disc's position so that a viewer shows where they lead from.
@@ -40,6 +45,7 @@ def decision_views(stamp: int, step: int, xy: np.ndarray, decision: Decision, po
         "preference_variance": decision.preference_variance,
         "planning_ms": decision.planning_ms, "period_ms": period_ms, "overrun": overrun,
         "policy": policy, "trial": trial,
+        **({"settings": dict(settings)} if settings is not None else {}),
     }
     level = DiagnosticStatus.WARN if overrun else DiagnosticStatus.OK
     status = conv.status_msg("agent/status", policy, values, level=level[0],

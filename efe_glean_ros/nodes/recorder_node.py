@@ -12,6 +12,7 @@ bag and the reason, exit status 1; the rest of the stack runs on.
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from datetime import datetime
@@ -61,6 +62,7 @@ class RecorderNode(Node):
             self.bag.add_topic(topic.name, topic.type_name, topic.qos.as_yaml())
             self.create_subscription(topic.msg_class, topic.name, self._writer_for(topic.name),
                                      topic.qos.deeper(QUEUE_DEPTH).profile(), raw=True)
+        self.agent_noted = False  # the planner's settings are in custom_data
         self.get_logger().info(f"recording {len(c.TOPICS)} topics to {self.bag_path}")
 
     def _writer_for(self, topic: str):
@@ -74,6 +76,8 @@ class RecorderNode(Node):
                     "read back; `efe-glean bag repair` finalises the bag)") from exc
             if topic == c.TRIAL.name:
                 self._note_trial(data)
+            elif topic == c.STATUS.name and not self.agent_noted:
+                self._note_agent(data)
         return write
 
     def _note_trial(self, data: bytes) -> None:
@@ -81,6 +85,14 @@ class RecorderNode(Node):
         values = status_values(deserialize_message(data, c.TRIAL.msg_class))
         if values.get("event") == "start":
             self.bag.update_custom_data(trial_setup(values))
+
+    def _note_agent(self, data: bytes) -> None:
+        """Keep the planner's settings (variant, settings in force, model sha256: the status
+        value 'settings') in metadata.yaml's custom_data, once."""
+        values = status_values(deserialize_message(data, c.STATUS.msg_class))
+        if "settings" in values:
+            self.bag.update_custom_data({"agent": json.loads(values["settings"])})
+            self.agent_noted = True
 
     def close(self) -> None:
         """Finalise the bag (called once spinning has stopped and the queue is drained)."""

@@ -75,6 +75,7 @@ adaptive vectors"). Columns that enter at the far end (a fixed horizon) start at
 from __future__ import annotations
 
 import copy
+import hashlib
 import math
 import time
 from collections.abc import Mapping
@@ -413,6 +414,7 @@ class EfeGleanAgent:
         self.goal_pref = self.model.normalise(full.to(self.device))[
             model.config.head("goal").channels]  # (G,) ĝ in model units
         self.generator = torch.Generator()
+        self.model_sha256: str | None = None  # of the checkpoint file, when loaded from one
         self.reset(config.seed)
 
     # ----------------------------------------------------------------- trial control
@@ -494,6 +496,12 @@ class EfeGleanAgent:
         self.next_step += 1
 
     # ----------------------------------------------------------------- one step
+    def record(self) -> dict[str, object]:
+        """What a recording keeps of this agent: its type, variant, every variant setting in
+        force, the overrides and the model's sha256 (set by `load_agent`)."""
+        return {"agent": self.config.agent, **self.config.settings_in_force(),
+                "model_sha256": self.model_sha256}
+
     def step(self, percept: Percept) -> Decision:
         """Plan once for world step `percept.step` (the next one: 0, 1, 2, …, or the one
         `resume_at` named)."""
@@ -712,6 +720,8 @@ def load_agent(exp: int, agent_type: str = "efe-glean", model_path: str | Path |
     model, _meta = load_model(path)
     config = AgentConfig(**{"exp": exp, "agent": agent_type, **overrides})
     try:
-        return EfeGleanAgent(model, config)
+        agent = EfeGleanAgent(model, config)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from None
+    agent.model_sha256 = hashlib.sha256(path.read_bytes()).hexdigest()
+    return agent
