@@ -134,16 +134,11 @@ EXP1_SETTINGS = ("exp1_score", "exp1_goal_steps", "extrinsic_scale")  # what Exp
 MAZE_SETTINGS = ("selection", "risk", "evidence_margin", "epistemic_pool", "extrinsic_scale")
 
 
-def given(args: argparse.Namespace, name: str) -> object:
-    """The option of a variant setting as given (None / 'auto': not given)."""
-    return getattr(args, name)
-
-
 def settings_in_force(args: argparse.Namespace) -> dict[str, object]:
     """The variant, every setting it decides as the run uses it (the options given, else the
     variant's), and which of them were given as overrides: what a run records."""
     names = EXP1_SETTINGS if args.exp == 1 else MAZE_SETTINGS
-    options = {name: given(args, name) for name in names}
+    options = {name: getattr(args, name) for name in names}  # None / 'auto': not given
     return {"variant": args.variant,
             **{name: variants.in_force(args.variant, name, args.agent, value)
                for name, value in options.items()},

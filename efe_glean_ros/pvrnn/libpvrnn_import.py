@@ -36,7 +36,7 @@ from efe_glean_ros.pvrnn.config import HeadConfig, LayerConfig, ModelConfig, pre
 from efe_glean_ros.pvrnn.model import PVRNN
 from efe_glean_ros.pvrnn.training import in_library_units
 
-HEAD_KINDS = {"fc": "tanh", "sm_out": "softmax"}  # LibPvrnn output layer → our head kind
+LIBPVRNN_HEADS = {"fc": "tanh", "sm_out": "softmax"}  # LibPvrnn output layer → head kind
 # Heads whose channels the authors ordered otherwise, per experiment: our channel k of the
 # head is their channel order[k]. Their Exp. 3 range beams are NE, NW, SE, SW (read off
 # their training set: at the start, slightly right of the stem's axis, the third beam is the
@@ -132,9 +132,9 @@ def _layers(path: Path, toml: dict) -> tuple[list[dict], list[dict]]:
         entries = list(toml["network"]["layers"])
     except (KeyError, TypeError):
         raise _fail(path, "has no [network] layers list") from None
-    outputs = [e for e in entries if e.get("type") in HEAD_KINDS]
+    outputs = [e for e in entries if e.get("type") in LIBPVRNN_HEADS]
     rnn = [e for e in entries if e.get("type") == "pvrnn"]
-    other = [e.get("type") for e in entries if e.get("type") not in (*HEAD_KINDS, "pvrnn")]
+    other = [e.get("type") for e in entries if e.get("type") not in (*LIBPVRNN_HEADS, "pvrnn")]
     if other or not rnn or not outputs:
         raise _fail(path, f"layer types must be fc, sm_out (outputs) and pvrnn, got "
                     f"{[e.get('type') for e in entries]}")
@@ -189,7 +189,7 @@ def import_libpvrnn(folder: str | Path, config_path: str | Path, epoch: int | No
     if meta.get("save", {}).get("rowMajorW") is not True:
         raise _fail(meta_path, "rowMajorW must be true (the only layout this import knows)")
     norms = _slice_norms(meta_path, meta, len(slices))
-    kinds = [HEAD_KINDS[e["type"]] for e in outputs]
+    kinds = [LIBPVRNN_HEADS[e["type"]] for e in outputs]
     exp, names = _head_names(exp, slices, kinds, config_path)
 
     heads, at, centre, half, ranges = [], 0, [], [], set()
