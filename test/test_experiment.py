@@ -232,9 +232,11 @@ def test_plan_classes_group_samples_by_decoded_plan() -> None:
 
 def test_a_run_records_its_variant_every_setting_in_force_and_the_overrides() -> None:
     from efe_glean_ros import experiment as ex
+    from efe_glean_ros.planning.variants import DEFAULT_VARIANT
 
     parse = ex.build_parser().parse_args
-    config = ex.run_config(parse(["--exp", "3", "--out", "x"]))
+    assert ex.run_config(parse(["--exp", "3", "--out", "x"]))["variant"] == DEFAULT_VARIANT
+    config = ex.run_config(parse(["--exp", "3", "--variant", "paper", "--out", "x"]))
     assert config["variant"] == "paper" and config["overrides"] == []
     assert (config["selection"], config["risk"], config["evidence_margin"],
             config["epistemic_pool"], config["extrinsic_scale"]) == ("argmin", "sample", 0.0,
@@ -251,14 +253,15 @@ def test_a_run_records_its_variant_every_setting_in_force_and_the_overrides() ->
                                     "--out", "x"]))
     assert (baseline["selection"], baseline["risk"], baseline["evidence_margin"]) == (
         "argmin", "sample", 0.0)
-    exp1 = ex.run_config(parse(["--exp", "1", "--out", "x"]))
+    exp1 = ex.run_config(parse(["--exp", "1", "--variant", "paper", "--out", "x"]))
     assert (exp1["exp1_score"], exp1["exp1_goal_steps"], exp1["extrinsic_scale"]) == (
         "sample", "all", 0.5)
     assert "selection" not in exp1 and "contact" not in exp1
     assert ex.run_config(parse(["--exp", "1", "--variant", "extended", "--out", "x"]))[
         "exp1_score"] == "lookahead"
     path = ex.model_path(parse(["--exp", "2", "--out", "x"]))
-    for recorded in (ex.run_config(parse(["--exp", "2", "--out", "x"])), extended):
+    for recorded in (ex.run_config(parse(["--exp", "2", "--variant", "paper", "--out", "x"])),
+                     extended):
         assert list(ex.run_trials(recorded, path, [], workers=1)) == []  # the agent only
         agent_config = ex._WORKER["policy"].config
         in_force = agent_config.settings_in_force()
@@ -283,8 +286,8 @@ def test_exp1_offers_every_score_of_the_analysis():
     action = next(a for a in parser._actions if a.dest == "exp1_score")
     assert tuple(action.choices) == SCORES and action.default is None
     for score in SCORES:
-        config = ex.run_config(parser.parse_args(["--exp", "1", "--exp1-score", score,
-                                                  "--out", "x"]))
+        config = ex.run_config(parser.parse_args(["--exp", "1", "--variant", "paper",
+                                                  "--exp1-score", score, "--out", "x"]))
         assert config["exp1_score"] == score
         assert config["overrides"] == ([] if score == "sample" else ["exp1_score"])
 

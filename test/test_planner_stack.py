@@ -84,12 +84,14 @@ def test_an_inprocess_trial_records_the_stacks_bag(ros_trial: dict, tmp_path: Pa
             n for _, n in mine.values())
     # both bags say which agent they hold: variant, settings in force, model sha256
     from efe_glean_ros.planning.agent import default_model_path
+    from efe_glean_ros.planning.variants import DEFAULT_VARIANT, variant_value
     from efe_glean_ros.recording.bag_reader import read_bag
 
     sha = hashlib.sha256(default_model_path(2).read_bytes()).hexdigest()
     for bag in (local["bag"], ros_trial["bag"]):
         agent = json.loads(read_bag(Path(bag)).custom_data["agent"])
-        assert agent["variant"] == "paper" and agent["selection"] == "argmin", bag
+        assert agent["variant"] == DEFAULT_VARIANT, bag
+        assert agent["selection"] == variant_value(DEFAULT_VARIANT, "selection"), bag
         assert agent["model_sha256"] == sha and agent["overrides"] == [], bag
 
 
@@ -159,10 +161,12 @@ def test_the_planning_agent_shows_the_contract(stack, tmp_path: Path) -> None:
     agent = stack.start("agent", exp=2, policy="efe-glean", samples=5, iterations=3, seed=1,
                         wait_for_subscribers=2)
     stack.spin_until(lambda: ended, 120.0, "the end of the planner's trial")
-    # the node's auto and −1: the default variant's, the paper's
-    assert "efe-glean (paper variant)" in agent.log()
-    assert "selection argmin, evidence margin 0 nats, epistemic pool 0 m, risk sample" in \
-        agent.log()
+    # the node's auto and −1: the default variant's
+    from efe_glean_ros.planning.variants import DEFAULT_VARIANT, variant_value
+
+    assert f"efe-glean ({DEFAULT_VARIANT} variant)" in agent.log()
+    assert (f"selection {variant_value(DEFAULT_VARIANT, 'selection')}, evidence margin 0 "
+            "nats, epistemic pool 0 m, risk sample") in agent.log()
     stack.spin_until(lambda: len(status) >= 4 and candidates, 30.0, "the agent's views")
 
     seen = dict(node.get_topic_names_and_types())

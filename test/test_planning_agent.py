@@ -61,7 +61,8 @@ def tiny_model(seed: int = 0, dtype: torch.dtype = torch.float32) -> PVRNN:
 
 def tiny_agent(**overrides) -> EfeGleanAgent:
     dtype = torch.float64 if overrides.get("dtype") == "float64" else torch.float32
-    settings = dict(samples=5, er_iterations=4, plan_iterations=4, trial_steps=T_TINY, seed=3)
+    settings = dict(samples=5, er_iterations=4, plan_iterations=4, trial_steps=T_TINY, seed=3,
+                    variant="paper")  # the tests of one variant's rules name theirs
     settings.update(overrides)
     return EfeGleanAgent(tiny_model(dtype=dtype), AgentConfig(**settings))
 
@@ -307,7 +308,10 @@ def test_the_contingent_risk_adds_to_g_and_leaves_the_plans_as_they_are():
 
 
 def test_auto_selection_is_the_variants_argmin_in_paper_follow_in_reference_and_extended():
-    assert AgentConfig().variant == "paper" and AgentConfig().selection_rule == "argmin"
+    from efe_glean_ros.planning.variants import DEFAULT_VARIANT
+
+    assert AgentConfig().variant == DEFAULT_VARIANT
+    assert AgentConfig(variant="paper").selection_rule == "argmin"
     assert AgentConfig().beta == 100.0
     for variant in ("reference", "extended"):
         assert AgentConfig(variant=variant).selection_rule == "follow"
