@@ -21,7 +21,8 @@ This module imports nothing heavy, so command lines can offer its choices cheapl
 from __future__ import annotations
 
 VARIANTS = ("paper", "reference", "extended")
-DEFAULT_VARIANT = "paper"
+DEFAULT_VARIANT = "reference"  # measured closest to the paper with the authors' networks
+# (Table 2 and Table 3 with each faithful variant: docs/agent.md)
 AGENTS = ("efe-glean", "t-glean", "t-glean-sampled", "habituation")
 
 
