@@ -246,7 +246,8 @@ class TMazeWorld:
     def _build(self) -> None:
         self.space, self.body, self.disc = build_space(self._obstacle)
         self.body.velocity_func = self._apply_command
-        self._beam_filter = pymunk.ShapeFilter(mask=WALL_CATEGORY)
+        self._walls_only = pymunk.ShapeFilter(mask=WALL_CATEGORY)  # beams and the disc's
+        # sweep see walls and the obstacle, not the disc itself
 
     def _apply_command(self, body: pymunk.Body, gravity: pymunk.Vec2d, damping: float,
                        dt: float) -> None:
@@ -269,7 +270,7 @@ class TMazeWorld:
         length = (end - start).length
         if length == 0.0:
             return
-        hit = self.space.segment_query_first(start, end, g.DISC_RADIUS, self._beam_filter)
+        hit = self.space.segment_query_first(start, end, g.DISC_RADIUS, self._walls_only)
         if hit is not None:
             end = start + (end - start) * (max(0.0, hit.alpha * length - STOP_GAP) / length)
         self.body.position = end
@@ -384,7 +385,7 @@ class TMazeWorld:
         out = np.full(4, g.RANGE_MAX)
         for k, angle in enumerate(g.RANGE_ANGLES):
             end = (x + g.RANGE_MAX * math.cos(angle), y + g.RANGE_MAX * math.sin(angle))
-            hit = self.space.segment_query_first((x, y), end, 0.0, self._beam_filter)
+            hit = self.space.segment_query_first((x, y), end, 0.0, self._walls_only)
             if hit is not None:
                 out[k] = hit.alpha * g.RANGE_MAX
         return out
