@@ -31,7 +31,7 @@ setup(
     python_requires=">=3.11",
     entry_points={
         "console_scripts": [
-            "maze_sim = maze_sim.sim_node:main",
+            "maze_sim = efe_glean_ros.nodes.sim_node:main",
             "controller = efe_glean_ros.nodes.controller_node:main",
             "agent = efe_glean_ros.nodes.agent_node:main",
             "recorder = efe_glean_ros.nodes.recorder_node:main",

@@ -38,20 +38,20 @@ from pathlib import Path
 
 # Verbs that own their argument parsing: module path and function taking argv, returning a status.
 DELEGATED = {
-    "collect": ("efe_glean_ros.data_collection", "main"),
+    "collect": ("efe_glean_ros.rollout.collect", "main"),
     "train": ("efe_glean_ros.pvrnn.training", "train_main"),
     "import-model": ("efe_glean_ros.pvrnn.import_command", "import_main"),
     "inspect-model": ("efe_glean_ros.pvrnn.inspect_model", "inspect_main"),
-    "side-probe": ("efe_glean_ros.side_probe", "main"),
-    "bench": ("efe_glean_ros.bench", "bench_main"),
-    "trial": ("efe_glean_ros.trial_command", "trial_main"),
-    "experiment": ("efe_glean_ros.experiment", "experiment_main"),
-    "report": ("efe_glean_ros.report", "report_main"),
-    "results": ("efe_glean_ros.results_index", "results_main"),
+    "side-probe": ("efe_glean_ros.experiments.side_probe", "main"),
+    "bench": ("efe_glean_ros.bench.bench", "bench_main"),
+    "trial": ("efe_glean_ros.rollout.trial_command", "trial_main"),
+    "experiment": ("efe_glean_ros.experiments.run", "experiment_main"),
+    "report": ("efe_glean_ros.figures.report", "report_main"),
+    "results": ("efe_glean_ros.experiments.results_index", "results_main"),
 }
 
 NODE_MODULES = {
-    "maze_sim": "maze_sim.sim_node",
+    "maze_sim": "efe_glean_ros.nodes.sim_node",
     "controller": "efe_glean_ros.nodes.controller_node",
     "agent": "efe_glean_ros.nodes.agent_node",
     "recorder": "efe_glean_ros.nodes.recorder_node",
@@ -97,7 +97,7 @@ def cmd_wait_topic(args: argparse.Namespace) -> int:
 
 
 def cmd_bag_info(args: argparse.Namespace) -> int:
-    from efe_glean_ros.bag_summary import summarise_bag
+    from efe_glean_ros.recording.summary import summarise_bag
 
     summary = summarise_bag(Path(args.bag))
     if args.json:
@@ -121,7 +121,7 @@ def cmd_bag_info(args: argparse.Namespace) -> int:
 
 
 def cmd_bag_outcome(args: argparse.Namespace) -> int:
-    from efe_glean_ros.bag_summary import summarise_bag
+    from efe_glean_ros.recording.summary import summarise_bag
 
     ends = [e for e in summarise_bag(Path(args.bag))["trial_events"] if e["event"] == "end"]
     if not ends:

@@ -1,2 +1,3 @@
 """The T-maze worlds of the paper, free of ROS: geometry, the pymunk world (Exp. 2, 3), the
-discrete maze (Exp. 1) and the scripted teacher. The simulator node lives in `sim_node`."""
+discrete maze (Exp. 1) and the scripted teacher. Its simulator node is
+`efe_glean_ros.nodes.sim_node`."""

@@ -6,7 +6,7 @@ import json
 import subprocess
 import sys
 
-from efe_glean_ros.bench_plan import flops_per_sample_step
+from efe_glean_ros.bench.plan import flops_per_sample_step
 from efe_glean_ros.pvrnn.config import preset
 
 

@@ -199,6 +199,6 @@ def test_git_revision_names_a_commit_and_flags_edited_code():
     """Every result names its code: a full commit id, '+dirty' when the code differs."""
     import re
 
-    from efe_glean_ros.provenance import git_revision
+    from efe_glean_ros.common.provenance import git_revision
 
     assert re.fullmatch(r"[0-9a-f]{40}(\+dirty)?|unknown", git_revision())

@@ -1,4 +1,4 @@
-"""Training-set collection (`efe_glean_ros.data_collection`) against SPEC §4 and against the
+"""Training-set collection (`efe_glean_ros.rollout.collect`) against SPEC §4 and against the
 authors' own sets in shared/reference-data: shapes, per-channel statistics, where the
 trajectories start and end, and how often they visit the CS and end on red.
 
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from efe_glean_ros.data_collection import (
+from efe_glean_ros.rollout.collect import (
     Dataset,
     channel_names,
     collect,

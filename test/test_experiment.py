@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from efe_glean_ros.experiment_summary import wilson
+from efe_glean_ros.common.stats import wilson
 
 TINY = ["--exp", "2", "--samples", "4", "--iterations", "3", "--seed", "5"]
 
@@ -111,7 +111,7 @@ def test_exp1_first_step_analysis_writes_table2_a1_and_fig4a(tmp_path: Path) -> 
 def test_exp1_scores_the_goal_where_the_policy_ends_or_at_every_step() -> None:
     import numpy as np
 
-    from efe_glean_ros.exp1_analysis import first_step
+    from efe_glean_ros.experiments.exp1 import first_step
     from efe_glean_ros.planning.agent import MODELS_DIR
     from efe_glean_ros.pvrnn.checkpoint import load_model
 
@@ -158,7 +158,7 @@ def test_the_shipped_exp1_model_imagines_the_end_the_cs_names() -> None:
     import numpy as np
     import torch
 
-    from efe_glean_ros.exp1_lookahead import REPLICAS, imagined_risks
+    from efe_glean_ros.experiments.exp1_lookahead import REPLICAS, imagined_risks
     from efe_glean_ros.planning.agent import MODELS_DIR
     from efe_glean_ros.pvrnn.checkpoint import load_model
     from maze_sim import discrete_env as de
@@ -188,7 +188,7 @@ def test_the_shipped_exp1_model_imagines_the_end_the_cs_names() -> None:
 
 
 def test_table2_and_a1_from_known_trials() -> None:
-    from efe_glean_ros.exp1_analysis import table2_and_a1
+    from efe_glean_ros.experiments.exp1 import table2_and_a1
 
     trials = [{"efe": [0.0, 5.0], "preferred": [True, False], "selected": 0},
               {"efe": [1.0, 0.0], "preferred": [True, False], "selected": 1}]
@@ -202,7 +202,7 @@ def test_table2_and_a1_from_known_trials() -> None:
 
 
 def test_plan_classes_group_samples_by_decoded_plan() -> None:
-    from efe_glean_ros.exp1_analysis import plan_classes, plan_classes_markdown
+    from efe_glean_ros.experiments.exp1 import plan_classes, plan_classes_markdown
 
     cbl, cll = [0, 1, 2], [0, 2, 2]
     trials = [{"policies": [cbl, cll, cll], "final_colours": ["red", "red", "white"],
@@ -231,7 +231,7 @@ def test_plan_classes_group_samples_by_decoded_plan() -> None:
 
 
 def test_a_run_records_its_variant_every_setting_in_force_and_the_overrides() -> None:
-    from efe_glean_ros import experiment as ex
+    from efe_glean_ros.experiments import run as ex
     from efe_glean_ros.planning.variants import DEFAULT_VARIANT
 
     parse = ex.build_parser().parse_args
@@ -259,18 +259,20 @@ def test_a_run_records_its_variant_every_setting_in_force_and_the_overrides() ->
     assert "selection" not in exp1 and "contact" not in exp1
     assert ex.run_config(parse(["--exp", "1", "--variant", "extended", "--out", "x"]))[
         "exp1_score"] == "lookahead"
+    from efe_glean_ros.experiments import worker
+
     path = ex.model_path(parse(["--exp", "2", "--out", "x"]))
     for recorded in (ex.run_config(parse(["--exp", "2", "--variant", "paper", "--out", "x"])),
                      extended):
         assert list(ex.run_trials(recorded, path, [], workers=1)) == []  # the agent only
-        agent_config = ex._WORKER["policy"].config
+        agent_config = worker._WORKER["policy"].config
         in_force = agent_config.settings_in_force()
         for name in ex.MAZE_SETTINGS:
             assert in_force[name] == recorded[name], name
 
 
 def test_obstacle_contacts_count_the_steps_that_end_touching_the_obstacle():
-    from efe_glean_ros.inprocess_trial import obstacle_contacts
+    from efe_glean_ros.rollout.inprocess import obstacle_contacts
     from maze_sim.geometry import obstacle_rect
 
     rect = obstacle_rect(0.6)  # x 0.6–1.1, y 2.5–3.0
@@ -279,8 +281,8 @@ def test_obstacle_contacts_count_the_steps_that_end_touching_the_obstacle():
 
 
 def test_exp1_offers_every_score_of_the_analysis():
-    from efe_glean_ros import experiment as ex
-    from efe_glean_ros.exp1_analysis import SCORES
+    from efe_glean_ros.experiments import run as ex
+    from efe_glean_ros.experiments.exp1 import SCORES
 
     parser = ex.build_parser()
     action = next(a for a in parser._actions if a.dest == "exp1_score")
@@ -295,7 +297,7 @@ def test_exp1_offers_every_score_of_the_analysis():
 def test_exp3_success_by_goal_and_obstacle_side() -> None:
     """Exp. 3 summaries break success down by goal side and the obstacle's side of the
     stem (its centre left or right of x = 1.5 m); a trial without obstacle is 'none'."""
-    from efe_glean_ros.experiment_summary import summarise, summary_markdown
+    from efe_glean_ros.experiments.summary import summarise, summary_markdown
 
     def trial(i, goal, obstacle, success):
         return {"trial_index": i, "goal_side": goal, "obstacle": obstacle, "cs_seen": True,
@@ -323,8 +325,8 @@ def test_the_timeline_gives_when_a_trial_reads_the_cs_and_takes_its_side() -> No
     a wobble across the centre line, then into one arm; a trial that never reaches the CS
     counts only for the side steps. With τ_p 3 the CS (last sensed at step 3) leaves the
     window at step 6; the chosen plan's end changes side at steps 2 and 5."""
-    from efe_glean_ros.experiment_summary import summarise, summary_markdown
-    from efe_glean_ros.trial_timeline import cs_step, last_side_change, side_step
+    from efe_glean_ros.experiments.summary import summarise, summary_markdown
+    from efe_glean_ros.experiments.timeline import cs_step, last_side_change, side_step
 
     via_cs = [(1.5, 1.5), (1.5, 0.9), (1.49, 0.4), (1.51, 0.3), (1.5, 1.4), (1.52, 2.5),
               (1.48, 2.5), (1.2, 2.5), (0.5, 2.5)]

@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from efe_glean_ros.data_collection import collect, save_dataset
 from efe_glean_ros.pvrnn.config import preset
 from efe_glean_ros.pvrnn.inspect_model import (
     classify,
@@ -20,6 +19,7 @@ from efe_glean_ros.pvrnn.inspect_model import (
     inspect_main,
 )
 from efe_glean_ros.pvrnn.training import train
+from efe_glean_ros.rollout.collect import collect, save_dataset
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference-data"
 REF_FILES = {2: "pftmazemsgs_80_25_10.npy", 3: "pftmazeobsv3s_64_60_12.npy"}

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 from ros_harness import VENV_BIN
 
-from efe_glean_ros.internals_figures import TracingAgent, arm_candidates, cs_steps
-from efe_glean_ros.paper_figures import first_obstacle_step, ray_box_distance, unscaled_efe
-from efe_glean_ros.report import RunRecord, read_run
+from efe_glean_ros.figures.internals import TracingAgent, arm_candidates, cs_steps
+from efe_glean_ros.figures.paper import first_obstacle_step, ray_box_distance, unscaled_efe
+from efe_glean_ros.figures.run_record import RunRecord, read_run
 
 TINY = ["--samples", "4", "--iterations", "3"]
 
@@ -77,7 +77,7 @@ def test_rays_and_the_first_obstacle_step_match_the_simulators_beams() -> None:
     world = TMazeWorld(WorldParams(exp=3))
     world.reset(seed=0, obstacle=g.obstacle_rect(0.6))
     run = RunRecord(start={"obstacle": str(list(world.obstacle_rect.as_tuple()))})
-    from maze_sim.sim_messages import world_markers
+    from efe_glean_ros.nodes.sim_messages import world_markers
 
     run.world = list(world_markers(world, 0).markers)
     ys = np.linspace(1.5, 2.5, 21)
@@ -101,8 +101,8 @@ def test_fig8_undoes_the_precision_of_the_extrinsic_term() -> None:
 
 
 def test_a_rerun_with_the_full_count_repeats_the_traced_step() -> None:
-    from efe_glean_ros.inprocess_trial import run_trial
     from efe_glean_ros.planning.agent import load_agent
+    from efe_glean_ros.rollout.inprocess import run_trial
     from maze_sim.world import WorldParams
 
     tracer = TracingAgent(load_agent(3, "efe-glean", samples=4, er_iterations=3,

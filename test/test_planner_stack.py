@@ -66,7 +66,7 @@ def test_an_inprocess_trial_records_the_stacks_bag(ros_trial: dict, tmp_path: Pa
     from rosbags.highlevel import AnyReader
 
     from efe_glean_ros.recording.bag_reader import topics
-    from efe_glean_ros.ros_trial import trial_from_bag
+    from efe_glean_ros.rollout.ros_stack import trial_from_bag
 
     done = efe_glean(["trial", *SHORT, "--json", "--record", "--bag-dir", str(tmp_path),
                       "--bag-name", "local"])

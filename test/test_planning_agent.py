@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import torch
 
-from efe_glean_ros.decision import Percept
+from efe_glean_ros.control.decision import Percept
 from efe_glean_ros.planning import agent as agent_mod
 from efe_glean_ros.planning import contingent
 from efe_glean_ros.planning.agent import (
@@ -525,7 +525,7 @@ def test_config_is_validated():
 
 # ----------------------------------------------------------------------------- shipped model
 def test_a_short_trial_with_the_shipped_exp2_model_stays_in_the_maze():
-    from efe_glean_ros.inprocess_trial import run_trial
+    from efe_glean_ros.rollout.inprocess import run_trial
     from maze_sim import geometry as g
 
     result = run_trial(2, "efe-glean", seed=0, samples=6, er_iterations=8, plan_iterations=8)
@@ -538,7 +538,7 @@ def test_a_short_trial_with_the_shipped_exp2_model_stays_in_the_maze():
 
 
 def test_a_seeded_trial_gives_bit_identical_waypoints_in_two_inprocess_runs():
-    from efe_glean_ros.inprocess_trial import run_trial
+    from efe_glean_ros.rollout.inprocess import run_trial
 
     runs = [run_trial(2, "efe-glean", seed=7, samples=6, er_iterations=6, plan_iterations=6)
             for _ in range(2)]

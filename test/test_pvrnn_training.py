@@ -166,7 +166,7 @@ def test_fused_and_autograd_training_agree(tmp_path):
 
 
 def test_progress_bar_and_entry_point(tmp_path, capsys):
-    from efe_glean_ros.data_collection import collect, save_dataset
+    from efe_glean_ros.rollout.collect import collect, save_dataset
 
     save_dataset(tmp_path / "exp1.npz", collect(1, 0))
     out = tmp_path / "exp1.pt"
@@ -193,7 +193,7 @@ def test_benchmark_reports_timing():
 
 
 def test_per_layer_options_reach_the_checkpoint_and_bad_values_are_refused(tmp_path, capsys):
-    from efe_glean_ros.data_collection import collect, save_dataset
+    from efe_glean_ros.rollout.collect import collect, save_dataset
 
     save_dataset(tmp_path / "exp1.npz", collect(1, 0))
     base = ["--exp", "1", "--epochs", "3", "--data", str(tmp_path / "exp1.npz"), "--quiet"]
@@ -261,8 +261,8 @@ def test_first_step_weight_and_adam_eps_options(tmp_path, capsys):
     """--first-step-weight sets each layer's first-step meta-prior (it reaches the free
     energy), --adam-eps the optimiser's ε; both are stored, and a checkpoint written
     before ε was a setting resumes under the default."""
-    from efe_glean_ros.data_collection import collect, save_dataset
     from efe_glean_ros.pvrnn.free_energy import meta_prior_weights
+    from efe_glean_ros.rollout.collect import collect, save_dataset
 
     save_dataset(tmp_path / "exp1.npz", collect(1, 0))
     base = ["--exp", "1", "--epochs", "3", "--data", str(tmp_path / "exp1.npz"), "--quiet"]

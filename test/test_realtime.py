@@ -8,7 +8,7 @@ import signal
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 
-from efe_glean_ros.decision import is_backlog
+from efe_glean_ros.control.decision import is_backlog
 from msg_defs import contract as c
 from msg_defs import conversions as conv
 from msg_defs.conversions import status_values

@@ -295,7 +295,7 @@ def test_a_flood_of_positions_and_waypoints_keeps_memory_bounded_and_acts_on_the
         tmp_path: Path) -> None:
     """A 4 s, 1 kHz flood (`efe-glean bench flood` runs the 30 s one): every node stays up,
     grows by under 50 MB, and the controller's last answer is to the last waypoint."""
-    from efe_glean_ros.bench_flood import bench_flood
+    from efe_glean_ros.bench.flood import bench_flood
 
     result = bench_flood(seconds=4.0, rate=1000.0, domain_id=new_domain_id(),
                          work_dir=tmp_path)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from efe_glean_ros.results_index import index_markdown, inside, results_main
+from efe_glean_ros.experiments.results_index import index_markdown, inside, results_main
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import pytest
 
-from efe_glean_ros.data_collection import collect
 from efe_glean_ros.pvrnn.checkpoint import data_sha256, load_model
 from efe_glean_ros.pvrnn.inspect_model import (
     error_regression_check,
@@ -21,6 +20,7 @@ from efe_glean_ros.pvrnn.inspect_model import (
     shipped_model_path,
 )
 from efe_glean_ros.pvrnn.training import recommended_adam_eps, recommended_config
+from efe_glean_ros.rollout.collect import collect
 
 
 @pytest.fixture(scope="module", params=[1, 2, 3])

@@ -158,7 +158,7 @@ def test_bad_arguments_raise_value_error():
 def test_a_cs_hold_stands_that_many_more_steps_on_the_cs(exp):
     """cs_hold = k: the CS patterns sense the CS colour k more times, then go on as before
     (the other patterns are unchanged)."""
-    from efe_glean_ros.data_collection import run_teacher_trial
+    from efe_glean_ros.rollout.collect import run_teacher_trial
 
     def cs_rows(rows: np.ndarray) -> int:
         if exp == 2:  # one-hot blue, green, red, white

@@ -33,7 +33,15 @@ from sensor_msgs.msg import LaserScan
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import MarkerArray
 
-from efe_glean_ros.decision import Decision, Percept, TrialInfo, agent_seed, ends_trial, is_backlog
+from efe_glean_ros.control.decision import (
+    Decision,
+    Percept,
+    TrialInfo,
+    agent_seed,
+    ends_trial,
+    is_backlog,
+)
+from efe_glean_ros.control.teacher_policy import TEACHER_PATTERNS, TeacherPolicy
 from efe_glean_ros.nodes.agent_views import decision_views
 from efe_glean_ros.nodes.node_params import Param, declare_params
 from efe_glean_ros.nodes.percept_assembler import PerceptAssembler
@@ -55,7 +63,6 @@ from efe_glean_ros.planning.profiles import (
     SYNC_MODES,
 )
 from efe_glean_ros.planning.variants import DEFAULT_VARIANT, VARIANTS
-from efe_glean_ros.teacher_policy import TEACHER_PATTERNS, TeacherPolicy
 from msg_defs import contract as c
 from msg_defs import conversions as conv
 from msg_defs.observation import is_red

@@ -10,7 +10,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from nav_msgs.msg import Path
 from visualization_msgs.msg import MarkerArray
 
-from efe_glean_ros.decision import Decision
+from efe_glean_ros.control.decision import Decision
 from msg_defs import conversions as conv
 
 CANDIDATE_RGBA = (0.6, 0.6, 0.6, 0.5)

@@ -1,5 +1,5 @@
 """The controller node: `/agent/waypoint` + `/maze/position` → `/cmd_vel` by the P law of
-`efe_glean_ros.controller_law`.
+`efe_glean_ros.control.law`.
 
 - lockstep: one command per observation: it answers the position of stamp S once it holds
   the waypoint of stamp S (the agent stamps a waypoint with the observation it answers). A
@@ -27,7 +27,7 @@ from geometry_msgs.msg import PointStamped, Twist
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from efe_glean_ros.controller_law import KP_REFERENCE, ControlLaw
+from efe_glean_ros.control.law import KP_REFERENCE, ControlLaw
 from efe_glean_ros.nodes.node_params import Param, declare_params
 from efe_glean_ros.nodes.spin import run_node
 from maze_sim.geometry import distance_to_free_space

@@ -86,7 +86,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from efe_glean_ros.decision import Decision, Percept
+from efe_glean_ros.control.decision import Decision, Percept
 from efe_glean_ros.planning import variants
 from efe_glean_ros.planning.contingent import contingent_risk, maze_branches
 from efe_glean_ros.planning.efe_terms import (

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from efe_glean_ros.provenance import git_revision
+from efe_glean_ros.common.provenance import git_revision
 from efe_glean_ros.pvrnn.config import ModelConfig
 from efe_glean_ros.pvrnn.model import PVRNN
 

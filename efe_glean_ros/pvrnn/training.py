@@ -78,7 +78,7 @@ class TrainResult:
 def load_training_array(path: str | Path) -> tuple[np.ndarray, dict]:
     """(S, T, D) float32 array and metadata from a collected .npz (or a bare .npy).
 
-    Reads the format of `efe_glean_ros.data_collection.save_dataset` (keys `data`, `meta`)
+    Reads the format of `efe_glean_ros.rollout.collect.save_dataset` (keys `data`, `meta`)
     without importing it (the agent core does not import the simulator side).
     """
     path = Path(path)

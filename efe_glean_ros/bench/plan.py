@@ -24,7 +24,7 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-from efe_glean_ros.decision import Percept
+from efe_glean_ros.control.decision import Percept
 from efe_glean_ros.planning.agent import EfeGleanAgent, load_agent
 from efe_glean_ros.pvrnn import native_kernel
 from efe_glean_ros.pvrnn.config import ModelConfig
@@ -77,8 +77,8 @@ class _PerceptTap:
 def teacher_percepts(exp: int, seed: int) -> list[Percept]:
     """The observations of a seeded cs-goal teacher trial run to its full length (every
     step a policy answers: 0 … T − 1)."""
-    from efe_glean_ros.inprocess_trial import run_trial
-    from efe_glean_ros.teacher_policy import TeacherPolicy
+    from efe_glean_ros.control.teacher_policy import TeacherPolicy
+    from efe_glean_ros.rollout.inprocess import run_trial
     from maze_sim.world import WorldParams
 
     tap = _PerceptTap(TeacherPolicy(exp, "cs-goal"))

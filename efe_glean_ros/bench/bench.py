@@ -9,10 +9,10 @@
 `train` times full-batch training epochs of the shipped configuration at the paper's data
 size and prints ms per epoch (median of 5 blocks), epochs per second and the projected wall
 time of the reference's 200,000 epochs. `plan` times complete EFE-GLean steps on the shipped
-model (see `efe_glean_ros.bench_plan`): median and p90 step time, iterations per second,
+model (see `efe_glean_ros.bench.plan`): median and p90 step time, iterations per second,
 achieved GFLOP/s and the ratio to a matmul roofline measured in the same run. `flood`
 floods the controller, agent and recorder with 1 kHz waypoints and positions and prints
-their latency, memory growth and what the recorder kept (`efe_glean_ros.bench_flood`).
+their latency, memory growth and what the recorder kept (`efe_glean_ros.bench.flood`).
 `fuzz` reads thousands of mutated bags (`efe_glean_ros.recording.bag_fuzz`) and prints how
 many gave sound messages and how many a BagError; anything else fails it.
 """
@@ -44,7 +44,7 @@ def bench_train(args: argparse.Namespace) -> int:
 
 
 def bench_plan(args: argparse.Namespace) -> int:
-    from efe_glean_ros.bench_plan import bench_plan, format_bench
+    from efe_glean_ros.bench.plan import bench_plan, format_bench
     from efe_glean_ros.planning.profiles import resolve_profile
 
     s = resolve_profile({"profile": args.profile, "samples": args.samples,
@@ -58,7 +58,7 @@ def bench_plan(args: argparse.Namespace) -> int:
 
 
 def bench_flood(args: argparse.Namespace) -> int:
-    from efe_glean_ros.bench_flood import bench_flood, format_flood
+    from efe_glean_ros.bench.flood import bench_flood, format_flood
 
     result = bench_flood(seconds=args.seconds, rate=args.rate, domain_id=args.domain_id)
     print(json.dumps(result) if args.json else format_flood(result))

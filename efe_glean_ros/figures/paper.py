@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from efe_glean_ros.report import RunRecord, draw_maze, snapshot_steps
+from efe_glean_ros.figures.run_record import RunRecord, draw_maze, snapshot_steps
 from maze_sim.geometry import RANGE_ANGLES, RANGE_MAX
 
 Box = tuple[float, float, float, float]  # x0, y0, x1, y1 in m

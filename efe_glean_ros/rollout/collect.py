@@ -40,8 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
-from efe_glean_ros.controller_law import KP_REFERENCE, ControlLaw
-from efe_glean_ros.provenance import git_revision
+from efe_glean_ros.common.provenance import git_revision
+from efe_glean_ros.control.law import KP_REFERENCE, ControlLaw
 from maze_sim import discrete_env as de
 from maze_sim import geometry as g
 from maze_sim.teacher import PATTERNS, Teacher
@@ -340,10 +340,10 @@ def collect_main(exp: int, seed: int, out: str | Path, cs_hold: int = 0,
 
 
 def main(argv: list[str] | None = None) -> int:
-    """`python -m efe_glean_ros.data_collection --exp N --seed S --out PATH`."""
+    """`python -m efe_glean_ros.rollout.collect --exp N --seed S --out PATH`."""
     import argparse
 
-    from efe_glean_ros.world_options import add_world_options, world_settings
+    from efe_glean_ros.rollout.world_options import add_world_options, world_settings
 
     p = argparse.ArgumentParser(prog="efe-glean collect", description=__doc__.splitlines()[0])
     p.add_argument("--exp", type=int, choices=EXPERIMENTS, required=True)

@@ -12,113 +12,13 @@ recorded elsewhere.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
-from efe_glean_ros.bag_summary import trial_events
-from efe_glean_ros.recording.bag_reader import BagError, deserialize, read_bag
+from efe_glean_ros.figures.run_record import RunRecord, draw_maze, read_run, snapshot_steps
+from efe_glean_ros.recording.bag_reader import BagError
 from msg_defs import contract as c
-from msg_defs.conversions import point_xy, stamp_ns, status_values
-
-STATUS_SERIES = ("efe", "extrinsic", "epistemic", "preference_variance")
-
-
-@dataclass
-class RunRecord:
-    """What a report draws, in step order (lists have one entry per planned step)."""
-
-    world: list = field(default_factory=list)  # visualization_msgs/Marker of /maze/world
-    path: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (S, 2) m
-    path_steps: list[int] = field(default_factory=list)  # (S,) the step of each path row
-    steps: list[int] = field(default_factory=list)
-    series: dict[str, list[float]] = field(default_factory=lambda: {k: [] for k in
-                                                                    STATUS_SERIES})
-    candidates: dict[int, list[np.ndarray]] = field(default_factory=dict)  # step → (H, 2)s
-    selected: dict[int, np.ndarray] = field(default_factory=dict)  # step → (H, 2)
-    outcome: dict[str, str] = field(default_factory=dict)  # the trial's end event
-    start: dict[str, str] = field(default_factory=dict)  # the trial's start event
-
-
-def read_run(bag: Path, trial: int = 0, allow_damaged: bool = False) -> RunRecord:
-    """The messages of trial `trial` in `bag`; BagError if it holds no such trial, or if
-    the bag is damaged (truncated, garbled, unknown types) unless `allow_damaged`, which
-    draws what could be recovered."""
-    contents = read_bag(bag, recover=allow_damaged)
-    run = RunRecord()
-    events = trial_events(contents)
-    starts = [e for e in events if e.get("event") == "start" and e.get("trial") == str(trial)]
-    if not starts:
-        raise BagError(f"{bag}: no start event of trial {trial} on {c.TRIAL.name}")
-    run.start = starts[0]
-    run.outcome = next((e for e in events if e.get("event") == "end"
-                        and e.get("trial") == str(trial)), {})
-    t0 = int(run.start["start_time_ns"])
-    interval_ns = float(run.start["interval"]) * 1e9
-    t1 = t0 + int(run.outcome["step"]) * interval_ns if run.outcome else math.inf
-    for m in contents.on_topic(c.WORLD.name):
-        run.world = list(deserialize(m).markers)
-    path = {}
-    for m in contents.on_topic(c.POSITION.name):
-        msg = deserialize(m)
-        stamp = stamp_ns(msg.header.stamp)
-        if t0 <= stamp <= t1:
-            path[stamp] = point_xy(msg)
-    run.path = np.array([path[k] for k in sorted(path)]).reshape(-1, 2)
-    run.path_steps = [int(round((k - t0) / interval_ns)) for k in sorted(path)]
-    seen: set[int] = set()
-    for m in contents.on_topic(c.STATUS.name):
-        v = status_values(deserialize(m))
-        if v.get("trial") != str(trial) or int(v["step"]) in seen:
-            continue
-        seen.add(int(v["step"]))
-        run.steps.append(int(v["step"]))
-        for key in STATUS_SERIES:
-            run.series[key].append(float(v.get(key, "nan")))
-    for m in contents.on_topic(c.CANDIDATES.name):
-        msg = deserialize(m)
-        lines = [mk for mk in msg.markers if mk.points]
-        if not lines:
-            continue
-        stamp = stamp_ns(lines[0].header.stamp)
-        if not t0 <= stamp <= t1:
-            continue
-        step = int(round((stamp - t0) / interval_ns))
-        run.candidates[step] = [_xy(mk) for mk in lines if mk.ns == "candidates"]
-        chosen = [_xy(mk) for mk in lines if mk.ns == "selected"]
-        if chosen:
-            run.selected[step] = chosen[0]
-    return run
-
-
-def _xy(marker) -> np.ndarray:
-    return np.array([(p.x, p.y) for p in marker.points])
-
-
-def snapshot_steps(steps: Sequence[int], count: int = 3) -> list[int]:
-    """`count` steps spread over the run: the first, the last, and between."""
-    steps = sorted(steps)
-    if len(steps) <= count:
-        return steps
-    picks = np.linspace(0, len(steps) - 1, count).round().astype(int)
-    return sorted({steps[i] for i in picks})
-
-
-def draw_maze(ax, markers: Sequence) -> None:
-    """Walls, coloured floors and the obstacle of `/maze/world` on a matplotlib axis."""
-    from matplotlib.patches import Rectangle
-
-    for mk in markers:
-        if mk.type != mk.CUBE:
-            continue
-        x, y, w, h = mk.pose.position.x, mk.pose.position.y, mk.scale.x, mk.scale.y
-        ax.add_patch(Rectangle((x - w / 2, y - h / 2), w, h, zorder=1 if mk.ns == "floors"
-                               else 2, facecolor=(mk.color.r, mk.color.g, mk.color.b),
-                               alpha=max(0.35, mk.color.a), edgecolor="none"))
 
 
 def draw_report(run: RunRecord, out: Path, title: str) -> None:
@@ -207,7 +107,7 @@ def report_main(argv: Sequence[str] | None = None) -> int:
             draw_report(run, Path(args.out), title)
             written.append(args.out)
         if args.figures is not None:
-            from efe_glean_ros.paper_figures import draw_trial_figures
+            from efe_glean_ros.figures.paper import draw_trial_figures
 
             written += [str(f) for f in draw_trial_figures(run, Path(args.figures), title)]
     except (BagError, OSError, ValueError) as exc:
@@ -219,7 +119,7 @@ def report_main(argv: Sequence[str] | None = None) -> int:
 
 
 def _internals(args) -> int:
-    from efe_glean_ros.internals_figures import internals_figures
+    from efe_glean_ros.figures.internals import internals_figures
     from efe_glean_ros.planning.agent import overrides_from_settings
 
     out = Path(args.internals)

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from efe_glean_ros.decision import Decision, Percept
+from efe_glean_ros.control.decision import Decision, Percept
 from maze_sim.teacher import PATTERNS, Teacher
 
 TEACHER_PATTERNS = (*PATTERNS, "goal", "cs-goal")

@@ -15,26 +15,8 @@ import statistics
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from efe_glean_ros.trial_timeline import timeline, timeline_markdown
-
-Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile
-
-
-def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """The Wilson score interval of a binomial proportion (95 % by default); (0, 1) if n = 0."""
-    if n == 0:
-        return 0.0, 1.0
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    return max(0.0, centre - half), min(1.0, centre + half)
-
-
-def mean_sd(values: Sequence[float]) -> tuple[float, float]:
-    """(mean, sample sd) of `values`; NaNs when empty, sd 0 for one value."""
-    if not values:
-        return math.nan, math.nan
-    return statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else 0.0
+from efe_glean_ros.common.stats import mean_sd, wilson
+from efe_glean_ros.experiments.timeline import timeline, timeline_markdown
 
 
 def summarise(trials: Sequence[Mapping], config: Mapping, planned: int, run: Mapping) -> dict:
@@ -43,7 +25,7 @@ def summarise(trials: Sequence[Mapping], config: Mapping, planned: int, run: Map
     done = sorted(trials, key=lambda t: t["trial_index"])
     n = len(done)
     if config["exp"] == 1:
-        from efe_glean_ros.exp1_analysis import plan_classes, table2_and_a1
+        from efe_glean_ros.experiments.exp1 import plan_classes, table2_and_a1
 
         results = {"trials": n, "trials_planned": planned, "complete": n >= planned,
                    **({**table2_and_a1(done), "plan_classes": plan_classes(done)}
@@ -127,7 +109,7 @@ def summary_markdown(s: Mapping) -> str:
                                          if not k.startswith("git_revision")), "",
                 f"Command: `{t['command']}`; git revision {s['git_revision']}.", ""]
     if c["exp"] == 1:
-        from efe_glean_ros.exp1_analysis import table_markdown
+        from efe_glean_ros.experiments.exp1 import table_markdown
 
         body = table_markdown(r) if r["trials"] else ["No trial finished yet.", ""]
         return "\n".join([f"# Exp. 1 first step, {r['trials']} trials{state}", "", *body,

@@ -15,14 +15,14 @@ from collections.abc import Iterator, Sequence
 
 class _TrialActor:
     def __init__(self, init: tuple) -> None:
-        from efe_glean_ros.experiment import _worker_init
+        from efe_glean_ros.experiments.worker import init_worker
 
-        _worker_init(*init)
+        init_worker(*init)
 
     def run(self, seed: int, index: int) -> dict:
-        from efe_glean_ros.experiment import _run_trial
+        from efe_glean_ros.experiments.worker import run_trial_here
 
-        return _run_trial(seed, index)
+        return run_trial_here(seed, index)
 
 
 def run_on_ray(init: tuple, seed: int, todo: Sequence[int], workers: int,

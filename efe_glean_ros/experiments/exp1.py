@@ -51,7 +51,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from efe_glean_ros.experiment_summary import mean_sd, wilson
+from efe_glean_ros.common.stats import mean_sd, wilson
 from maze_sim.geometry import COLOUR_NAMES
 
 BETAS = (0.1, 1.0, 10.0, 100.0)  # Table A1
@@ -73,8 +73,8 @@ def first_step(model, seed: int, index: int, samples: int, iterations: int,
         raise ValueError(f"goal_steps must be one of {GOAL_STEPS}, got {goal_steps!r}")
     if score not in SCORES:
         raise ValueError(f"score must be one of {SCORES}, got {score!r}")
-    from efe_glean_ros.decision import agent_seed
-    from efe_glean_ros.exp1_lookahead import imagined_risks
+    from efe_glean_ros.control.decision import agent_seed
+    from efe_glean_ros.experiments.exp1_lookahead import imagined_risks
     from efe_glean_ros.planning.contingent import contingent_risk, leaf_paths
     from efe_glean_ros.planning.efe_terms import expected_free_energy, extrinsic_term
     from efe_glean_ros.planning.error_regression import AdaptiveWindow, error_regression

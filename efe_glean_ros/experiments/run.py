@@ -36,7 +36,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 
-from efe_glean_ros.experiment_summary import summarise, write_summary
+from efe_glean_ros.experiments.summary import summarise, write_summary
+from efe_glean_ros.experiments.worker import init_worker, run_trial_here
 from efe_glean_ros.planning import variants
 from efe_glean_ros.planning.profiles import (
     PROFILE_NAMES,
@@ -47,13 +48,10 @@ from efe_glean_ros.planning.profiles import (
     resolve_profile,
 )
 from efe_glean_ros.pvrnn import native_kernel
-from efe_glean_ros.world_options import WORLD_DEFAULTS, add_world_options, world_settings
+from efe_glean_ros.rollout.world_options import WORLD_DEFAULTS, add_world_options, world_settings
 
 AGENTS = ("efe-glean", "habituation", "t-glean", "t-glean-sampled")
-RESULT_KEYS = ("trial_index", "goal_side", "obstacle", "cs_seen", "success", "steps", "positions",
-               "colours", "waypoints", "plan_ends", "selected", "efe", "extrinsic",
-               "epistemic", "preference_variance", "step_ms", "iterations",
-               "obstacle_contacts", "wall_s")
+
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -147,7 +145,7 @@ def settings_in_force(args: argparse.Namespace) -> dict[str, object]:
 
 def run_config(args: argparse.Namespace) -> dict:
     """What makes two runs the same run (not the trial count, workers or --out)."""
-    from efe_glean_ros.provenance import git_revision
+    from efe_glean_ros.common.provenance import git_revision
 
     settings = resolve_profile({"profile": args.profile, "samples": args.samples,
                                 "iterations": args.iterations, "convergence_tol": args.tol},
@@ -232,54 +230,6 @@ def finished_trials(path: Path) -> dict[int, dict]:
     return done
 
 
-# ----------------------------------------------------------------------------- workers
-_WORKER: dict = {}
-
-
-def _worker_init(exp: int, agent: str, path: str, overrides: dict, world: dict) -> None:
-    """Each worker loads the model once and plans with one torch thread; `world`: the
-    WorldParams fields of every trial (`world_options.world_settings`)."""
-    import torch
-
-    torch.set_num_threads(1)
-    _WORKER.update(exp=exp, agent=agent, overrides=overrides, world=world)
-    if exp == 1:
-        from efe_glean_ros.pvrnn.checkpoint import load_model
-
-        _WORKER["model"] = load_model(path)[0].requires_grad_(False)
-        return
-    from efe_glean_ros.planning.agent import load_agent
-
-    _WORKER["policy"] = load_agent(exp, agent, path, threads=1, **overrides)
-
-
-def _run_trial(seed: int, index: int) -> dict:
-    from efe_glean_ros.decision import agent_seed
-    from efe_glean_ros.inprocess_trial import run_trial
-    from maze_sim.world import trial_seed
-
-    if _WORKER["exp"] == 1:
-        from efe_glean_ros.exp1_analysis import first_step
-
-        started = time.perf_counter()
-        o = _WORKER["overrides"]
-        out = first_step(_WORKER["model"], seed, index, o["samples"], o["er_iterations"],
-                         goal_steps=o["goal_steps"], er_kl=o["er_kl"],
-                         plan_init=o["plan_init"], score=o["score"],
-                         extrinsic_scale=o["extrinsic_scale"])
-        out["wall_s"] = time.perf_counter() - started
-    else:
-        from maze_sim.world import WorldParams
-
-        result = run_trial(_WORKER["exp"], _WORKER["agent"], seed, index,
-                           policy=_WORKER["policy"],
-                           world=WorldParams(exp=_WORKER["exp"], **_WORKER["world"]))
-        out = {k: result[k] for k in RESULT_KEYS}
-    out.update(run_seed=seed, world_seed=trial_seed(seed, index),
-               agent_seed=agent_seed(seed, index))
-    return out
-
-
 def run_trials(config: dict, model_file: Path, todo: Sequence[int], workers: int,
                executor: str = "local", address: str | None = None) -> Iterator[dict]:
     """Finished trials in completion order, from `workers` processes (1: this process) or
@@ -297,18 +247,18 @@ def run_trials(config: dict, model_file: Path, todo: Sequence[int], workers: int
     world = {k: config[k] for k in WORLD_DEFAULTS if k in config}
     init = (config["exp"], config["agent"], str(model_file), overrides, world)
     if executor == "ray":
-        from efe_glean_ros.experiment_ray import run_on_ray
+        from efe_glean_ros.experiments.ray_executor import run_on_ray
 
         yield from run_on_ray(init, config["seed"], todo, workers, address)
         return
     if workers == 1:
-        _worker_init(*init)
+        init_worker(*init)
         for index in todo:
-            yield _run_trial(config["seed"], index)
+            yield run_trial_here(config["seed"], index)
         return
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
-                             initializer=_worker_init, initargs=init) as pool:
-        futures = [pool.submit(_run_trial, config["seed"], index) for index in todo]
+                             initializer=init_worker, initargs=init) as pool:
+        futures = [pool.submit(run_trial_here, config["seed"], index) for index in todo]
         try:
             for future in as_completed(futures):
                 yield future.result()
@@ -375,7 +325,7 @@ def experiment_main(argv: Sequence[str] | None = None) -> int:
     r = summary["results"]
     if args.exp == 1:
         if done:
-            from efe_glean_ros.exp1_analysis import heatmap
+            from efe_glean_ros.experiments.exp1 import heatmap
 
             heatmap([t for i, t in done.items() if i < args.trials], out / "fig4a.png")
             print(f"Exp. 1: preferred policy picked in {r['preferred_selected']}/"

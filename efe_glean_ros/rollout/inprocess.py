@@ -20,8 +20,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from efe_glean_ros.controller_law import KP_REFERENCE, ControlLaw
-from efe_glean_ros.decision import Percept, agent_seed
+from efe_glean_ros.control.decision import Percept, agent_seed
+from efe_glean_ros.control.law import KP_REFERENCE, ControlLaw
 from efe_glean_ros.planning.agent import AGENT_TYPES, load_agent
 from maze_sim.geometry import DISC_RADIUS, Rect
 from maze_sim.world import TMazeWorld, WorldParams, trial_seed
@@ -66,7 +66,7 @@ def run_trial(exp: int, agent_type: str, seed: int, trial_index: int = 0,
     obs = world.reset(seed=trial_seed(seed, trial_index))
     if policy is None:
         if agent_type == "teacher":
-            from efe_glean_ros.teacher_policy import TeacherPolicy
+            from efe_glean_ros.control.teacher_policy import TeacherPolicy
 
             policy = TeacherPolicy(exp)
         else:

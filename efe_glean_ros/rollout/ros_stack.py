@@ -194,8 +194,8 @@ def run_ros_trial(settings: StackSettings, progress: Callable[[str], None] | Non
 
 def trial_from_bag(bag: Path) -> dict:
     """The outcome and the waypoints of the (first) trial recorded in `bag`."""
-    from efe_glean_ros.bag_summary import trial_events
     from efe_glean_ros.recording.bag_reader import deserialize, read_bag
+    from efe_glean_ros.recording.summary import trial_events
     from msg_defs import contract as c
     from msg_defs.conversions import point_xy, stamp_ns
 

@@ -29,7 +29,7 @@ from efe_glean_ros.planning.profiles import (
     add_variant_option,
     check_fit_options,
 )
-from efe_glean_ros.world_options import add_world_options, world_settings
+from efe_glean_ros.rollout.world_options import add_world_options, world_settings
 
 POLICIES = ("efe-glean", "habituation", "t-glean", "teacher")
 
@@ -130,19 +130,19 @@ def default_bag_name(args: argparse.Namespace, seed: int) -> str:
 
 def run_inprocess(args: argparse.Namespace, seed: int, policy=None,
                   argv: Sequence[str] = ()) -> dict:
-    from efe_glean_ros.inprocess_trial import run_trial
+    from efe_glean_ros.rollout.inprocess import run_trial
     from maze_sim.world import OBSTACLE_WORDS, WorldParams
 
     world = WorldParams(exp=args.exp, trial_steps=args.trial_steps or None,
                         goal_side=args.goal_side, obstacle=OBSTACLE_WORDS[args.obstacle],
                         **world_settings(args))
     if policy is None and args.agent == "teacher":
-        from efe_glean_ros.teacher_policy import TeacherPolicy
+        from efe_glean_ros.control.teacher_policy import TeacherPolicy
 
         policy = TeacherPolicy(args.exp, args.pattern)
     recorder = bag = None
     if args.record:
-        from efe_glean_ros.inprocess_bag import TrialRecorder
+        from efe_glean_ros.rollout.bag import TrialRecorder
 
         name = args.bag_name if args.bag_name and not args.seeds else default_bag_name(args, seed)
         bag = Path(args.bag_dir).resolve() / name
@@ -156,7 +156,7 @@ def run_inprocess(args: argparse.Namespace, seed: int, policy=None,
 
 
 def run_ros(args: argparse.Namespace, argv: Sequence[str]) -> dict:
-    from efe_glean_ros.ros_trial import StackSettings, run_ros_trial
+    from efe_glean_ros.rollout.ros_stack import StackSettings, run_ros_trial
 
     name = args.bag_name or default_bag_name(args, args.seed)
     settings = StackSettings(
@@ -222,7 +222,7 @@ def trial_main(argv: Sequence[str] | None = None) -> int:
                 else:
                     print(json.dumps(results[-1]), flush=True)
     except Exception as exc:  # one line for what the user can fix; tracebacks for bugs
-        from efe_glean_ros.ros_trial import StackError
+        from efe_glean_ros.rollout.ros_stack import StackError
 
         if not isinstance(exc, (ValueError, OSError, StackError)):
             raise

@@ -15,7 +15,7 @@ import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from efe_glean_ros.experiment_summary import wilson
+from efe_glean_ros.common.stats import wilson
 
 # The paper's figures (Tables 2, 3, 4 and A1): rates as fractions.
 PAPER_TABLE2 = {"preferred_selected": 1.00, "preferred_sample_share": 0.1009}

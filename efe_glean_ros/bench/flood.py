@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from efe_glean_ros.controller_law import KP_REFERENCE
-from efe_glean_ros.ros_trial import NodeProcesses
+from efe_glean_ros.control.law import KP_REFERENCE
+from efe_glean_ros.rollout.ros_stack import NodeProcesses
 
 POSITION = (1.5, 1.5)  # in the stem of the maze
 CODES = 400  # waypoint k is 1 mm × (1 + k mod CODES) above POSITION (under Exp. 2's stride)

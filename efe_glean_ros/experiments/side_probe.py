@@ -86,10 +86,10 @@ def goal_arm_shares(exp: int, model: str | None, samples: int, seeds: int,
     """{'left': [[share per step] per seed], 'right': …} for teacher-driven runs; `obstacle`
     as `obstacle_for` takes it (Exp. 3 only). `explain` prints, at every step after the
     CS, what the belief holds (`posterior_reading`)."""
-    from efe_glean_ros.controller_law import KP_REFERENCE, ControlLaw
-    from efe_glean_ros.inprocess_trial import percept_of
+    from efe_glean_ros.control.law import KP_REFERENCE, ControlLaw
+    from efe_glean_ros.control.teacher_policy import TeacherPolicy
     from efe_glean_ros.planning.agent import load_agent
-    from efe_glean_ros.teacher_policy import TeacherPolicy
+    from efe_glean_ros.rollout.inprocess import percept_of
     from maze_sim.world import TMazeWorld, WorldParams
 
     agent = load_agent(exp, "efe-glean", model, samples=samples, er_iterations=iterations,

@@ -34,8 +34,8 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from efe_glean_ros.nodes.node_params import Param, declare_params
+from efe_glean_ros.nodes.sim_messages import start_extra, trial_event, world_markers
 from efe_glean_ros.nodes.spin import StopNode, run_node
-from maze_sim.sim_messages import start_extra, trial_event, world_markers
 from maze_sim.world import (
     COLOUR_SENSING_CHOICES,
     CONTACT_CHOICES,

@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from efe_glean_ros.decision import Decision, Percept
-from efe_glean_ros.paper_figures import save_figure
+from efe_glean_ros.control.decision import Decision, Percept
+from efe_glean_ros.figures.paper import save_figure
 from efe_glean_ros.planning.agent import AgentSnapshot, EfeGleanAgent
 from maze_sim.geometry import CS_COLOURS
 
@@ -155,7 +155,7 @@ def draw_a4_a5(tracer: TracingAgent, step: int, world_markers: Sequence, out: Pa
     """The selected plan and its A^μ after each iteration count in `marks`, at `step`."""
     import matplotlib.pyplot as plt
 
-    from efe_glean_ros.report import draw_maze
+    from efe_glean_ros.figures.run_record import draw_maze
 
     runs = [(k, tracer.rerun(step, k)) for k in marks]
     fig = plt.figure(figsize=(14, 1.6 * len(runs) + 1.5))
@@ -195,11 +195,11 @@ def internals_figures(out_dir: Path, exp: int = 3, seed: int = 0, trial_index: i
     import matplotlib
 
     matplotlib.use("Agg")
-    from efe_glean_ros.inprocess_bag import TrialRecorder
-    from efe_glean_ros.inprocess_trial import run_trial
-    from efe_glean_ros.paper_figures import draw_trial_figures, first_obstacle_step
+    from efe_glean_ros.figures.paper import draw_trial_figures, first_obstacle_step
+    from efe_glean_ros.figures.run_record import read_run
     from efe_glean_ros.planning.agent import load_agent
-    from efe_glean_ros.report import read_run
+    from efe_glean_ros.rollout.bag import TrialRecorder
+    from efe_glean_ros.rollout.inprocess import run_trial
 
     tracer = TracingAgent(load_agent(exp, "efe-glean", model_path, **overrides))
     bag = out_dir / "trial"
