@@ -80,7 +80,7 @@ def valid_policies(length: int = POLICY_LENGTH) -> list[tuple[int, ...]]:
 
 
 def is_preferred(policy: tuple[int, ...], final_colour: str) -> bool:
-    """Checks the CS at step 2, then ends on red at step 3 (SPEC.md §5, Table 2).
+    """Checks the CS at step 2, then ends on red at step 3 (Table 2).
 
     `final_colour` is the colour the plan predicts (or the trial sees) at its last step: a
     plan that visits the CS and then a side end it expects to be white is not preferred. Of

@@ -25,7 +25,7 @@ from msg_defs.contract import FRAME_ID
 
 SENSOR_FRAME_ID = "disc"  # LaserScan origin: the disc centre, axes parallel to `maze`
 BEAM_ANGLES = (math.pi / 4, 3 * math.pi / 4, 5 * math.pi / 4, 7 * math.pi / 4)  # rad: NE NW SW SE
-RANGE_MAX = 0.7  # m, the sensors' reach (SPEC.md §4)
+RANGE_MAX = 0.7  # m, the sensors' reach
 
 
 def time_msg(stamp_ns: int) -> Time:

@@ -1,4 +1,4 @@
-"""Training-set collection (`efe_glean_ros.rollout.collect`) against SPEC §4 and against the
+"""Training-set collection (`efe_glean_ros.rollout.collect`) against the paper's sets and the
 authors' own sets in shared/reference-data: shapes, per-channel statistics, where the
 trajectories start and end, and how often they visit the CS and end on red.
 

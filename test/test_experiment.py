@@ -222,7 +222,7 @@ def test_plan_classes_group_samples_by_decoded_plan() -> None:
     assert second["samples"] == 3 and second["picks"] == 1
     assert second["future_kl_per_step"] == pytest.approx([3.0, 0.0])
     assert last["extrinsic_mean"] == pytest.approx(8.0) and last["picks"] == 0
-    # rare and never picked: left out; trials without future_kl (before session 11): no KL
+    # rare and never picked: left out; trials without future_kl (recorded without it): no KL
     assert [c["plan"] for c in plan_classes(trials, min_share=0.2)] == [
         "centre → bottom → left, red", "centre → left → left, red"]
     old = [{k: v for k, v in t.items() if k != "future_kl"} for t in trials]

@@ -53,7 +53,7 @@ def matvec(m: list[list[float]], v: list[float]) -> list[float]:
 
 
 def by_hand() -> dict[str, list[float]]:
-    """Two steps of the tiny net in plain Python floats, straight from SPEC §1 / eq. 6."""
+    """Two steps of the tiny net in plain Python floats, straight from eq. 3–6."""
     h, d = [0.0, 0.0], [0.0, 0.0]
     out = {"mu_q": [], "sigma_q": [], "mu_p": [], "sigma_p": [], "kl": [], "raw": [],
            "rec": []}

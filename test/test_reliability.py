@@ -1,4 +1,4 @@
-"""The stack's promises under faults (issue 7), each proved on real node processes.
+"""The stack's promises under faults, each proved on real node processes.
 
 Killed and restarted nodes, a recorder whose disk fails, two stacks side by side. Every wait
 is bounded and event-driven; where a promise is that something does *not* happen (the disc

@@ -1,5 +1,5 @@
 """The trained models that ship with the package (`efe_glean_ros/models/exp{1,2,3}.pt`) meet
-issue 3's bars: they load as weights-only checkpoints of the paper's architecture (Exp. 1
+these bars: they load as weights-only checkpoints of the paper's architecture (Exp. 1
 and 3 in the authors' library's units, `training.LIBRARY_UNITS`), they were trained on exactly the
 data that `collect` makes from their recorded seed, and
 - Exp. 2 / 3: driven by their training posterior they reconstruct position within 0.05 m
@@ -64,7 +64,7 @@ def test_shipped_model_meets_the_bars(shipped):
 
 @pytest.mark.parametrize("exp", [2, 3])
 def test_shipped_model_tracks_new_trajectories_by_error_regression(exp):
-    """Issue 3's bar as stated there: driven by its own posterior (online error regression,
+    """Driven by its own posterior (online error regression,
     100 iterations at lr 0.1 per step) on teacher trajectories it never saw."""
     path = shipped_model_path(exp)
     if not path.exists():

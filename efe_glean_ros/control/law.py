@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-KP_REFERENCE = 0.85  # proportional gain of the reference controller (STACK.md)
+KP_REFERENCE = 0.85  # proportional gain of the reference controller
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""Exp. 1 at the first step (SPEC.md §5, the paper's Table 2, Table A1 and Fig. 4a).
+"""Exp. 1 at the first step (the paper's Table 2, Table A1 and Fig. 4a).
 
 A trial: the discrete T-maze is reset with `trial_seed(seed, i)` (the goal side), the agent
 observes the start (centre, white, goal not reached) and plans its whole policy at once —
@@ -6,7 +6,7 @@ error regression on that one observation, then plan generation over the two futu
 with the planner of the continuous experiments (`planning`), N samples seeded
 `agent_seed(seed, i)`. Each sample's plan is decoded into a policy by the most probable
 place at each step, and into the colour it expects at the last step; a plan is *preferred*
-when it checks the CS at step 2 and then expects red at step 3 (SPEC §5,
+when it checks the CS at step 2 and then expects red at step 3 (Table 2,
 `maze_sim.discrete_env.is_preferred`; 2 of the 20 training sequences).
 
 Per trial: the N decoded policies, which are preferred, and their G, extrinsic and
@@ -24,10 +24,10 @@ the risk of the sample's policy taken as a contingent plan
 term averaged over the outcomes the policy may meet, with each later move the best one
 after the colour seen before it, estimated from the N samples themselves together with the
 model's own answer for every path of moves and colours (`exp1_lookahead`). Per sample, every
-plan that expects red scores the same in eq. 7 (README, "Exp. 1"): going straight to a side
+plan that expects red scores the same in eq. 7 (docs/experiments.md): going straight to a side
 end expecting red is a coin the agent cannot call, going to the CS first lets it call the
 side, and only the contingent risk tells the two apart. 'contingent': the same tree with
-the samples' own moves only (sessions 17–18). 'sample': eq. 7 alone, the paper's.
+the samples' own moves only. 'sample': eq. 7 alone, the paper's.
 
 What the extrinsic term scores (`GOAL_STEPS`): 'all' the goal channels at both future
 steps, σ² the MAD (eq. 7 as the paper writes it); 'final' the goal channels where the policy
@@ -37,10 +37,10 @@ ends, σ² the MAD; 'masked' the colour (against red) and goal channels where th
 The past target is the observation as sensed: in Exp. 1 the goal channels are an
 observation, "standing on red", not a standing goal (the final sensation) as in Exp. 2
 and 3. So the extrinsic term (ḡ − ĝ)² / σ² with ĝ = "reached" is scored where the policy
-ends (`GOAL_STEPS` 'final', as the authors' Exp. 1 code does): SPEC §3.4's mean over the
+ends (`GOAL_STEPS` 'final', as the authors' Exp. 1 code does): eq. 7's mean over the
 future steps ('all') charges every policy that checks the CS on the way for not standing
-on red at the CS — a cost of 2/σ² · ½ ≈ 4 that no preferred plan can avoid (session 5's
-Table 2: preferred G 3.6 ± 0.5 vs the paper's 0.75 ± 0.74; README, "Exp. 1").
+on red at the CS — a cost of 2/σ² · ½ ≈ 4 that no preferred plan can avoid (with 'all',
+Table 2's preferred G is 3.6 ± 0.5 against the paper's 0.75 ± 0.74; docs/experiments.md).
 """
 
 from __future__ import annotations
@@ -169,12 +169,12 @@ def plan_classes(trials: Sequence[Mapping], min_share: float = 0.01) -> list[dic
     `min_share` of the samples are left out unless picked; sorted by mean G.
 
     It shows what decides the argmin among the plans that all expect red: with the
-    extrinsic term near 0 for each of them, the future KL alone (README, "Exp. 1")."""
+    extrinsic term near 0 for each of them, the future KL alone (docs/experiments.md)."""
     from maze_sim import discrete_env as de
 
     groups: dict[str, dict] = {}
     for t in trials:
-        kl = t.get("future_kl")  # absent from trials run before session 11
+        kl = t.get("future_kl")  # absent from trials recorded without it
         for k, (policy, colour) in enumerate(zip(t["policies"], t["final_colours"],
                                                  strict=True)):
             name = " → ".join(de.STATE_NAMES[s] for s in policy) + f", {colour}"

@@ -1,5 +1,5 @@
 """The summary of an experiment run: rates with 95 % Wilson intervals, step counts, timings,
-as `summary.json` and `summary.md` (SPEC.md §5: every rate with its interval and seeds).
+as `summary.json` and `summary.md` (every rate with its interval, every run with its seeds).
 
 Everything but the `run` block depends only on the settings and the trials: the same
 settings and seed give the same summary whatever the worker count or machine. `run` is this

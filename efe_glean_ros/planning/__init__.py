@@ -1,4 +1,4 @@
-"""Acting with the trained PV-RNN: error regression, plan generation, EFE, selection (SPEC §3).
+"""Acting with the trained PV-RNN: error regression, plan generation, EFE, selection.
 
 Part of the agent core: torch and numpy only (never rclpy, never maze_sim).
 

@@ -1,4 +1,4 @@
-r"""The EFE-GLean agent and its two baselines, on one code path (SPEC.md §3).
+r"""The EFE-GLean agent and its two baselines, on one code path.
 
     agent = load_agent(2, "efe-glean", samples=30)
     agent.reset(seed)
@@ -66,10 +66,9 @@ the error-regression belief `window`, one posterior per sample carried from step
 and never averaged, so that N hypotheses about the hidden side live on; and the
 plan-generation A `plan_window`, optimised from the rollouts of those posteriors, then
 averaged over the candidates after selection (the sync) as the next step's warm start.
-With sync 'all' both are one window and the average also resets the belief (sessions 1–4:
-every sample then starts the next error regression from the same A; README, "Two sets of
-adaptive vectors"). Columns that enter at the far end (a fixed horizon) start at 0
-(q = N(0, I)).
+With sync 'all' both are one window and the average also resets the belief (every
+sample then starts the next error regression from the same A; docs/agent.md). Columns that enter at the far end (a fixed
+horizon) start at 0 (q = N(0, I)).
 """
 
 from __future__ import annotations
@@ -125,7 +124,7 @@ from efe_glean_ros.pvrnn.model import PVRNN
 
 AGENT_TYPES = ("efe-glean", "habituation", "t-glean", "t-glean-sampled")
 AGENT_OWN = ("evidence_margin", "epistemic_pool")  # numeric settings a variant decides
-TRIAL_STEPS = {2: 25, 3: 60}  # model steps per trial: the training sequences' length (SPEC §4)
+TRIAL_STEPS = {2: 25, 3: 60}  # model steps per trial: the training sequences' length
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"  # shipped expN.pt
 
 # The floor colours, in the one-hot order of the observation vector. These mirror
@@ -180,9 +179,9 @@ class AgentConfig:
     # prediction (module docstring, measured); False: world step k ↔ model step k − 1
     plan_source: str = "posterior"  # plan and ḡ from the optimised posterior; 'rollout':
     # the prior's x^p, g^p (checked the CS far less often, see plan_generation's docstring)
-    sync: str = "plan"  # after selection, average the A of 'plan' generation only (SPEC §3.6,
-    # the paper's Fig. 1a (iii)): each error-regression sample keeps its own posterior from
-    # step to step. 'all': one window for both, averaged (sessions 1–4: every sample then
+    sync: str = "plan"  # after selection, average the A of 'plan' generation only (the paper's
+    # Fig. 1a (iii)): each error-regression sample keeps its own posterior from
+    # step to step. 'all': one window for both, averaged (every sample then
     # starts the next error regression from the same A)
     er_kl: str = "sum"  # how the window's KL enters error regression and plan generation:
     # 'sum' eq. 6 as in training; 'window-mean' divided by the window's width, as the

@@ -1,4 +1,4 @@
-r"""The expected free energy of a candidate plan (SPEC.md §3.4, paper eq. 7), term by term.
+r"""The expected free energy of a candidate plan (paper eq. 7), term by term.
 
 For each candidate n, over its F future steps t = t_c + 1 … t_c + F only:
 
@@ -12,13 +12,13 @@ epistemic term is a value (information gain: how far the future posterior moves 
 the prior), hence the minus sign — the agent fits evidence in the past and *seeks* KL in
 the future (paper: "the KL divergences in Equations (6) and (7) have opposite signs").
 
-Reductions (chosen to match SPEC §3.4 exactly):
+Reductions:
 - extrinsic: the squared error is *summed* over the goal channels k (one Gaussian over the
   whole goal vector), then *averaged* over the future steps. The paper writes
-  (ḡ − ĝ)² / (2σ²) summed over t; the SPEC's form (mean over t, no ½) is used here. With
+  (ḡ − ĝ)² / (2σ²) summed over t; here the mean over t is taken and eq. 7's ½ is the
+  `extrinsic_scale` setting (0.5 in the paper and reference variants, 1 in extended). With
   the KL term also averaged over t, the mean-vs-sum choice scales both terms alike and
-  does not change the ranking; the missing ½ doubles the extrinsic weight relative to the
-  paper's formula (see the report / an issue note before changing it).
+  does not change the ranking.
 - epistemic: per step the meta-prior–weighted sum over layers (the same w_{l,t} as in the
   evidence free energy, eq. 6), then averaged over the future steps.
 - prior-preference variance σ² (`preference_variance`): the median absolute deviation of

@@ -1,4 +1,4 @@
-r"""Online posterior inference over the past window (SPEC.md §3.1, paper Section 3.3).
+r"""Online posterior inference over the past window (paper Section 3.3).
 
 At the current step, with c observations in model time, the past window covers model steps
 [s, c), s = max(0, c − τ_p): it grows from the trial start and slides once c > τ_p. The

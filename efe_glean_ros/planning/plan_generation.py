@@ -1,4 +1,4 @@
-r"""Plan generation over the future window and the scores of the candidates (SPEC.md §3.2–3.6).
+r"""Plan generation over the future window and the scores of the candidates.
 
 With c observations in model time, the past window [s, c) and the F future steps [c, c + F):
 

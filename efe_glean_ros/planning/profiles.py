@@ -62,7 +62,7 @@ SELECTION_RULES = ("argmin", "softmax", "sticky", "follow")  # efe_terms.select
 SELECTION_CHOICES = ("auto", *SELECTION_RULES)  # AgentConfig.selection: 'auto' = the agent's
 SYNC_HELP = ("after selection average the plan-generation A only (plan, default: the "
              "paper's; each error-regression sample keeps its own belief) or the belief too "
-             "(all: as before session 5)")
+             "(all: every sample restarts from the same belief)")
 
 
 def add_variant_option(group) -> None:

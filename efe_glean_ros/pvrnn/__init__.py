@@ -1,4 +1,4 @@
-"""The world model of EFE-GLean: a multi-layer PV-RNN (SPEC.md §1–2), in PyTorch.
+"""The world model of EFE-GLean: a multi-layer PV-RNN, in PyTorch.
 
 Part of the agent core, so it imports torch and numpy only (never rclpy, never maze_sim):
 the same code serves offline training, the ROS agent node and the command line.

@@ -80,9 +80,9 @@ class ModelConfig:
     heads: tuple[HeadConfig, ...]  # contiguous, in channel order, covering obs_dim
     obs_dim: int  # channels of an observation row (the goal block included)
     w_first: float = 1.0  # meta-prior at a trial's first step, every layer (Table 1 caption)
-    sigma_min: float = 1e-5  # posterior σ floor: keeps log σ and the KL finite (SPEC §1)
-    sigma_max: float = 5.0  # posterior σ ceiling: stops A^σ running away early (SPEC §1)
-    norm_range: float = 0.75  # continuous channels are mapped to [−0.75, 0.75] (SPEC §2)
+    sigma_min: float = 1e-5  # posterior σ floor: keeps log σ and the KL finite
+    sigma_max: float = 5.0  # posterior σ ceiling: stops A^σ running away early
+    norm_range: float = 0.75  # continuous channels are mapped to [−0.75, 0.75]
     name: str = field(default="custom")  # which preset, for messages
     initial_state: str = "zero"  # h before a trial's first step: 'zero', or 'learned' (a
     # trained h_0 per layer, d_0 = tanh(h_0): LibPvrnn's fixed_h0 = false)

@@ -1,14 +1,14 @@
 """The evidence free energy of a window as a differentiable call with a hand-written backward.
 
 Why: under plain autograd an Exp. 3 epoch records ~40 small ops per step and spends most
-of its time in autograd bookkeeping (issue 5: ~35–80 ms per epoch on 2 cores). The
+of its time in autograd bookkeeping (~35–80 ms per epoch on 2 cores). The
 arithmetic and its derivation live in `tick_kernel` (all layers stepped in one matmul per
 tick, the backward derived by hand); this module only makes that kernel a drop-in
 `torch.autograd.Function`, so the trainer and the inspection tools just call `.backward()`
 and get the gradients of the weights and of A. It computes exactly the quantity of
 `model.forward` + `free_energy.evidence_free_energy` (tests compare values and gradients).
 
-No gradient flows into the states held before the window (SPEC §3: they are fixed), and
+No gradient flows into the states held before the window (they are fixed), and
 only `total` is differentiable (the parts are for logging).
 """
 

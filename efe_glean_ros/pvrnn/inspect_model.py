@@ -158,7 +158,7 @@ def posterior_fit(model: PVRNN, data: np.ndarray, exp: int, iterations: int = 30
     """Reconstruction of sequences the model never saw, through a posterior fitted to them.
 
     The weights stay frozen; a fresh A per sequence (from 0) is optimised by Adam on the
-    whole-sequence free energy (error regression over the full window, SPEC §3 step 1, at
+    whole-sequence free energy (error regression over the full window, at
     its reference lr 0.1), then read out at the posterior mean. Returns the same metrics as
     `reconstruction`, prefixed `heldout_`.
     """
@@ -182,7 +182,7 @@ def posterior_fit(model: PVRNN, data: np.ndarray, exp: int, iterations: int = 30
 
 def error_regression_check(model: PVRNN, data: np.ndarray, exp: int, iterations: int = 100,
                            lr: float = 0.1, seed: int = 0) -> dict:
-    """Online error regression on new teacher sequences, as the agent does it (SPEC §3.1).
+    """Online error regression on new teacher sequences, as the agent does it.
 
     At every step t_c the window [0, t_c] (the past window grown from the trial start) is
     fitted by `iterations` Adam steps on A at `lr` (paper: 100 at 0.1), warm-started from

@@ -1,4 +1,4 @@
-"""The PV-RNN of SPEC.md §1 (paper Section 3.1, eq. 3–5), as one PyTorch module.
+"""The PV-RNN of the paper (Section 3.1, eq. 3–5), as one PyTorch module.
 
 Per layer l (bottom-up, layer 0 next to the outputs) and step t:
 

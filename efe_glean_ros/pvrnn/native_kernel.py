@@ -1,4 +1,4 @@
-"""The tick loops of the window kernel as a small C library, compiled on first use (issue 5).
+"""The tick loops of the window kernel as a small C library, compiled on first use.
 
 Why: `tick_kernel.WindowKernel` runs a window as K ticks, each a matmul, a leak and a
 logistic (backward: the transposed matmul and their derivatives). As torch calls from a

@@ -5,7 +5,7 @@ evidence free energy of a window (eq. 6) and its gradient with respect to A, rep
 100 times per agent step. At the planner's sizes (N = 100 samples, 80 + 20 units) the cost
 is the number of small sequential calls, not arithmetic: a layer-by-layer loop makes six
 calls per layer and step. Here every layer advances in the *same* call, so a step of the
-whole network is one (N × D) @ (D × D) matmul, one leak and one logistic, D = Σ d_l (issue 5).
+whole network is one (N × D) @ (D × D) matmul, one leak and one logistic, D = Σ d_l.
 
 Ticks. Layer l reads the layer above at the *same* step t (top-down input d^{l+1}_t), so
 all layers cannot run step t at once. Instead layer l runs step t at tick k = t + s_l with
@@ -40,7 +40,7 @@ output gradients (the prior heads and read-out of P_j, δ_{j+1} of the next stat
     δ_j = a ⊙ δ_{j+1} + P_j (1 − P_j) ⊙ ∂F/∂P_j.
 The weight gradients are those of the original weights (S = 2P − 1, ∂F/∂H = 2δ). The
 Gaussian KL gives ∂/∂μq = (μq − μp)/σp², ∂/∂log σq = σq²/σp² − 1, ∂/∂μp = −∂/∂μq and
-∂/∂log σp = 1 − (σq² + (μq − μp)²)/σp². No gradient reaches the held state (SPEC §3).
+∂/∂log σp = 1 − (σq² + (μq − μp)²)/σp². No gradient reaches the held state.
 
 It computes exactly `PVRNN.forward` + `free_energy.evidence_free_energy` (tests compare
 values and gradients with autograd), on any device. On the CPU in float32 all ticks of a
@@ -621,7 +621,7 @@ def _tanh(x: Tensor, out: Tensor) -> Tensor:
 
 
 class _Likelihood:
-    """−log p(x_t | d_t) of read-outs against fixed targets, and its gradient (SPEC §1):
+    """−log p(x_t | d_t) of read-outs against fixed targets, and its gradient:
     linear heads Gaussian with σ² = 1, tanh heads the same on tanh of the read-out (its
     gradient through the tanh), softmax heads categorical. Adjacent linear heads are
     one slice and adjacent softmax heads of one size one (n, size) block, so that Exp. 2's

@@ -1,4 +1,4 @@
-"""Learning (SPEC.md §2, eq. 6): weights and per-sequence A together, full batch, by BPTT.
+"""Learning (eq. 6): weights and per-sequence A together, full batch, by BPTT.
 
 Every epoch draws fresh ε, evaluates the evidence free energy of all training sequences over
 their whole length (the fused forward/backward of `fused.py`; `fused=False` uses plain
@@ -45,7 +45,7 @@ from efe_glean_ros.pvrnn.fused import fused_free_energy, window_kernel
 from efe_glean_ros.pvrnn.model import PVRNN
 from efe_glean_ros.pvrnn.tick_kernel import WindowKernel
 
-DATA_SHAPES = {1: (20, 3), 2: (80, 25), 3: (64, 60)}  # (sequences, steps) of SPEC §4
+DATA_SHAPES = {1: (20, 3), 2: (80, 25), 3: (64, 60)}  # (sequences, steps) of the paper's sets
 TORCH_ADAM_EPS = 1e-8  # torch's default Adam ε (`recommended_adam_eps` per experiment)
 
 
@@ -53,7 +53,7 @@ TORCH_ADAM_EPS = 1e-8  # torch's default Adam ε (`recommended_adam_eps` per exp
 class TrainSettings:
     """Optimiser and bookkeeping settings; stored in the checkpoint, checked on resume."""
 
-    lr: float = 1e-3  # Adam step size of the reference (SPEC §2)
+    lr: float = 1e-3  # Adam step size of the reference
     beta1: float = 0.9  # Adam β1 (reference)
     beta2: float = 0.999  # Adam β2 (reference)
     weight_decay: float = 5e-4  # L2 on the weights, not on A (reference value)
@@ -325,11 +325,11 @@ def benchmark(exp: int, epochs: int = 300, warmup: int = 30, threads: int = 1,
 
 
 # --------------------------------------------------------------------------- entry point
-# The settings that produce the shipped models: the reference's epochs and Adam lr (SPEC §2)
+# The settings that produce the shipped models: the reference's epochs and Adam lr
 # and Table 1's architecture, meta-prior included; with the fused backward they fit the
-# 60-minute budget (see the README for time and figures). Exp. 3 was shipped with a quarter
-# of Table 1's meta-prior in sessions 3–4, for a closer online error-regression fit; the
-# resulting model did not carry the CS colour to the junction (README: the Exp. 3 model).
+# 60-minute budget (see the README for time and figures). An Exp. 3 model trained with a
+# quarter of Table 1's meta-prior fits online error regression closer but does not carry the
+# CS colour to the junction (docs/world-model.md).
 RECOMMENDED = {1: {"epochs": 500_000, "lr": 1e-3}, 2: {"epochs": 200_000, "lr": 1e-3},
                3: {"epochs": 200_000, "lr": 1e-3}}
 
@@ -358,7 +358,7 @@ LIBRARY_ADAM_EPS = 1e-4
 
 # The shipped models trained in the library's units, and how far (README): Exp. 1 its
 # meta-prior (its plans then check the CS far more often; Table 2); Exp. 3 its meta-prior,
-# first-step weight and Adam ε (since session 13: it then keeps the goal's arm past an
+# first-step weight and Adam ε (it then keeps the goal's arm past an
 # obstacle; Table 4). Exp. 2 keeps Table 1's values in our units: it meets its bars.
 LIBRARY_UNITS = {1: {"first_step": False, "adam_eps": False},
                  3: {"first_step": True, "adam_eps": True}}

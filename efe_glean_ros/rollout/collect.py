@@ -4,7 +4,7 @@ Why in-process: collection must see exactly what the simulator node sees, and th
 thin shell around `maze_sim.world.TMazeWorld`; stepping the same world object here, with the
 same P controller (`controller_law.ControlLaw`), gives the same observations without DDS.
 
-What is collected (SPEC.md §4):
+What is collected:
 
     exp  sequences                                   steps  dims
     1    10 valid policies × 2 goal sides = 20          3     10
@@ -49,7 +49,7 @@ from maze_sim.world import TMazeWorld, WorldParams, trial_seed
 from msg_defs.observation import OBS_DIMS, colour_name, goal_vector, sensed_vector
 
 EXPERIMENTS = (1, 2, 3)
-REPETITIONS = {2: 10, 3: 8}  # noisy repetitions per pattern × goal side (SPEC §4)
+REPETITIONS = {2: 10, 3: 8}  # noisy repetitions per pattern × goal side
 OBSTACLE_REPETITIONS = 4  # Exp. 3: of the 8 repetitions, the first 4 carry an obstacle
 FORMAT = "efe_glean_ros.dataset/1"  # written into every .npz, checked on load
 CS_Y = g.BOTTOM_END.y1  # m: a position below this is inside the CS end (y ≤ 0.5)

@@ -371,7 +371,7 @@ void latent_grad_a(float scale, const float *restrict kl_w, const float *restric
         }
 }
 
-/* −log p(x_t | d_t) of the read-outs against the targets, and its gradient (SPEC §1), for
+/* −log p(x_t | d_t) of the read-outs against the targets, and its gradient, for
  * T steps: linear heads Gaussian with σ² = 1 (½ err², gradient err), softmax heads
  * categorical (−Σ want log p, gradient p Σ want − want), each step's and sample's value
  * times weight[t, b] if weight is not NULL. heads: n_heads triples (first channel, size,
