@@ -67,8 +67,8 @@ and never averaged, so that N hypotheses about the hidden side live on; and the
 plan-generation A `plan_window`, optimised from the rollouts of those posteriors, then
 averaged over the candidates after selection (the sync) as the next step's warm start.
 With sync 'all' both are one window and the average also resets the belief (every
-sample then starts the next error regression from the same A; docs/agent.md). Columns that enter at the far end (a fixed
-horizon) start at 0 (q = N(0, I)).
+sample then starts the next error regression from the same A; docs/agent.md). Columns that
+enter at the far end (a fixed horizon) start at 0 (q = N(0, I)).
 """
 
 from __future__ import annotations
