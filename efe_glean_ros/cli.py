@@ -17,6 +17,7 @@
     efe-glean report BAG --out FILE.png [--figures DIR] | --internals DIR [--seed S ...]
                                       figures of a run: path, plans, EFE, variance, Fig. 6–9, A2–A5
     efe-glean node-params NODE        parameter names a node declares (used by the scripts)
+    efe-glean contract                the topics and services, as the README's table
     efe-glean replay BAG [--rate R]   republish a bag with its recorded timing
     efe-glean wait-topic TOPIC [--subscribers N] [--timeout S]
                                       wait until the graph shows N subscribers of TOPIC
@@ -39,9 +40,9 @@ from pathlib import Path
 # Verbs that own their argument parsing: module path and function taking argv, returning a status.
 DELEGATED = {
     "collect": ("efe_glean_ros.rollout.collect", "main"),
-    "train": ("efe_glean_ros.pvrnn.training", "train_main"),
+    "train": ("efe_glean_ros.pvrnn.train_command", "train_main"),
     "import-model": ("efe_glean_ros.pvrnn.import_command", "import_main"),
-    "inspect-model": ("efe_glean_ros.pvrnn.inspect_model", "inspect_main"),
+    "inspect-model": ("efe_glean_ros.pvrnn.inspect_command", "inspect_main"),
     "side-probe": ("efe_glean_ros.experiments.side_probe", "main"),
     "bench": ("efe_glean_ros.bench.bench", "bench_main"),
     "trial": ("efe_glean_ros.rollout.trial_command", "trial_main"),
@@ -66,6 +67,13 @@ def cmd_node_params(args: argparse.Namespace) -> int:
             print(f"{p.name:22s} {p.default!r:12} {p.description}")
     else:
         print(" ".join(p.name for p in params))
+    return 0
+
+
+def cmd_contract(_args: argparse.Namespace) -> int:
+    from msg_defs.contract_table import contract_markdown
+
+    print(contract_markdown(), end="")
     return 0
 
 
@@ -152,6 +160,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("node", choices=sorted(NODE_MODULES))
     p.add_argument("-v", "--verbose", action="store_true", help="with defaults and meanings")
     p.set_defaults(func=cmd_node_params)
+
+    p = verbs.add_parser("contract", help="the topics and services as a Markdown table")
+    p.set_defaults(func=cmd_contract)
 
     p = verbs.add_parser("replay", help="republish a recorded bag")
     p.add_argument("bag", help="bag directory (or its .mcap file)")

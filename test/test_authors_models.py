@@ -80,7 +80,8 @@ def test_the_authors_range_beams_are_ne_nw_se_sw_and_the_import_reorders_them(tm
     """Near the start, right of the stem's axis, the downward beam towards the right wall is
     the shorter: in the authors' set that is their third beam (so SE), in our world the
     fourth (our order NE, NW, SW, SE); the imported network reads out in our order."""
-    from maze_sim.world import TMazeWorld, WorldParams
+    from maze_sim.world import TMazeWorld
+    from maze_sim.world_params import WorldParams
 
     data = np.load(DATA / AUTHORS[3][2])
     right = data[:, 0, 0] > 1.5  # first rows right of the axis

@@ -72,7 +72,7 @@ def test_invalid_parameters_stop_the_node_with_one_clear_line(stack, exe, param,
 def test_a_huge_cmd_vel_is_scaled_to_the_speed_limit_and_the_disc_stays_in_the_maze(
         stack) -> None:
     from maze_sim.geometry import distance_to_free_space
-    from maze_sim.world import WorldParams
+    from maze_sim.world_params import WorldParams
 
     node = stack.probe.node
     positions: list[np.ndarray] = []

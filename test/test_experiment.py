@@ -112,7 +112,7 @@ def test_exp1_scores_the_goal_where_the_policy_ends_or_at_every_step() -> None:
     import numpy as np
 
     from efe_glean_ros.experiments.exp1 import first_step
-    from efe_glean_ros.planning.agent import MODELS_DIR
+    from efe_glean_ros.planning.loading import MODELS_DIR
     from efe_glean_ros.pvrnn.checkpoint import load_model
 
     model = load_model(MODELS_DIR / "exp1.pt")[0].requires_grad_(False)
@@ -159,7 +159,7 @@ def test_the_shipped_exp1_model_imagines_the_end_the_cs_names() -> None:
     import torch
 
     from efe_glean_ros.experiments.exp1_lookahead import REPLICAS, imagined_risks
-    from efe_glean_ros.planning.agent import MODELS_DIR
+    from efe_glean_ros.planning.loading import MODELS_DIR
     from efe_glean_ros.pvrnn.checkpoint import load_model
     from maze_sim import discrete_env as de
 

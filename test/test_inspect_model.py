@@ -1,6 +1,6 @@
 """The model check (`efe_glean_ros.pvrnn.inspect_model`): its trajectory classification
-on the authors' data (where the answers are known) and its report on a briefly trained
-Exp. 1 model."""
+(`trajectory_patterns`) on the authors' data (where the answers are known) and its report
+(`inspect_command`) on a briefly trained Exp. 1 model."""
 
 from __future__ import annotations
 
@@ -11,14 +11,10 @@ import numpy as np
 import pytest
 
 from efe_glean_ros.pvrnn.config import preset
-from efe_glean_ros.pvrnn.inspect_model import (
-    classify,
-    cs_consistency,
-    expected_patterns,
-    inspect_checkpoint,
-    inspect_main,
-)
+from efe_glean_ros.pvrnn.inspect_command import inspect_main
+from efe_glean_ros.pvrnn.inspect_model import inspect_checkpoint
 from efe_glean_ros.pvrnn.training import train
+from efe_glean_ros.pvrnn.trajectory_patterns import classify, cs_consistency, expected_patterns
 from efe_glean_ros.rollout.collect import collect, save_dataset
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference-data"

@@ -10,7 +10,7 @@ from dataclasses import replace
 import pytest
 import torch
 
-from efe_glean_ros.pvrnn import native_kernel, tick_kernel
+from efe_glean_ros.pvrnn import native_kernel, native_tick_loops
 from efe_glean_ros.pvrnn.config import preset
 from efe_glean_ros.pvrnn.model import PVRNN, LayerState
 from efe_glean_ros.pvrnn.tick_kernel import WindowKernel
@@ -165,13 +165,14 @@ def test_tile_plan_covers_every_possible_non_zero_and_skips_zero_blocks():
     mask[8:13, 25:35] = True
     mask[13:, 36:] = True
     mask[13:, 33] = True  # a gap of 2 to the block at 36: filled
-    plan = tick_kernel._tile_plan(mask).tolist()
+    plan = native_tick_loops._tile_plan(mask).tolist()
     tiles, at, seen, segments = plan[0], 1, [], {}
     for _ in range(tiles):
-        n, rows = plan[at], plan[at + 1:at + 1 + tick_kernel.TILE_ROWS]
-        n_seg = plan[at + 1 + tick_kernel.TILE_ROWS]
-        segs = plan[at + 2 + tick_kernel.TILE_ROWS:at + 2 + tick_kernel.TILE_ROWS + 2 * n_seg]
-        at += 2 + tick_kernel.TILE_ROWS + 2 * n_seg
+        n, rows = plan[at], plan[at + 1:at + 1 + native_tick_loops.TILE_ROWS]
+        n_seg = plan[at + 1 + native_tick_loops.TILE_ROWS]
+        segs = plan[at + 2 + native_tick_loops.TILE_ROWS:
+                    at + 2 + native_tick_loops.TILE_ROWS + 2 * n_seg]
+        at += 2 + native_tick_loops.TILE_ROWS + 2 * n_seg
         covered = torch.zeros(40, dtype=torch.bool)
         for lo, hi in zip(segs[::2], segs[1::2], strict=True):
             covered[lo:hi] = True

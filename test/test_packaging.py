@@ -16,7 +16,7 @@ VENV_BIN = Path(sys.executable).parent
 EXECUTABLES = ("maze_sim", "controller", "agent", "recorder", "replay", "efe-glean")
 CORES = ("maze_sim.geometry", "maze_sim.world", "maze_sim.teacher", "maze_sim.discrete_env",
          "efe_glean_ros.control.law", "efe_glean_ros.control.decision", "msg_defs.observation",
-         "efe_glean_ros.pvrnn.model", "efe_glean_ros.planning.agent")
+         "efe_glean_ros.pvrnn.model", "efe_glean_ros.planning.loading")
 
 
 def test_colcon_builds_an_ament_python_package_with_ros2_run_executables(tmp_path: Path) -> None:
@@ -55,7 +55,7 @@ def test_cores_import_without_ros(module: str) -> None:
 
 def test_agent_core_never_imports_the_simulator() -> None:
     for module in ("efe_glean_ros.control.law", "efe_glean_ros.control.decision",
-                   "efe_glean_ros.pvrnn.model", "efe_glean_ros.planning.agent"):
+                   "efe_glean_ros.pvrnn.model", "efe_glean_ros.planning.loading"):
         code = f"import sys, {module}; assert 'maze_sim' not in sys.modules"
         subprocess.run([sys.executable, "-c", code], check=True, timeout=120, cwd=ROOT)
 

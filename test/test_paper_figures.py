@@ -68,7 +68,8 @@ def test_report_options_are_checked_in_one_line(tmp_path: Path) -> None:
 
 def test_rays_and_the_first_obstacle_step_match_the_simulators_beams() -> None:
     from maze_sim import geometry as g
-    from maze_sim.world import TMazeWorld, WorldParams
+    from maze_sim.world import TMazeWorld
+    from maze_sim.world_params import WorldParams
 
     box = (1.0, 2.0, 2.0, 3.0)
     assert ray_box_distance(np.array([0.5, 2.5]), 0.0, box) == pytest.approx(0.5)
@@ -101,9 +102,9 @@ def test_fig8_undoes_the_precision_of_the_extrinsic_term() -> None:
 
 
 def test_a_rerun_with_the_full_count_repeats_the_traced_step() -> None:
-    from efe_glean_ros.planning.agent import load_agent
+    from efe_glean_ros.planning.loading import load_agent
     from efe_glean_ros.rollout.inprocess import run_trial
-    from maze_sim.world import WorldParams
+    from maze_sim.world_params import WorldParams
 
     tracer = TracingAgent(load_agent(3, "efe-glean", samples=4, er_iterations=3,
                                      plan_iterations=3, trial_steps=8))

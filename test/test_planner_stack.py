@@ -3,7 +3,7 @@ user sees while it plans, clear errors for bad model files, and a figure from it
 
 The planner runs the shipped Exp. 2 model with few samples and iterations on short trials:
 these tests check plumbing and equality of the two paths, not the agent's skill (that is
-`efe-glean trial --seeds ...`, quoted in the README).
+`efe-glean experiment` and results/README.md).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from ros_harness import VENV_BIN, new_domain_id, ros_env
 from visualization_msgs.msg import MarkerArray
 
 from efe_glean_ros.nodes.agent_node import PLANNERS
-from efe_glean_ros.planning.agent import AGENT_TYPES
+from efe_glean_ros.planning.agent_config import AGENT_TYPES
 from msg_defs import contract as c
 from msg_defs.conversions import point_xy, stamp_ns, status_values
 
@@ -83,7 +83,7 @@ def test_an_inprocess_trial_records_the_stacks_bag(ros_trial: dict, tmp_path: Pa
                    if reader.deserialize(raw, con.msgtype) is not None) == sum(
             n for _, n in mine.values())
     # both bags say which agent they hold: variant, settings in force, model sha256
-    from efe_glean_ros.planning.agent import default_model_path
+    from efe_glean_ros.planning.loading import default_model_path
     from efe_glean_ros.planning.variants import DEFAULT_VARIANT, variant_value
     from efe_glean_ros.recording.bag_reader import read_bag
 
@@ -205,7 +205,7 @@ def test_a_missing_or_mismatched_model_stops_the_agent_with_one_line(stack, tmp_
                                                                      reason) -> None:
     import torch
 
-    from efe_glean_ros.planning.agent import default_model_path
+    from efe_glean_ros.planning.loading import default_model_path
     from efe_glean_ros.pvrnn.checkpoint import FORMAT
 
     marker = tmp_path / "code-ran"

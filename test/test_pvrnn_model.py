@@ -288,7 +288,8 @@ def test_normalisation_round_trip():
 
 
 def test_core_imports_neither_rclpy_nor_maze_sim():
-    code = ("import sys; import efe_glean_ros.pvrnn.training, efe_glean_ros.pvrnn.inspect_model, "
+    code = ("import sys; import efe_glean_ros.pvrnn.train_command, "
+            "efe_glean_ros.pvrnn.inspect_command, "
             "efe_glean_ros.pvrnn.checkpoint, efe_glean_ros.pvrnn.fused; "
             "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'maze_sim')]; "
             "print(bad); sys.exit(1 if bad else 0)")

@@ -1,7 +1,8 @@
-"""Training (`efe_glean_ros.pvrnn.training`) and its fast path (`pvrnn.fused`): the fused
-free energy equals the autograd reference in value and gradient; a short run lowers the free
-energy; resuming continues exactly; runs are reproducible from their seed. Tiny networks
-and datasets only: never a full training run."""
+"""Training (`efe_glean_ros.pvrnn.training`, its command `train_command` and the settings of
+`recommended_settings`) and its fast path (`pvrnn.fused`): the fused free energy equals the
+autograd reference in value and gradient; a short run lowers the free energy; resuming
+continues exactly; runs are reproducible from their seed. Tiny networks and datasets only:
+never a full training run."""
 
 from __future__ import annotations
 
@@ -16,7 +17,8 @@ from efe_glean_ros.pvrnn.config import HeadConfig, LayerConfig, ModelConfig, pre
 from efe_glean_ros.pvrnn.free_energy import evidence_free_energy
 from efe_glean_ros.pvrnn.fused import fused_free_energy, window_kernel
 from efe_glean_ros.pvrnn.model import PVRNN, LayerState
-from efe_glean_ros.pvrnn.training import benchmark, train, train_main
+from efe_glean_ros.pvrnn.train_command import train_main
+from efe_glean_ros.pvrnn.training import benchmark, train
 
 
 def tiny_config() -> ModelConfig:
@@ -239,7 +241,7 @@ def test_a_reused_training_kernel_follows_the_weights():
 def test_table1_meta_prior_in_the_library_units() -> None:
     """The authors' library divides the reconstruction by the D channels and each layer's
     KL by its z units; in our units its w is w · D / z (Exp. 1: 0.1 · 10 / 2)."""
-    from efe_glean_ros.pvrnn.training import (
+    from efe_glean_ros.pvrnn.recommended_settings import (
         in_library_units,
         recommended_adam_eps,
         recommended_config,

@@ -1,7 +1,7 @@
 """The trained models that ship with the package (`efe_glean_ros/models/exp{1,2,3}.pt`) meet
 these bars: they load as weights-only checkpoints of the paper's architecture (Exp. 1
-and 3 in the authors' library's units, `training.LIBRARY_UNITS`), they were trained on exactly the
-data that `collect` makes from their recorded seed, and
+and 3 in the authors' library's units, `recommended_settings.LIBRARY_UNITS`), they were
+trained on exactly the data that `collect` makes from their recorded seed, and
 - Exp. 2 / 3: driven by their training posterior they reconstruct position within 0.05 m
   (MAE) and colour on >= 95 % of steps; free-running from the prior they generate every
   pattern (4 in Exp. 2, 8 in Exp. 3) with CS-visit and red-ending shares in 0.5 ± 0.15;
@@ -19,7 +19,7 @@ from efe_glean_ros.pvrnn.inspect_model import (
     inspect_checkpoint,
     shipped_model_path,
 )
-from efe_glean_ros.pvrnn.training import recommended_adam_eps, recommended_config
+from efe_glean_ros.pvrnn.recommended_settings import recommended_adam_eps, recommended_config
 from efe_glean_ros.rollout.collect import collect
 
 

@@ -57,9 +57,10 @@ def test_side_probe_refuses_an_obstacle_in_exp_2() -> None:
 def test_posterior_reading_refuses_a_cs_step_that_left_the_past_window() -> None:
     """With τ_p = 2, after 4 steps the window starts at step 2: step 0 is no longer held."""
     from efe_glean_ros.experiments.side_probe import posterior_reading
-    from efe_glean_ros.planning.agent import load_agent
+    from efe_glean_ros.planning.loading import load_agent
     from efe_glean_ros.rollout.inprocess import percept_of
-    from maze_sim.world import TMazeWorld, WorldParams
+    from maze_sim.world import TMazeWorld
+    from maze_sim.world_params import WorldParams
 
     agent = load_agent(3, "efe-glean", samples=2, er_iterations=1, plan_iterations=1,
                        past_window=2)

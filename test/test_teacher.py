@@ -9,7 +9,8 @@ import pytest
 
 from maze_sim import geometry as g
 from maze_sim.teacher import PATTERNS, STRIDE, Teacher, obstacle_in_sight
-from maze_sim.world import Observation, TMazeWorld, WorldParams
+from maze_sim.world import Observation, TMazeWorld
+from maze_sim.world_params import WorldParams
 
 KP = 0.85  # the reference controller's gain
 

@@ -25,7 +25,8 @@ import numpy as np
 import torch
 
 from efe_glean_ros.control.decision import Percept
-from efe_glean_ros.planning.agent import EfeGleanAgent, load_agent
+from efe_glean_ros.planning.agent import EfeGleanAgent
+from efe_glean_ros.planning.loading import load_agent
 from efe_glean_ros.pvrnn import native_kernel
 from efe_glean_ros.pvrnn.config import ModelConfig
 
@@ -79,7 +80,7 @@ def teacher_percepts(exp: int, seed: int) -> list[Percept]:
     step a policy answers: 0 … T − 1)."""
     from efe_glean_ros.control.teacher_policy import TeacherPolicy
     from efe_glean_ros.rollout.inprocess import run_trial
-    from maze_sim.world import WorldParams
+    from maze_sim.world_params import WorldParams
 
     tap = _PerceptTap(TeacherPolicy(exp, "cs-goal"))
     run_trial(exp, "teacher", seed, policy=tap, world=WorldParams(exp=exp, stop_after_red=0))

@@ -80,7 +80,7 @@ def first_step(model, seed: int, index: int, samples: int, iterations: int,
     from efe_glean_ros.planning.error_regression import AdaptiveWindow, error_regression
     from efe_glean_ros.planning.plan_generation import generate_plans
     from maze_sim import discrete_env as de
-    from maze_sim.world import trial_seed
+    from maze_sim.world_params import trial_seed
 
     env = de.DiscreteTMaze()
     observed = torch.as_tensor(env.reset(trial_seed(seed, index)), dtype=model.dtype)[None]

@@ -11,7 +11,7 @@ trial so far followed by the imagined observations — each place and the colour
 — and then the last move's place alone, its colour and goal channels without a target;
 the extrinsic term of the goal the fitted posterior then predicts (at ε = 0, as plan
 generation scores a plan), once per fit of `REPLICAS`. The tree counts each fit as one more
-sample at its path. Both halves are needed (README, "Results: Table 2 and Table A1"): the
+sample at its path. Both halves are needed (docs/agent.md, Table 2): the
 samples hold the model's uncertainty where the imagined colours leave the outcome open (a
 side end seen from the centre is red in about half of them, while a single fit commits to
 one colour), and the fits condition on the imagined colour where the samples are few.
@@ -27,7 +27,7 @@ from efe_glean_ros.planning.efe_terms import extrinsic_term
 from efe_glean_ros.planning.error_regression import AdaptiveWindow, error_regression, zeros_eps
 from efe_glean_ros.pvrnn.model import PVRNN
 
-REPLICAS = 8  # posterior fits per path, each counted as one sample there (README, Exp. 1)
+REPLICAS = 8  # posterior fits per path, each counted as one sample there (docs/agent.md)
 
 
 def imagined_target(model: PVRNN, observed: torch.Tensor, path: Sequence[int],

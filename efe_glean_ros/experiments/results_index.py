@@ -31,7 +31,13 @@ HEADER = ["# Results", "",
           "a row *reproduces* the paper's figure when that figure lies inside the interval. "
           "Variants: `docs/agent.md`; the authors' networks: `docs/authors-models.md`; the "
           "world: `docs/world.md`. Regenerate this page with `efe-glean results`; run the "
-          "rows with `launch_scripts/run_tables.sh`.", ""]
+          "rows with `launch_scripts/run_tables.sh`.", "",
+          "Rows of earlier versions of the agent are kept, with their own command lines, in "
+          "each table's `archive/` folder: they ran what is now the `extended` variant in the "
+          "sliding, centre-sensing world (`--variant extended --contact slide "
+          "--colour-sensing centre`). Checked for Table 2: `efe-glean experiment --exp 1 "
+          "--trials 100 --variant extended --out DIR` gives `table2/archive/table2/"
+          "summary.json`'s results key for key.", ""]
 
 
 def load_rows(root: Path) -> dict[str, list[tuple[str, dict]]]:

@@ -123,7 +123,7 @@ def check_args(args: argparse.Namespace) -> None:
 
 
 def model_path(args: argparse.Namespace) -> Path:
-    from efe_glean_ros.planning.agent import default_model_path
+    from efe_glean_ros.planning.loading import default_model_path
 
     return Path(args.model).resolve() if args.model else default_model_path(args.exp)
 
@@ -234,7 +234,7 @@ def run_trials(config: dict, model_file: Path, todo: Sequence[int], workers: int
                executor: str = "local", address: str | None = None) -> Iterator[dict]:
     """Finished trials in completion order, from `workers` processes (1: this process) or
     Ray actors (`experiment_ray`)."""
-    from efe_glean_ros.planning.agent import overrides_from_settings
+    from efe_glean_ros.planning.flat_settings import overrides_from_settings
 
     # the config records every variant setting in force (`settings_in_force`)
     defaults = {"selection": "auto", "risk": "auto"}

@@ -75,7 +75,7 @@ def _fixed(values: np.ndarray) -> str:
 
 def _is_cs(rgb: np.ndarray) -> bool:
     """Whether a sensed floor colour is one of the CS colours (the nearest named colour)."""
-    from efe_glean_ros.planning.agent import colour_one_hot
+    from efe_glean_ros.planning.observation_rows import colour_one_hot
 
     return g.COLOUR_NAMES[int(np.argmax(colour_one_hot(rgb)))] in g.CS_COLOURS.values()
 
@@ -88,9 +88,10 @@ def goal_arm_shares(exp: int, model: str | None, samples: int, seeds: int,
     CS, what the belief holds (`posterior_reading`)."""
     from efe_glean_ros.control.law import KP_REFERENCE, ControlLaw
     from efe_glean_ros.control.teacher_policy import TeacherPolicy
-    from efe_glean_ros.planning.agent import load_agent
+    from efe_glean_ros.planning.loading import load_agent
     from efe_glean_ros.rollout.inprocess import percept_of
-    from maze_sim.world import TMazeWorld, WorldParams
+    from maze_sim.world import TMazeWorld
+    from maze_sim.world_params import WorldParams
 
     agent = load_agent(exp, "efe-glean", model, samples=samples, er_iterations=iterations,
                        plan_iterations=iterations)

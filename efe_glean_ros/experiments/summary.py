@@ -75,7 +75,7 @@ def obstacle_side(obstacle: Sequence[float] | None) -> str:
 
 def by_goal_and_obstacle(trials: Sequence[Mapping]) -> dict:
     """{goal side: {obstacle side: [successes, trials]}}: where an Exp. 3 agent fails (the
-    obstacle in the goal's arm is the hard case, README Table 4)."""
+    obstacle in the goal's arm is the hard case, docs/experiments.md)."""
     cells: dict = {}
     for t in trials:
         cell = cells.setdefault(t["goal_side"], {}).setdefault(obstacle_side(t["obstacle"]),

@@ -26,7 +26,7 @@ def init_worker(exp: int, agent: str, path: str, overrides: dict, world: dict) -
 
         _WORKER["model"] = load_model(path)[0].requires_grad_(False)
         return
-    from efe_glean_ros.planning.agent import load_agent
+    from efe_glean_ros.planning.loading import load_agent
 
     _WORKER["policy"] = load_agent(exp, agent, path, threads=1, **overrides)
 
@@ -34,7 +34,7 @@ def init_worker(exp: int, agent: str, path: str, overrides: dict, world: dict) -
 def run_trial_here(seed: int, index: int) -> dict:
     from efe_glean_ros.control.decision import agent_seed
     from efe_glean_ros.rollout.inprocess import run_trial
-    from maze_sim.world import trial_seed
+    from maze_sim.world_params import trial_seed
 
     if _WORKER["exp"] == 1:
         from efe_glean_ros.experiments.exp1 import first_step
@@ -47,7 +47,7 @@ def run_trial_here(seed: int, index: int) -> dict:
                          extrinsic_scale=o["extrinsic_scale"])
         out["wall_s"] = time.perf_counter() - started
     else:
-        from maze_sim.world import WorldParams
+        from maze_sim.world_params import WorldParams
 
         result = run_trial(_WORKER["exp"], _WORKER["agent"], seed, index,
                            policy=_WORKER["policy"],

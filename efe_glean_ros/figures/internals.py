@@ -28,7 +28,8 @@ import numpy as np
 
 from efe_glean_ros.control.decision import Decision, Percept
 from efe_glean_ros.figures.paper import save_figure
-from efe_glean_ros.planning.agent import AgentSnapshot, EfeGleanAgent
+from efe_glean_ros.planning.agent import EfeGleanAgent
+from efe_glean_ros.planning.agent_records import AgentSnapshot
 from maze_sim.geometry import CS_COLOURS
 
 ITERATION_MARKS = (0, 5, 10, 25, 50, 100)  # plan-generation iterations drawn in Fig. A4–A5
@@ -197,7 +198,7 @@ def internals_figures(out_dir: Path, exp: int = 3, seed: int = 0, trial_index: i
     matplotlib.use("Agg")
     from efe_glean_ros.figures.paper import draw_trial_figures, first_obstacle_step
     from efe_glean_ros.figures.run_record import read_run
-    from efe_glean_ros.planning.agent import load_agent
+    from efe_glean_ros.planning.loading import load_agent
     from efe_glean_ros.rollout.bag import TrialRecorder
     from efe_glean_ros.rollout.inprocess import run_trial
 

@@ -120,7 +120,7 @@ def report_main(argv: Sequence[str] | None = None) -> int:
 
 def _internals(args) -> int:
     from efe_glean_ros.figures.internals import internals_figures
-    from efe_glean_ros.planning.agent import overrides_from_settings
+    from efe_glean_ros.planning.flat_settings import overrides_from_settings
 
     out = Path(args.internals)
     if (out / "trial").exists():

@@ -318,10 +318,10 @@ def make_policy(p: dict):
     """The node's policy from its parameters; ValueError (one line) for a bad model file."""
     if p["policy"] == "teacher":
         return TeacherPolicy(p["exp"], p["pattern"])
-    from efe_glean_ros.planning.agent import (  # torch: only for planners
-        load_agent,
+    from efe_glean_ros.planning.flat_settings import (  # torch: only for planners
         overrides_from_settings,
     )
+    from efe_glean_ros.planning.loading import load_agent
 
     return load_agent(p["exp"], p["policy"], p["model"] or None, **overrides_from_settings(p))
 

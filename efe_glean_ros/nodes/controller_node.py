@@ -31,7 +31,7 @@ from efe_glean_ros.control.law import KP_REFERENCE, ControlLaw
 from efe_glean_ros.nodes.node_params import Param, declare_params
 from efe_glean_ros.nodes.spin import run_node
 from maze_sim.geometry import distance_to_free_space
-from maze_sim.world import WorldParams
+from maze_sim.world_params import WorldParams
 from msg_defs import contract as c
 from msg_defs import conversions as conv
 

@@ -36,12 +36,11 @@ from visualization_msgs.msg import MarkerArray
 from efe_glean_ros.nodes.node_params import Param, declare_params
 from efe_glean_ros.nodes.sim_messages import start_extra, trial_event, world_markers
 from efe_glean_ros.nodes.spin import StopNode, run_node
-from maze_sim.world import (
+from maze_sim.world import Observation, TMazeWorld
+from maze_sim.world_params import (
     COLOUR_SENSING_CHOICES,
     CONTACT_CHOICES,
     OBSTACLE_WORDS,
-    Observation,
-    TMazeWorld,
     WorldParams,
     trial_seed,
 )

@@ -7,6 +7,12 @@ Part of the agent core: torch and numpy only (never rclpy, never maze_sim).
                          state) and how it slides
     plan_generation.py   prior rollout, plan generation over past + future, candidate scores,
                          the sync of A
-    agent.py             AgentConfig, EfeGleanAgent (efe-glean | habituation | t-glean),
-                         load_agent; how world steps map onto model time
+    agent_config.py      AgentConfig: every setting, checked, and its value under the variant;
+                         the agent types; the selection rules and the sync, in words
+    observation_rows.py  the observation row of a percept (sensed + ĝ); the floor colours
+    agent_records.py     StepTerms, AgentSnapshot and the phase clock a step leaves behind
+    agent.py             EfeGleanAgent (efe-glean | habituation | t-glean): one step; how world
+                         steps map onto model time
+    flat_settings.py     the node's and `efe-glean trial`'s flat settings → AgentConfig fields
+    loading.py           load_agent: an agent on a checkpoint (default: the shipped expN.pt)
 """

@@ -1,4 +1,4 @@
-"""The risk of a candidate's policy taken as a contingent plan (README, "The contingent risk").
+"""The risk of a candidate's policy taken as a contingent plan (docs/agent.md).
 
 Eq. 7 scores each candidate by the one outcome it imagines. Two candidates that both
 expect red score alike there, although one goes straight to a side end, where red is a coin

@@ -85,7 +85,7 @@ def pooled_over_routes(values: Tensor, positions: Tensor, bandwidth: float) -> T
 
     Why, for the epistemic term: information gain is an expectation over a policy's
     outcomes, and a candidate is one sampled outcome of the route it plans. Its own future
-    KL also carries how far its optimisation got (README, "Where the plan starts");
+    KL also carries how far its optimisation got (docs/agent.md);
     averaged over the candidates on the same route, that leftover evens out and what the
     route itself tells remains.
     """

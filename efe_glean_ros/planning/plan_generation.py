@@ -30,7 +30,7 @@ With c observations in model time, the past window [s, c) and the F future steps
    with it the argmin over N candidates, ranks how far each sample's optimisation got,
    not how much its future informs. Starting from the prior at the first plan only is
    not enough: the sync then averages priors whose σ differ by orders of magnitude, and
-   the next steps' KL residual is as large (README, "Where the plan starts").
+   the next steps' KL residual is as large (docs/agent.md, "Where the plan starts").
 4. Sync (`average_adaptive`): after selection, every sample's A over the whole window is
    reset to the mean over the candidates (Fig. 1a (iii)); it is the next step's warm start.
 

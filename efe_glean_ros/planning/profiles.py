@@ -5,8 +5,8 @@ planner gets where the user sets none (agent node `profile:=…`, `efe-glean tri
 - `paper`: the paper's settings, N = 100 samples, 100 Adam iterations of error regression and
   100 of plan generation, fixed counts.
 - `realtime`: a step that fits the control period Δt (Exp. 2: 0.5 s, Exp. 3: 0.2 s) on the
-  2-core CPU the README's figures come from, with EFE-GLean's success kept near the paper
-  profile's (the README's planning-speed section gives both, with the commands). Fewer
+  2-core CPU of docs/performance.md, with EFE-GLean's success kept near the paper
+  profile's (docs/performance.md gives both, with the commands). Fewer
   iterations at most, and each optimisation stops early once its free energy settles
   (`error_regression.converged`, tolerance 0.01); Exp. 3 also uses fewer samples, because
   its window is 2.4× longer and its period 2.5× shorter.

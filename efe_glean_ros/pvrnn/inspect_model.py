@@ -14,15 +14,12 @@ Two questions, answered from the checkpoint alone plus its training set:
    teacher's unbiased habits generates CS visits and red endings about half of the time
    each, and every pattern, in about the data's shares (`pattern_share_gap`).
 
-The maze's landmarks are restated here (the agent core does not import the simulator);
-they are the values of `maze_sim.geometry`.
+The trajectories' classification is `trajectory_patterns`'; the command line `efe-glean
+inspect-model` is `inspect_command`.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 from collections import Counter
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -34,15 +31,16 @@ import torch
 from efe_glean_ros.pvrnn.checkpoint import UNKNOWN_DATA, data_sha256, load_model
 from efe_glean_ros.pvrnn.fused import fused_free_energy
 from efe_glean_ros.pvrnn.model import PVRNN
+from efe_glean_ros.pvrnn.trajectory_patterns import (
+    classify,
+    cs_consistency,
+    data_shares,
+    decode_colours,
+    expected_patterns,
+    pattern_of,
+    pattern_shares,
+)
 
-COLOURS = ("blue", "green", "red", "white")  # the one-hot order of the colour channels
-COLOUR_RGB = np.array([[0, 0, 1], [0, 1, 0], [1, 0, 0], [1, 1, 1]], dtype=float)  # (4, 3)
-CS_Y = 0.5  # m: the CS end is y ≤ 0.5
-LEFT_X, RIGHT_X = 1.0, 2.0  # m: beyond the stem's walls the disc is in the left / right arm
-BAR_Y = 2.0  # m: the top bar's floor
-DIP_Y = 2.38  # m: lower than this in the bar, beside the ends, = passing under an obstacle
-DIP_X = ((0.55, 1.3), (1.7, 2.45))  # m: where an obstacle can hang (both sides of the stem)
-EXP1_STATES = ("centre", "bottom", "left", "right")
 SHIPPED_DIR = Path(__file__).resolve().parent.parent / "models"
 
 
@@ -59,57 +57,6 @@ def _experiment(model: PVRNN, meta: dict) -> int:
         raise ValueError(f"{meta.get('path')}: cannot tell which experiment this model is for")
     return int(exp)
 
-
-def decode_colours(exp: int, rows: np.ndarray) -> np.ndarray:
-    """(…) colour indices (COLOURS order) of (…, D) rows in data units."""
-    if exp == 1:
-        return np.argmax(rows[..., 4:8], axis=-1)
-    if exp == 2:
-        return np.argmax(rows[..., 2:6], axis=-1)
-    dist = ((rows[..., None, 2:5] - COLOUR_RGB) ** 2).sum(-1)  # (…, 4)
-    return np.argmin(dist, axis=-1)
-
-
-def classify(exp: int, rows: np.ndarray) -> dict[str, np.ndarray]:
-    """Per trajectory (S, T, D in data units): cs, red, dip (S,) bool; side, label (S,) str.
-
-    label: Exp. 2/3 '{cs-}{left|right|none}/{red|white|…}' (the path and the final colour);
-    Exp. 1 the policy of argmax positions, e.g. 'centre-bottom-left'.
-    """
-    colour = decode_colours(exp, rows)  # (S, T)
-    red = colour[:, -1] == COLOURS.index("red")
-    if exp == 1:
-        states = np.argmax(rows[..., 0:4], axis=-1)  # (S, T)
-        cs = (states == EXP1_STATES.index("bottom")).any(axis=1)
-        labels = np.array(["-".join(EXP1_STATES[s] for s in row) for row in states])
-        return {"cs": cs, "red": red, "label": labels, "dip": np.zeros(len(rows), bool),
-                "side": np.array([EXP1_STATES[s] for s in states[:, -1]])}
-    x, y = rows[..., 0], rows[..., 1]  # (S, T) m
-    cs = (y < CS_Y).any(axis=1)
-    side = np.where(x[:, -1] < LEFT_X, "left", np.where(x[:, -1] > RIGHT_X, "right", "none"))
-    final = np.array(COLOURS)[colour[:, -1]]
-    labels = np.array([("cs-" if c else "") + s + "/" + f
-                       for c, s, f in zip(cs, side, final, strict=True)])
-    beside = np.zeros_like(x, dtype=bool)
-    for lo, hi in DIP_X:
-        beside |= (x > lo) & (x < hi)
-    dip = (beside & (y > BAR_Y) & (y < DIP_Y)).any(axis=1)
-    return {"cs": cs, "red": red, "label": labels, "dip": dip, "side": side}
-
-
-def expected_patterns(exp: int) -> list[str]:
-    """The patterns the teacher's data hold (what a good prior should generate)."""
-    if exp == 1:
-        return []  # every valid policy; compared against the data's own labels instead
-    paths = ("left", "right", "cs-left", "cs-right")
-    if exp == 2:
-        return list(paths)
-    return [f"{p}/{c}" for p in paths for c in ("red", "white")]
-
-
-def _pattern_of(exp: int, label: str) -> str:
-    """The label at the granularity of `expected_patterns` (Exp. 2: the path only)."""
-    return label.split("/")[0] if exp == 2 else label
 
 
 @torch.no_grad()
@@ -250,7 +197,7 @@ def prior_generation(model: PVRNN, exp: int, samples: int, steps: int, seed: int
         per_pattern = counts
     else:
         wanted = expected_patterns(exp)
-        per_pattern = Counter(_pattern_of(exp, k) for k in c["label"].tolist())
+        per_pattern = Counter(pattern_of(exp, k) for k in c["label"].tolist())
     seen = sorted(k for k in wanted if per_pattern.get(k, 0) >= min_count)
     other = sum(v for k, v in per_pattern.items() if k not in wanted) if wanted else 0
     gap = None
@@ -275,40 +222,6 @@ def prior_generation(model: PVRNN, exp: int, samples: int, steps: int, seed: int
         result["prior_cs_consistent_share"] = cs_consistency(exp, rows, c)
     return result
 
-
-def pattern_shares(exp: int, rows: np.ndarray) -> dict[str, float]:
-    """Share of each pattern (at `expected_patterns`' granularity) among (S, T, D) rows."""
-    counts = Counter(_pattern_of(exp, k) for k in classify(exp, rows)["label"].tolist())
-    return {k: v / len(rows) for k, v in counts.items()}
-
-
-def cs_consistency(exp: int, rows: np.ndarray, c: dict[str, np.ndarray]) -> float | None:
-    """Among trajectories that saw the CS colour, the share whose ending agrees with it.
-
-    Blue announces the goal on the left, green on the right: going to the announced side
-    must end on red, going to the other side on white. None if no trajectory saw the CS.
-    """
-    colours = decode_colours(exp, rows)  # (N, T)
-    blue = (colours == COLOURS.index("blue")).any(1)
-    green = (colours == COLOURS.index("green")).any(1)
-    saw = blue ^ green
-    if not saw.any():
-        return None
-    announced_left = blue
-    went_left = c["side"] == "left"
-    went_right = c["side"] == "right"
-    agrees = np.where(announced_left, (went_left & c["red"]) | (went_right & ~c["red"]),
-                      (went_right & c["red"]) | (went_left & ~c["red"]))
-    return float(agrees[saw].mean())
-
-
-def data_shares(exp: int, data: np.ndarray) -> dict:
-    """The same shares computed on the training data (what the prior should match)."""
-    c = classify(exp, data)
-    out = {"data_cs_share": float(c["cs"].mean()), "data_red_share": float(c["red"].mean())}
-    if exp == 3:
-        out["data_dip_share"] = float(c["dip"].mean())
-    return out
 
 
 def inspect_checkpoint(path: str | Path, data: np.ndarray, samples: int = 1000,
@@ -348,74 +261,3 @@ def inspect_checkpoint(path: str | Path, data: np.ndarray, samples: int = 1000,
     if er:
         result.update(error_regression_check(model, heldout, exp, seed=seed))
     return result
-
-
-def format_report(r: dict) -> str:
-    """The human-readable form of `inspect_checkpoint`'s dict."""
-    lines = [f"model {r['path']} (Exp. {r['exp']}, {r['epochs']} epochs, seed {r['seed']})"]
-    if r.get("rec_position_mae") is not None:
-        lines.append(f"reconstruction: position MAE {r['rec_position_mae']:.4f} m "
-                     f"(max {r['rec_position_max']:.3f}), "
-                     f"colour {100 * r['colour_accuracy']:.1f} %")
-    else:
-        lines.append(f"reconstruction: position {100 * r['position_accuracy']:.1f} %, "
-                     f"colour {100 * r['colour_accuracy']:.1f} %")
-    lines.append(f"prior ({r['prior_samples']} samples): CS visited {r['prior_cs_share']:.3f} "
-                 f"(data {r['data_cs_share']:.3f}), ends on red {r['prior_red_share']:.3f} "
-                 f"(data {r['data_red_share']:.3f})")
-    if r.get("pattern_share_gap") is not None:
-        lines.append(f"pattern shares: prior within {r['pattern_share_gap']:.3f} of the data's "
-                     "(largest gap over the patterns)")
-    if r["patterns_expected"]:
-        lines.append(f"patterns seen: {len(r['patterns_seen'])} of "
-                     f"{len(r['patterns_expected'])}: {', '.join(r['patterns_seen'])}; "
-                     f"{r['prior_other_share']:.3f} of the samples fit none")
-    if r.get("heldout_rec_position_mae") is not None:
-        lines.append(f"held-out ({r['heldout_sequences']} sequences, fitted posterior): "
-                     f"position MAE {r['heldout_rec_position_mae']:.4f} m, "
-                     f"colour {100 * r['heldout_colour_accuracy']:.1f} %")
-    if r.get("er_position_mae") is not None:
-        lines.append(f"held-out, online error regression ({r['er_iterations']} its, lr "
-                     f"{r['er_lr']}): position MAE {r['er_position_mae']:.4f} m (per sequence: "
-                     f"median {r['er_position_mae_seq_median']:.4f}, max "
-                     f"{r['er_position_mae_seq_max']:.3f}), colour "
-                     f"{100 * r['er_colour_accuracy']:.1f} %")
-    top = list(r["pattern_counts"].items())[:10]
-    lines.append("most frequent: " + ", ".join(f"{k} {v}" for k, v in top))
-    return "\n".join(lines)
-
-
-def inspect_main(argv: Sequence[str] | None = None) -> int:
-    """`efe-glean inspect-model [PATH | --exp N] --data PATH [--json]`; exit code."""
-    p = argparse.ArgumentParser(prog="efe-glean inspect-model",
-                                description="posterior reconstruction and prior generation")
-    p.add_argument("path", nargs="?", help="checkpoint (default: the shipped model of --exp)")
-    p.add_argument("--exp", type=int, choices=(1, 2, 3))
-    p.add_argument("--data", required=True, help="the model's training set (.npz or .npy)")
-    p.add_argument("--samples", type=int, default=1000, help="prior rollouts")
-    p.add_argument("--seed", type=int, default=0, help="seed of the prior rollouts")
-    p.add_argument("--heldout", default=None, help="new teacher sequences (.npz) to fit a "
-                   "posterior to and reconstruct (e.g. collected with another seed)")
-    p.add_argument("--er", action="store_true", help="also run online error regression on "
-                   "the --heldout sequences (slow)")
-    p.add_argument("--json", action="store_true")
-    args = p.parse_args(argv)
-    from efe_glean_ros.pvrnn.training import load_training_array
-
-    if args.path is None and args.exp is None:
-        p.error("give a checkpoint PATH or --exp N")
-    path = args.path or shipped_model_path(args.exp)
-    try:
-        data, _ = load_training_array(args.data)
-        heldout = load_training_array(args.heldout)[0] if args.heldout else None
-        result = inspect_checkpoint(path, data, samples=args.samples, seed=args.seed,
-                                    heldout=heldout, er=args.er)
-    except ValueError as exc:
-        print(f"efe-glean inspect-model: {exc}", file=sys.stderr)
-        return 2
-    print(json.dumps(result, indent=2) if args.json else format_report(result))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(inspect_main())

@@ -34,7 +34,7 @@ import torch
 
 from efe_glean_ros.pvrnn.config import HeadConfig, LayerConfig, ModelConfig, preset
 from efe_glean_ros.pvrnn.model import PVRNN
-from efe_glean_ros.pvrnn.training import in_library_units
+from efe_glean_ros.pvrnn.recommended_settings import in_library_units
 
 LIBPVRNN_HEADS = {"fc": "tanh", "sm_out": "softmax"}  # LibPvrnn output layer → head kind
 # Heads whose channels the authors ordered otherwise, per experiment: our channel k of the

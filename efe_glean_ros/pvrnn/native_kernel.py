@@ -5,7 +5,7 @@ logistic (backward: the transposed matmul and their derivatives). As torch calls
 Python loop each tick pays for its dispatch, and the dense matmul multiplies the packed
 matrices' structural zeros (a fifth of them). `native/window_ticks.c` runs all ticks of a
 direction in one call, with a register-tiled product that skips the zero blocks and a
-vectorised exp (`efe-glean bench plan` / `bench train` show the effect; README).
+vectorised exp (`efe-glean bench plan` / `bench train` show the effect; docs/performance.md).
 
 How: the C file ships with the package; on first use it is compiled with the machine's C
 compiler (`$CC`, else `cc`) into a cache folder and loaded with ctypes. The library's name

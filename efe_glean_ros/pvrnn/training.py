@@ -12,13 +12,12 @@ Threads: one by default. The matrices are small (≤ 80 × 80 per step), so a se
 thread buys little and, on this 2-core machine, collapses when anything else runs (spinning
 workers): measured 6 ms/epoch (Exp. 2) with one thread against 7–13 ms with two.
 
-Module entry point (the CLI's `efe-glean train` calls `train_main`):
-    python -m efe_glean_ros.pvrnn.training --exp 2 --epochs E --seed S --data PATH --out PATH
+The settings the shipped models were trained with are `recommended_settings`'; the command
+line `efe-glean train` is `train_command`.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -46,7 +45,7 @@ from efe_glean_ros.pvrnn.model import PVRNN
 from efe_glean_ros.pvrnn.tick_kernel import WindowKernel
 
 DATA_SHAPES = {1: (20, 3), 2: (80, 25), 3: (64, 60)}  # (sequences, steps) of the paper's sets
-TORCH_ADAM_EPS = 1e-8  # torch's default Adam ε (`recommended_adam_eps` per experiment)
+TORCH_ADAM_EPS = 1e-8  # torch's default Adam ε (per experiment: `recommended_settings`)
 
 
 @dataclass(frozen=True)
@@ -322,165 +321,3 @@ def benchmark(exp: int, epochs: int = 300, warmup: int = 30, threads: int = 1,
             "projected_h_200k": 200_000 * ms / 1e3 / 3600, "threads": threads, "fused": fused,
             "epochs_timed": 5 * per_block,
             "tick_loops": native_kernel.status() if fused else "autograd"}
-
-
-# --------------------------------------------------------------------------- entry point
-# The settings that produce the shipped models: the reference's epochs and Adam lr
-# and Table 1's architecture, meta-prior included; with the fused backward they fit the
-# 60-minute budget (see the README for time and figures). An Exp. 3 model trained with a
-# quarter of Table 1's meta-prior fits online error regression closer but does not carry the
-# CS colour to the junction (docs/world-model.md).
-RECOMMENDED = {1: {"epochs": 500_000, "lr": 1e-3}, 2: {"epochs": 200_000, "lr": 1e-3},
-               3: {"epochs": 200_000, "lr": 1e-3}}
-
-
-def in_library_units(config: ModelConfig, first_step: bool = False) -> ModelConfig:
-    """`config` with each layer's meta-prior w as the authors' library applies it, in the
-    units of our free energy (`free_energy`: reconstruction summed over the D channels, KL
-    summed over a layer's z units). The library divides the reconstruction by D and each
-    layer's KL by its z units, so its w weighs w · D / z here: Table 1's Exp. 1 w = 0.1
-    (D 10, z 2) becomes 0.5; Exp. 3's 0.005 / 0.01 (D 12, z 6 / 3) 0.01 / 0.04.
-    first_step: convert the first step's weight too (the library's per-layer `beta`, 1.0
-    in the authors' configurations): Exp. 1's 1.0 becomes 5, Exp. 3's 2 and 4."""
-    scale = tuple(config.obs_dim / lay.z for lay in config.layers)
-    out = config.with_layer_values(
-        "w", tuple(lay.w * k for lay, k in zip(config.layers, scale, strict=True)))
-    if first_step:
-        out = out.with_layer_values("w_first", tuple(
-            w * k for w, k in zip(config.first_step_weights(), scale, strict=True)))
-    return out
-
-
-# The authors' library runs Adam with ε 1e-4 on gradients D times smaller than ours (its
-# reconstruction is divided by the D channels, `in_library_units`): ε 1e-4 · D here.
-LIBRARY_ADAM_EPS = 1e-4
-
-
-# The shipped models trained in the library's units, and how far (README): Exp. 1 its
-# meta-prior (its plans then check the CS far more often; Table 2); Exp. 3 its meta-prior,
-# first-step weight and Adam ε (it then keeps the goal's arm past an
-# obstacle; Table 4). Exp. 2 keeps Table 1's values in our units: it meets its bars.
-LIBRARY_UNITS = {1: {"first_step": False, "adam_eps": False},
-                 3: {"first_step": True, "adam_eps": True}}
-
-
-def recommended_config(exp: int) -> ModelConfig:
-    """The architecture the shipped model of `exp` was trained with: Table 1's, in the
-    library's units for the experiments of `LIBRARY_UNITS`."""
-    config = preset(exp)
-    units = LIBRARY_UNITS.get(exp)
-    return config if units is None else in_library_units(config, units["first_step"])
-
-
-def recommended_adam_eps(exp: int) -> float:
-    """The Adam ε the shipped model of `exp` was trained with."""
-    units = LIBRARY_UNITS.get(exp)
-    if units is None or not units["adam_eps"]:
-        return TORCH_ADAM_EPS
-    return LIBRARY_ADAM_EPS * preset(exp).obs_dim
-
-
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="efe-glean train", description=__doc__.splitlines()[0])
-    p.add_argument("--exp", type=int, choices=(1, 2, 3), required=True)
-    p.add_argument("--data", required=True, help="training set (.npz from collect, or .npy)")
-    p.add_argument("--out", required=True, help="resumable checkpoint to write")
-    p.add_argument("--ship", default=None, help="also write a small copy without optimiser "
-                   "state here (e.g. efe_glean_ros/models/exp2.pt)")
-    p.add_argument("--epochs", type=int, default=None, help="total epochs (default: "
-                   + ", ".join(f"Exp. {k}: {v['epochs']}" for k, v in RECOMMENDED.items()) + ")")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--lr", type=float, default=None, help="Adam lr (default: recommended)")
-    p.add_argument("--weight-decay", type=float, default=5e-4)
-    p.add_argument("--meta-prior", default=None, metavar="W1,W2",
-                   help="meta-prior w per layer, bottom-up (default: Table 1 of the paper, "
-                   "as the shipped models; Exp. 1's and 3's in the authors' library's "
-                   "units, 0.5 and 0.01,0.04)")
-    p.add_argument("--first-step-weight", default=None, metavar="W1,W2",
-                   help="meta-prior per layer at a trial's first step (default: the shipped "
-                   "model's, Table 1's caption's 1.0 each, in the library's units for "
-                   "Exp. 3; 'library' converts 1.0 to the library's units)")
-    p.add_argument("--adam-eps", default=None, metavar="EPS",
-                   help="Adam ε of training (default: the shipped model's, 1e-8 for Exp. 1 "
-                   "and 2, 'library' for Exp. 3; 'library': the authors' 1e-4 in our "
-                   "gradient units, 1e-4 · D)")
-    p.add_argument("--tau", default=None, metavar="T1,T2",
-                   help="time constant τ per layer, bottom-up (default: Table 1 of the paper)")
-    p.add_argument("--checkpoint-every", type=int, default=5000)
-    p.add_argument("--log-every", type=int, default=100)
-    p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--autograd", action="store_true", help="plain autograd (the reference)")
-    p.add_argument("--resume", action="store_true", help="continue from --out")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    return p
-
-
-# per-layer config field → option
-LAYER_OPTIONS = {"w": "--meta-prior", "w_first": "--first-step-weight", "tau": "--tau"}
-
-
-def _layer_values(field: str, text: str, n_layers: int) -> tuple[float, ...]:
-    """The comma-separated values of a per-layer option, or a ValueError that names it."""
-    option, parts = LAYER_OPTIONS[field], text.split(",")
-    if len(parts) != n_layers:
-        raise ValueError(f"{option} needs {n_layers} values (one per layer, bottom-up), "
-                         f"got {len(parts)}")
-    values = []
-    for v in parts:
-        try:
-            values.append(float(v))
-        except ValueError:
-            raise ValueError(f"{option}: {v!r} is not a number") from None
-    return tuple(values)
-
-
-def _number(option: str, text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise ValueError(f"{option}: {text!r} is not a number") from None
-    if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"{option} must be a finite number > 0, got {text}")
-    return value
-
-
-def train_main(argv: Sequence[str] | None = None) -> int:
-    """`efe-glean train ...`: returns an exit code (2 for bad input, with one message)."""
-    args = build_parser().parse_args(argv)
-    rec = RECOMMENDED[args.exp]
-    epochs = rec["epochs"] if args.epochs is None else args.epochs
-    lr = rec["lr"] if args.lr is None else args.lr
-    try:
-        data, meta = load_training_array(args.data)
-        if meta.get("exp", args.exp) != args.exp:
-            raise ValueError(f"{args.data} holds Exp. {meta['exp']} data, not Exp. {args.exp}")
-        config = recommended_config(args.exp)
-        if args.first_step_weight == "library":
-            config = config.with_layer_values(
-                "w_first", in_library_units(preset(args.exp), True).first_step_weights())
-        for field, text in (("w", args.meta_prior), ("w_first", args.first_step_weight),
-                            ("tau", args.tau)):
-            if text and text != "library":
-                config = config.with_layer_values(
-                    field, _layer_values(field, text, config.n_layers))
-        adam_eps = (recommended_adam_eps(args.exp) if args.adam_eps is None
-                    else LIBRARY_ADAM_EPS * config.obs_dim if args.adam_eps == "library"
-                    else _number("--adam-eps", args.adam_eps))
-        result = train(data, config, epochs, args.seed, args.out, lr=lr,
-                       weight_decay=args.weight_decay, adam_eps=adam_eps,
-                       checkpoint_every=args.checkpoint_every,
-                       resume=args.resume, progress=not args.quiet, log_every=args.log_every,
-                       threads=args.threads, fused=not args.autograd, ship_path=args.ship,
-                       data_meta=meta)
-    except (ValueError, FloatingPointError) as exc:
-        print(f"efe-glean train: {exc}", file=sys.stderr)
-        return 2
-    last = result.log[-1] if result.log else {}
-    print(json.dumps({"epochs": result.epochs, "wall_s": round(result.wall_s, 1),
-                      "out": str(args.out), "ship": args.ship,
-                      **{k: last[k] for k in ("loss", "rec", "kl") if k in last}}))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(train_main())

@@ -24,7 +24,7 @@ from mcap.records import Channel
 
 from msg_defs import contract
 
-from .bag_writer import CUSTOM_DATA_RECORD, MESSAGE_ENCODING, METADATA_FILE, ROSBAG2_RECORD
+from .bag_format import CUSTOM_DATA_RECORD, MESSAGE_ENCODING, METADATA_FILE, ROSBAG2_RECORD
 from .mcap_scan import BagError, FileScan, describe, scan_file
 
 _SCHEMA_ENCODINGS = ("ros2msg", "ros2idl")  # what rosbag2 writes (idl when no .msg exists)

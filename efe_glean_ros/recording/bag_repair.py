@@ -15,19 +15,10 @@ from typing import Any
 import yaml
 from mcap.writer import CompressionType, Writer
 
+from .bag_format import LIBRARY, METADATA_FILE, PROFILE, ROSBAG2_RECORD
+from .bag_metadata import FileStats, TopicStats, bagfile_information, write_metadata_file
+from .bag_qos import normalize_qos_profiles, qos_profiles_yaml
 from .bag_reader import channel_problem, custom_data, load_metadata, resolve_topics, storage_files
-from .bag_writer import (
-    LIBRARY,
-    METADATA_FILE,
-    PROFILE,
-    ROSBAG2_RECORD,
-    FileStats,
-    TopicStats,
-    bagfile_information,
-    normalize_qos_profiles,
-    qos_profiles_yaml,
-    write_metadata_file,
-)
 from .mcap_scan import BagError, FileScan, scan_file
 
 

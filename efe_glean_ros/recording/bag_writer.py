@@ -25,329 +25,44 @@ finalised bag. This module uses only `mcap`, PyYAML and the `.msg` files; no rcl
 
 from __future__ import annotations
 
-import functools
-import json
 import os
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any
+from typing import Any
 
 import yaml
 from mcap.exceptions import UnsupportedCompressionError
 from mcap.writer import CompressionType, Writer
 
+from .bag_format import (
+    CUSTOM_DATA_RECORD,
+    LIBRARY,
+    MESSAGE_ENCODING,
+    METADATA_FILE,
+    PROFILE,
+    ROSBAG2_RECORD,
+    SCHEMA_ENCODING,
+)
+from .bag_metadata import (
+    FileStats,
+    TopicStats,
+    bagfile_information,
+    custom_data_strings,
+    write_metadata_file,
+)
+from .bag_qos import normalize_qos_profiles, qos_profiles_yaml
+from .counting_file import CountingFile
 from .msg_definitions import full_definition, split_type_name, type_description_hash
-
-
-def _version(distribution: str) -> str:
-    try:
-        return version(distribution)
-    except PackageNotFoundError:  # e.g. running from a source tree that was never installed
-        return "unknown"
-
-
-_MCAP_VERSION = _version("mcap")
-_OWN_VERSION = _version("efe_glean_ros")
-
-PROFILE = "ros2"  # MCAP profile: message encoding cdr, schema encoding ros2msg
-SCHEMA_ENCODING = "ros2msg"
-MESSAGE_ENCODING = "cdr"
-STORAGE_IDENTIFIER = "mcap"
-# rosbag2 metadata version. Jazzy writes 9 (QoS as names, e.g. "reliable", and as a YAML list
-# in metadata.yaml); rosbags 0.11 reads versions up to 9, and rosbag2 Jazzy reads 9.
-METADATA_VERSION = 9
-ROS_DISTRO = "jazzy"
-LIBRARY = f"efe_glean_ros/{_OWN_VERSION} (mcap-python/{_MCAP_VERSION})"
-METADATA_FILE = "metadata.yaml"
-# MCAP metadata record with the caller's custom data, written right after the header so the
-# .mcap alone still says which run it is when metadata.yaml is lost.
-CUSTOM_DATA_RECORD = "efe_glean_ros"
-# rosbag2 writes its bag metadata into the MCAP as a metadata record of this name at close,
-# which `ros2 bag info file.mcap` reads when it is given the file without metadata.yaml.
-ROSBAG2_RECORD = "rosbag2"
 
 _COMPRESSION = {
     "none": CompressionType.NONE,
     "zstd": CompressionType.ZSTD,
     "lz4": CompressionType.LZ4,
 }
-
-# RMW_DURATION_INFINITE as rosbag2 Jazzy writes it; and the "infinite" values older RMWs gave
-# (rosbag2's qos.cpp maps them to the same thing when it reads a bag).
-_INFINITE = {"sec": 9223372036, "nsec": 854775807}
-_FOXY_INFINITES = {(2147483647, 4294967295), (2147483647, 2147483647), (9223372036, 854775807)}
-
-# rmw enum values (as v8 metadata writes them) -> the names v9 writes.
-_HISTORY = {0: "system_default", 1: "keep_last", 2: "keep_all", 3: "unknown"}
-_RELIABILITY = {
-    0: "system_default", 1: "reliable", 2: "best_effort", 3: "unknown", 4: "best_available",
-}
-_DURABILITY = {
-    0: "system_default", 1: "transient_local", 2: "volatile", 3: "unknown", 4: "best_available",
-}
-_LIVELINESS = {
-    0: "system_default", 1: "automatic", 2: "manual_by_node", 3: "manual_by_topic",
-    4: "unknown", 5: "best_available",
-}
-_POLICIES = {
-    "history": _HISTORY,
-    "reliability": _RELIABILITY,
-    "durability": _DURABILITY,
-    "liveliness": _LIVELINESS,
-}
-# What a profile that leaves a policy out gets: the rclcpp default publisher QoS.
-_DEFAULT_PROFILE: dict[str, Any] = {
-    "history": "keep_last",
-    "depth": 10,
-    "reliability": "reliable",
-    "durability": "volatile",
-    "deadline": dict(_INFINITE),
-    "lifespan": dict(_INFINITE),
-    "liveliness": "automatic",
-    "liveliness_lease_duration": dict(_INFINITE),
-    "avoid_ros_namespace_conventions": False,
-}
-
-
-# --------------------------------------------------------------------------------------------
-# QoS profiles: rosbag2 stores the publishers' offered QoS with every topic.
-
-
-def _policy_name(key: str, value: Any) -> str:
-    names = _POLICIES[key]
-    if isinstance(value, bool):
-        raise ValueError(f"QoS {key} must be a name or an rmw enum number, not {value!r}")
-    if isinstance(value, int):
-        if value not in names:
-            raise ValueError(f"unknown QoS {key} value {value}")
-        return names[value]
-    if isinstance(value, str) and value.lower() in names.values():
-        return value.lower()
-    raise ValueError(f"unknown QoS {key} {value!r} (want one of {sorted(names.values())})")
-
-
-def _duration(key: str, value: Any) -> dict[str, int]:
-    if not isinstance(value, Mapping) or not {"sec", "nsec"} <= set(value):
-        raise ValueError(f"QoS {key} must be a mapping with sec and nsec, not {value!r}")
-    sec, nsec = value["sec"], value["nsec"]
-    if not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in (sec, nsec)):
-        raise ValueError(f"QoS {key} sec/nsec must be non-negative integers, not {value!r}")
-    if (sec, nsec) in _FOXY_INFINITES or sec * 1_000_000_000 + nsec >= 2**63 - 1:
-        return dict(_INFINITE)
-    return {"sec": sec, "nsec": nsec}
-
-
-@functools.cache  # metadata.yaml is rewritten after every chunk: parse each QoS text once
-def normalize_qos_profiles(text: str) -> list[dict[str, Any]]:
-    """Parse an `offered_qos_profiles` YAML text into v9 form (policy names, Jazzy infinity).
-
-    Accepts what rosbag2 wrote in any version: v9 names ("reliable") or v4-v8 rmw enum numbers
-    (1), and the "infinite" durations of older RMWs. A policy left out gets rclcpp's default, so
-    the result always has every key that rosbag2 and rosbags require. "" means no profile.
-    Raises ValueError for text that is not a list of QoS mappings.
-    """
-    if not text.strip():
-        return []
-    try:
-        items = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        raise ValueError(f"offered_qos_profiles is not YAML: {err}") from None
-    if items is None:
-        return []
-    if not isinstance(items, list) or not all(isinstance(x, Mapping) for x in items):
-        raise ValueError(f"offered_qos_profiles must be a YAML list of mappings, got {items!r}")
-    profiles: list[dict[str, Any]] = []
-    for item in items:
-        merged = {**_DEFAULT_PROFILE, **item}
-        depth = merged["depth"]
-        if not isinstance(depth, int) or isinstance(depth, bool) or depth < 0:
-            raise ValueError(f"QoS depth must be a non-negative integer, not {depth!r}")
-        profiles.append(
-            {
-                "history": _policy_name("history", merged["history"]),
-                "depth": depth,
-                "reliability": _policy_name("reliability", merged["reliability"]),
-                "durability": _policy_name("durability", merged["durability"]),
-                "deadline": _duration("deadline", merged["deadline"]),
-                "lifespan": _duration("lifespan", merged["lifespan"]),
-                "liveliness": _policy_name("liveliness", merged["liveliness"]),
-                "liveliness_lease_duration": _duration(
-                    "liveliness_lease_duration", merged["liveliness_lease_duration"]
-                ),
-                "avoid_ros_namespace_conventions": bool(merged["avoid_ros_namespace_conventions"]),
-            }
-        )
-    return profiles
-
-
-def qos_profiles_yaml(profiles: Sequence[Mapping[str, Any]]) -> str:
-    """The YAML text rosbag2 Jazzy puts in a channel's `offered_qos_profiles` ("" if none)."""
-    if not profiles:
-        return ""
-    return yaml.safe_dump(
-        [dict(p) for p in profiles], sort_keys=False, default_flow_style=False
-    ).rstrip("\n")
-
-
-def qos_profile_yaml(
-    *, depth: int = 10, reliable: bool = True, transient_local: bool = False
-) -> str:
-    """The `offered_qos_profiles` text of one keep-last publisher, for `BagWriter.add_topic`."""
-    profile = dict(_DEFAULT_PROFILE)
-    profile.update(
-        depth=depth,
-        reliability="reliable" if reliable else "best_effort",
-        durability="transient_local" if transient_local else "volatile",
-    )
-    return qos_profiles_yaml(normalize_qos_profiles(qos_profiles_yaml([profile])))
-
-
-# --------------------------------------------------------------------------------------------
-# metadata.yaml
-
-
-@dataclass
-class TopicStats:
-    """One topic as metadata.yaml describes it: its type, QoS, hash and message count."""
-
-    name: str
-    type_name: str  # "pkg/msg/Type"
-    offered_qos_profiles: str = ""  # YAML text as in the MCAP channel (v9 form)
-    type_description_hash: str = ""  # "RIHS01_..." or "" (readers then skip the hash check)
-    message_count: int = 0
-
-
-@dataclass
-class FileStats:
-    """One storage file of a bag: its name relative to the bag directory, times and count."""
-
-    path: str
-    start_ns: int = 0  # earliest log time; 0 when the file has no message
-    end_ns: int = 0  # latest log time
-    message_count: int = 0
-
-
-def custom_data_strings(extra: Mapping[str, Any] | None) -> dict[str, str]:
-    """Make `custom_data` a str -> str map, as rosbag2 requires: non-strings become JSON."""
-    out: dict[str, str] = {}
-    for key, value in (extra or {}).items():
-        if not isinstance(key, str):
-            raise ValueError(f"custom_data keys must be strings, not {key!r}")
-        out[key] = value if isinstance(value, str) else json.dumps(value, sort_keys=True)
-    return out
-
-
-def bagfile_information(
-    files: Sequence[FileStats],
-    topics: Sequence[TopicStats],
-    custom_data: Mapping[str, str] | None = None,
-) -> dict[str, Any]:
-    """The `rosbag2_bagfile_information` mapping (metadata version 9) of a bag.
-
-    Field order and content follow rosbag2's YAML encoder. `compression_format/mode` stay
-    empty: they describe rosbag2's file/message compression, which MCAP chunk compression
-    is not.
-    """
-    counted = [f for f in files if f.message_count]
-    start = min((f.start_ns for f in counted), default=0)
-    end = max((f.end_ns for f in counted), default=0)
-    return {
-        "version": METADATA_VERSION,
-        "storage_identifier": STORAGE_IDENTIFIER,
-        "duration": {"nanoseconds": end - start},
-        "starting_time": {"nanoseconds_since_epoch": start},
-        "message_count": sum(f.message_count for f in files),
-        "topics_with_message_count": [
-            {
-                "topic_metadata": {
-                    "name": t.name,
-                    "type": t.type_name,
-                    "serialization_format": MESSAGE_ENCODING,
-                    "offered_qos_profiles": normalize_qos_profiles(t.offered_qos_profiles),
-                    "type_description_hash": t.type_description_hash,
-                },
-                "message_count": t.message_count,
-            }
-            for t in topics
-        ],
-        "compression_format": "",
-        "compression_mode": "",
-        "relative_file_paths": [f.path for f in files],
-        "files": [
-            {
-                "path": f.path,
-                "starting_time": {"nanoseconds_since_epoch": f.start_ns},
-                "duration": {"nanoseconds": f.end_ns - f.start_ns},
-                "message_count": f.message_count,
-            }
-            for f in files
-        ],
-        "custom_data": dict(custom_data or {}),
-        "ros_distro": ROS_DISTRO,
-    }
-
-
-# libyaml's emitter when PyYAML has it: metadata.yaml is rewritten after every chunk, and the
-# pure-Python emitter costs ~15 ms per rewrite.
-_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
-
-
-def dump_metadata(info: Mapping[str, Any]) -> str:
-    """metadata.yaml text: the information under its `rosbag2_bagfile_information` key."""
-    return yaml.dump(
-        {"rosbag2_bagfile_information": dict(info)}, Dumper=_DUMPER, sort_keys=False,
-        default_flow_style=False,
-    )
-
-
-def write_metadata_file(bag_dir: Path, info: Mapping[str, Any], *, fsync: bool = False) -> Path:
-    """Replace `bag_dir/metadata.yaml` atomically: a reader sees the old file or the new one.
-
-    `fsync` also forces the new text to disk before the rename (for power cuts; a killed
-    process does not need it).
-    """
-    path = bag_dir / METADATA_FILE
-    tmp = bag_dir / f".{METADATA_FILE}.tmp"
-    with open(tmp, "w", encoding="utf-8") as out:
-        out.write(dump_metadata(info))
-        if fsync:
-            out.flush()
-            os.fsync(out.fileno())
-    os.replace(tmp, path)
-    return path
-
-
-# --------------------------------------------------------------------------------------------
-# The writer
-
-
-class _CountingFile:
-    """A write-only file that knows its position without asking the OS.
-
-    The mcap Writer writes to the stream only when it finishes a chunk (or a record outside
-    chunks), so a changed position after `add_message` tells us that it just closed a full
-    chunk, which must then be handed to the OS. Counting here saves an lseek per message.
-    """
-
-    def __init__(self, raw: IO[bytes]) -> None:
-        self.raw = raw
-        self.position = 0
-
-    def write(self, data: bytes) -> int:
-        written = self.raw.write(data)
-        self.position += len(data)
-        return written if written is not None else len(data)
-
-    def tell(self) -> int:
-        return self.position
-
-    def flush(self) -> None:
-        self.raw.flush()
 
 
 @dataclass
@@ -430,7 +145,7 @@ class BagWriter:
         self._last_fsync = now
 
         self._raw = open(self.mcap_path, "xb")  # noqa: SIM115 - closed in close()
-        self._file = _CountingFile(self._raw)
+        self._file = CountingFile(self._raw)
         try:
             self._writer = Writer(
                 self._file,

@@ -45,7 +45,8 @@ from efe_glean_ros.control.law import KP_REFERENCE, ControlLaw
 from maze_sim import discrete_env as de
 from maze_sim import geometry as g
 from maze_sim.teacher import PATTERNS, Teacher
-from maze_sim.world import TMazeWorld, WorldParams, trial_seed
+from maze_sim.world import TMazeWorld
+from maze_sim.world_params import WorldParams, trial_seed
 from msg_defs.observation import OBS_DIMS, colour_name, goal_vector, sensed_vector
 
 EXPERIMENTS = (1, 2, 3)
@@ -258,7 +259,7 @@ def red_endings(exp: int, data: np.ndarray) -> np.ndarray:
 def cs_and_red_rows(exp: int, data: np.ndarray) -> tuple[float, float, float]:
     """Medians over the runs that visit the CS: rows showing the CS, and the last such row;
     and over the runs that reach red: the first red row. How long the teacher looks at the
-    CS, and how far it has to carry it (the authors' Exp. 3 set: README, Table 4)."""
+    CS, and how far it has to carry it (the authors' Exp. 3 set: docs/experiments.md)."""
     colours = colour_names_of(exp, data)
     on_cs = np.isin(colours, list(g.CS_COLOURS.values()))  # (S, T)
     visits, red = on_cs.any(axis=1), (colours == "red")

@@ -22,9 +22,11 @@ import numpy as np
 
 from efe_glean_ros.control.decision import Percept, agent_seed
 from efe_glean_ros.control.law import KP_REFERENCE, ControlLaw
-from efe_glean_ros.planning.agent import AGENT_TYPES, load_agent
+from efe_glean_ros.planning.agent_config import AGENT_TYPES
+from efe_glean_ros.planning.loading import load_agent
 from maze_sim.geometry import DISC_RADIUS, Rect
-from maze_sim.world import TMazeWorld, WorldParams, trial_seed
+from maze_sim.world import TMazeWorld
+from maze_sim.world_params import WorldParams, trial_seed
 
 POLICIES = (*AGENT_TYPES, "teacher")
 

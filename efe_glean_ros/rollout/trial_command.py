@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     planner.add_argument("--model", default=None, help="checkpoint (default: shipped model)")
     planner.add_argument("--profile", choices=PROFILE_NAMES, default="paper",
                          help="paper (default: N 100, 100 + 100 iterations) or realtime (a "
-                         "step inside the control period; README, planning speed)")
+                         "step inside the control period; docs/performance.md)")
     planner.add_argument("--samples", type=int, default=0, help="N (0: the profile's)")
     planner.add_argument("--iterations", type=int, default=0,
                          help="Adam iterations of error regression and of plan generation "
@@ -106,7 +106,7 @@ def agent_params(args: argparse.Namespace) -> dict:
 def agent_overrides(args: argparse.Namespace) -> dict:
     """AgentConfig fields for the in-process planner: those the node derives from its
     parameters (`overrides_from_settings`), without the seed, which run_trial sets."""
-    from efe_glean_ros.planning.agent import overrides_from_settings
+    from efe_glean_ros.planning.flat_settings import overrides_from_settings
 
     overrides = overrides_from_settings(agent_params(args))
     del overrides["seed"]  # run_trial seeds the agent per trial (agent_seed)
@@ -131,7 +131,7 @@ def default_bag_name(args: argparse.Namespace, seed: int) -> str:
 def run_inprocess(args: argparse.Namespace, seed: int, policy=None,
                   argv: Sequence[str] = ()) -> dict:
     from efe_glean_ros.rollout.inprocess import run_trial
-    from maze_sim.world import OBSTACLE_WORDS, WorldParams
+    from maze_sim.world_params import OBSTACLE_WORDS, WorldParams
 
     world = WorldParams(exp=args.exp, trial_steps=args.trial_steps or None,
                         goal_side=args.goal_side, obstacle=OBSTACLE_WORDS[args.obstacle],
@@ -209,7 +209,7 @@ def trial_main(argv: Sequence[str] | None = None) -> int:
         if args.ros:
             results = [run_ros(args, argv)]
         else:
-            from efe_glean_ros.planning.agent import load_agent
+            from efe_glean_ros.planning.loading import load_agent
 
             policy = None if args.agent == "teacher" else load_agent(
                 args.exp, args.agent, args.model, **agent_overrides(args))

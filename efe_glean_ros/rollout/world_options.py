@@ -2,14 +2,14 @@
 trial` and `efe-glean experiment` (the simulator node declares the same as parameters).
 
 Why these two: they are where the authors' maze and the original pymunk world differ
-(`maze_sim.world.WorldParams.contact`, `.colour_sensing`); the defaults are the authors'.
+(`maze_sim.world_params.WorldParams.contact`, `.colour_sensing`); the defaults are the authors'.
 """
 
 from __future__ import annotations
 
 import argparse
 
-from maze_sim.world import COLOUR_SENSING_CHOICES, CONTACT_CHOICES, WorldParams
+from maze_sim.world_params import COLOUR_SENSING_CHOICES, CONTACT_CHOICES, WorldParams
 
 WORLD_DEFAULTS = {"contact": WorldParams.contact, "colour_sensing": WorldParams.colour_sensing}
 

@@ -74,7 +74,7 @@ static void logistic_leak_grad(float *restrict delta, const float *restrict g,
 }
 
 /* The product of a packed matrix W (M × ldw, row-major) with a tick's block X, skipping
- * W's structural zeros. The plan (built by `tick_kernel._tile_plan`) is a stream of int32:
+ * W's structural zeros. The plan (built by `native_tick_loops._tile_plan`) is a stream of int32:
  * the number of tiles, then per tile: its row count n ≤ TM, TM row indices (unused ones
  * repeat the last), its segment count s, and s pairs [k0, k1) of the columns of W that are
  * not zero in any of its rows. Rows with the same zero pattern share tiles, so a tile's
