@@ -69,9 +69,9 @@ def test_other_settings_in_the_same_folder_are_refused(tmp_path: Path) -> None:
     assert "Traceback" not in other.stderr
     bad = experiment(tmp_path / "x", "--trials", "0")
     assert bad.returncode == 2 and "--trials must be >= 1" in bad.stderr
-    for option, value in (("--evidence-margin", "-1"), ("--epistemic-pool", "nan")):
-        bad = experiment(tmp_path / "y", "--trials", "1", option, value)
-        assert bad.returncode == 2 and f"{option} must be a finite number" in bad.stderr
+    for option, value in (("--evidence-margin", "-2"), ("--epistemic-pool", "nan")):
+        bad = experiment(tmp_path / "y", "--trials", "1", option, value)  # -1: the variant's
+        assert bad.returncode == 2 and f"{option} must be" in bad.stderr, bad.stderr
         assert not (tmp_path / "y").exists()  # refused before the folder is made
     bad = experiment(tmp_path / "z", "--trials", "1", "--agent", "t-glean", "--risk", "contingent")
     assert bad.returncode == 2 and "--risk contingent is EFE-GLean's" in bad.stderr

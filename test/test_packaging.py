@@ -3,7 +3,6 @@ ROS-free cores import without rclpy; the launch file is valid Python."""
 
 from __future__ import annotations
 
-import ast
 import shutil
 import subprocess
 import sys
@@ -58,13 +57,6 @@ def test_agent_core_never_imports_the_simulator() -> None:
                    "efe_glean_ros.pvrnn.model", "efe_glean_ros.planning.loading"):
         code = f"import sys, {module}; assert 'maze_sim' not in sys.modules"
         subprocess.run([sys.executable, "-c", code], check=True, timeout=120, cwd=ROOT)
-
-
-def test_launch_file_declares_the_stack_arguments() -> None:
-    tree = ast.parse((ROOT / "launch" / "stack.launch.py").read_text())
-    names = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant)}
-    for arg in ("exp", "policy", "seed", "step_mode", "bag_dir"):
-        assert arg in names
 
 
 def _verb_lines() -> list[list[str]]:

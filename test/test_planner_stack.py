@@ -229,7 +229,7 @@ def test_the_node_offers_every_planner_of_the_core() -> None:
 
 
 def test_trial_refuses_bad_arguments_with_one_line(tmp_path: Path) -> None:
-    for args, reason in ((["--samples", "-1"], "--samples"),
+    for args, reason in ((["--samples", "0"], "--samples must be >= 1"),
                          (["--step-mode", "realtime"], "needs --ros"),
                          (["--profile", "fast"], "invalid choice"),
                          (["--model", str(tmp_path / "none.pt")], "no such file"),

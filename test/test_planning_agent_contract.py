@@ -63,9 +63,9 @@ def test_config_is_validated():
 def test_profiles_fill_only_the_settings_left_unset():
     from efe_glean_ros.planning.profiles import PROFILES, resolve_profile
 
-    assert resolve_profile({"samples": 0, "iterations": 0, "convergence_tol": -1.0}, 3) == {
+    assert resolve_profile({"samples": -1, "iterations": None, "convergence_tol": -1.0}, 3) == {
         "samples": 100, "iterations": 100, "convergence_tol": 0.0}
-    realtime = resolve_profile({"profile": "realtime", "samples": 7, "iterations": 0,
+    realtime = resolve_profile({"profile": "realtime", "samples": 7, "iterations": -1,
                                 "convergence_tol": 0.0}, 3)
     assert realtime == {"profile": "realtime", "samples": 7,
                         "iterations": PROFILES["realtime"][3]["iterations"],

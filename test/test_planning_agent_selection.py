@@ -13,8 +13,8 @@ from planning_agent_helpers import T_TINY, percepts, tiny_agent, tiny_model
 
 from efe_glean_ros.planning.agent_config import AgentConfig
 from efe_glean_ros.planning.error_regression import AdaptiveWindow, error_regression
-from efe_glean_ros.planning.flat_settings import own_or_given
 from efe_glean_ros.planning.plan_generation import average_adaptive, generate_plans
+from efe_glean_ros.planning.planner_settings import SETTING
 
 
 def test_the_contingent_risk_adds_to_g_and_leaves_the_plans_as_they_are():
@@ -151,8 +151,9 @@ def test_only_the_extended_variant_adds_a_margin_a_pool_and_the_contingent_risk(
     assert AgentConfig(epistemic_pool=0.0).epistemic_pool_in_force == 0.0
     assert AgentConfig(agent="t-glean", evidence_margin=2.5).evidence_margin_in_force == 2.5
     assert AgentConfig(epistemic_pool=0.5).epistemic_pool_in_force == 0.5
-    # the flat settings of the node and of `efe-glean trial`: unset or < 0 is the default
-    assert [own_or_given(v) for v in (None, -1.0, 0, 3)] == [None, None, 0.0, 3.0]
+    # the node's and the command line's spelling: -1 is the variant's, 0 is off
+    margin = SETTING["evidence_margin"]
+    assert [margin.given(v) for v in (-1.0, -1, 0.0, 3.0)] == [None, None, 0.0, 3.0]
 
 
 def test_the_extrinsic_scale_multiplies_the_extrinsic_term_and_nothing_else():

@@ -2,7 +2,7 @@
 
     efe-glean bench train --exp {1,2,3} [--epochs N] [--threads T] [--autograd] [--json]
     efe-glean bench plan --exp {2,3} [--profile paper|realtime] [--samples N] [--iterations K]
-                         [--tol X] [--threads T] [--device D] [--autograd] [--json]
+                         [--convergence-tol X] [--threads T] [--device D] [--autograd] [--json]
     efe-glean bench flood [--seconds 30] [--rate 1000] [--domain-id 42] [--json]
     efe-glean bench fuzz [--bags 5000] [--seed 0] [--json]
 
@@ -23,7 +23,8 @@ import argparse
 import json
 from collections.abc import Sequence
 
-from efe_glean_ros.planning.profiles import PROFILE_NAMES
+from efe_glean_ros.common.settings import add_options, by_name
+from efe_glean_ros.planning.planner_settings import PLANNER_SETTINGS
 
 
 def bench_train(args: argparse.Namespace) -> int:
@@ -48,7 +49,8 @@ def bench_plan(args: argparse.Namespace) -> int:
     from efe_glean_ros.planning.profiles import resolve_profile
 
     s = resolve_profile({"profile": args.profile, "samples": args.samples,
-                         "iterations": args.iterations, "convergence_tol": args.tol}, args.exp)
+                         "iterations": args.iterations,
+                         "convergence_tol": args.convergence_tol}, args.exp)
     result = bench_plan(args.exp, samples=s["samples"], iterations=s["iterations"],
                         repeats=args.repeats, threads=args.threads, device=args.device,
                         tol=s["convergence_tol"], fused=not args.autograd)
@@ -95,17 +97,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=bench_train)
     p = what.add_parser("plan", help="EFE-GLean agent steps: time, GFLOP/s, roofline share")
     p.add_argument("--exp", type=int, choices=(2, 3), required=True)
-    p.add_argument("--profile", choices=PROFILE_NAMES, default="paper",
-                   help="planner settings where none are given (default paper: N 100, "
-                   "100 + 100 iterations)")
-    p.add_argument("--samples", type=int, default=0, help="N (0: the profile's)")
-    p.add_argument("--iterations", type=int, default=0,
-                   help="ER and plan iterations each (0: the profile's)")
+    add_options(p, by_name(PLANNER_SETTINGS, "profile", "samples", "iterations",
+                           "convergence_tol", "device"))
     p.add_argument("--repeats", type=int, default=3, help="timed steps per point (3)")
-    p.add_argument("--tol", type=float, default=-1.0,
-                   help="convergence tolerance (0: fixed counts; < 0: the profile's)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-    p.add_argument("--device", default="cpu", help="torch device (cuda on a GPU machine)")
     p.add_argument("--autograd", action="store_true",
                    help="time the plain autograd reference instead of the tick kernel")
     p.add_argument("--json", action="store_true")

@@ -36,17 +36,18 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 
+from efe_glean_ros.common.settings import add_options
 from efe_glean_ros.experiments.summary import summarise, write_summary
 from efe_glean_ros.experiments.worker import init_worker, run_trial_here
 from efe_glean_ros.planning import variants
-from efe_glean_ros.planning.profiles import (
-    PROFILE_NAMES,
-    SELECTION_CHOICES,
-    add_fit_options,
-    add_variant_option,
-    check_fit_options,
-    resolve_profile,
+from efe_glean_ros.planning.planner_settings import (
+    PLANNER_SETTINGS,
+    SETTING,
+    agent_config_fields,
+    check_planner_values,
+    planner_values,
 )
+from efe_glean_ros.planning.profiles import resolve_profile
 from efe_glean_ros.pvrnn import native_kernel
 from efe_glean_ros.rollout.world_options import WORLD_DEFAULTS, add_world_options, world_settings
 
@@ -70,21 +71,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "local Ray instance or the cluster at --address (pip install ray)")
     p.add_argument("--address", default=None,
                    help="--executor ray: the cluster to join (e.g. auto or ray://host:10001)")
-    planner = p.add_argument_group("planner (defaults: the variant's and the profile's)")
-    add_variant_option(planner)
-    planner.add_argument("--profile", choices=PROFILE_NAMES, default="paper")
-    planner.add_argument("--samples", type=int, default=0, help="N (0: the profile's, 100)")
-    planner.add_argument("--iterations", type=int, default=0,
-                         help="Adam iterations of error regression and of plan generation "
-                         "(0: the profile's, 100)")
-    planner.add_argument("--past-window", type=int, default=0,
-                         help="τ_p in steps (0: the whole trial; Exp. 3 ablation 60, 30, 1)")
-    planner.add_argument("--selection", choices=SELECTION_CHOICES, default="auto")
-    planner.add_argument("--beta", type=float, default=100.0, help="softmax β (100)")
-    planner.add_argument("--tol", type=float, default=-1.0,
-                         help="convergence tolerance (0: fixed counts; < 0: the profile's)")
-    add_fit_options(planner)
-    planner.add_argument("--model", default=None, help="checkpoint (default: shipped model)")
+    planner = p.add_argument_group("planner (auto / -1: the variant's or the profile's)")
+    add_options(planner, PLANNER_SETTINGS)
     planner.add_argument("--exp1-goal-steps", choices=("final", "all", "masked"),
                          default=None,
                          help="Exp. 1: score the goal-reached channel at every future step "
@@ -107,13 +95,9 @@ def check_args(args: argparse.Namespace) -> None:
     for name in ("trials", "workers"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name} must be >= 1, got {getattr(args, name)}")
-    for name in ("samples", "iterations", "past_window", "seed"):
-        if getattr(args, name) < 0:
-            raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got "
-                             f"{getattr(args, name)}")
-    if args.model and not Path(args.model).is_file():
-        raise ValueError(f"--model {args.model}: no such file")
-    check_fit_options(args)
+    if args.seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
+    check_planner_values(planner_values(args), args.agent)
     if args.exp == 1 and args.agent != "efe-glean":
         raise ValueError("Exp. 1 (Table 2) is an EFE-GLean analysis: --agent efe-glean")
     if args.executor == "ray" and importlib.util.find_spec("ray") is None:
@@ -136,7 +120,8 @@ def settings_in_force(args: argparse.Namespace) -> dict[str, object]:
     """The variant, every setting it decides as the run uses it (the options given, else the
     variant's), and which of them were given as overrides: what a run records."""
     names = EXP1_SETTINGS if args.exp == 1 else MAZE_SETTINGS
-    options = {name: getattr(args, name) for name in names}  # None / 'auto': not given
+    options = {name: SETTING[name].given(getattr(args, name)) if name in SETTING
+               else getattr(args, name) for name in names}  # None: not given
     return {"variant": args.variant,
             **{name: variants.in_force(args.variant, name, args.agent, value)
                for name, value in options.items()},
@@ -148,8 +133,8 @@ def run_config(args: argparse.Namespace) -> dict:
     from efe_glean_ros.common.provenance import git_revision
 
     settings = resolve_profile({"profile": args.profile, "samples": args.samples,
-                                "iterations": args.iterations, "convergence_tol": args.tol},
-                               args.exp)
+                                "iterations": args.iterations,
+                                "convergence_tol": args.convergence_tol}, args.exp)
     path = model_path(args)
     return {"exp": args.exp, "agent": args.agent, "seed": args.seed, **settings,
             "past_window": args.past_window, "beta": args.beta, "sync": args.sync,
@@ -159,6 +144,8 @@ def run_config(args: argparse.Namespace) -> dict:
             **({"plan_init": args.plan_init} if args.plan_init != "zero" else {}),
             **({"past_window_scope": args.past_window_scope}
                if args.past_window_scope != "both" else {}),
+            **({"horizon": args.horizon} if args.horizon else {}),
+            **({"device": args.device} if args.device != "cpu" else {}),
             **(world_settings(args) if args.exp != 1 else {}),
             "model": shown_path(path) if args.model else f"shipped models/exp{args.exp}.pt",
             "model_origin": model_origin(path),
@@ -234,13 +221,11 @@ def run_trials(config: dict, model_file: Path, todo: Sequence[int], workers: int
                executor: str = "local", address: str | None = None) -> Iterator[dict]:
     """Finished trials in completion order, from `workers` processes (1: this process) or
     Ray actors (`experiment_ray`)."""
-    from efe_glean_ros.planning.flat_settings import overrides_from_settings
-
-    # the config records every variant setting in force (`settings_in_force`)
-    defaults = {"selection": "auto", "risk": "auto"}
-    overrides = overrides_from_settings({**defaults, **config, "horizon": 0, "device": "cpu"})
-    del overrides["seed"]  # each trial seeds the planner with agent_seed(seed, i)
-    overrides["extrinsic_scale"] = config["extrinsic_scale"]
+    # the config records every variant setting in force (`settings_in_force`) and the
+    # others where they differ from their defaults; the model is `model_file`
+    values = {name: config.get(name, s.default) for name, s in SETTING.items()
+              if name != "model"}
+    overrides = agent_config_fields({**values, "model": ""}, config["exp"])
     if config["exp"] == 1:
         overrides["goal_steps"] = config["exp1_goal_steps"]
         overrides["score"] = config["exp1_score"]

@@ -16,7 +16,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from efe_glean_ros.common.settings import add_options, by_name
 from efe_glean_ros.figures.run_record import RunRecord, draw_maze, read_run, snapshot_steps
+from efe_glean_ros.planning.planner_settings import PLANNER_SETTINGS, agent_config_fields
 from efe_glean_ros.recording.bag_reader import BagError
 from msg_defs import contract as c
 
@@ -80,11 +82,7 @@ def report_main(argv: Sequence[str] | None = None) -> int:
     inside.add_argument("--exp", type=int, choices=(2, 3), default=3)
     inside.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
     inside.add_argument("--trial-index", type=int, default=0)
-    inside.add_argument("--profile", choices=("paper", "realtime"), default="paper")
-    inside.add_argument("--samples", type=int, default=0, help="N (0: the profile's)")
-    inside.add_argument("--iterations", type=int, default=0,
-                        help="Adam iterations of each optimisation (0: the profile's)")
-    inside.add_argument("--model", help="checkpoint (default: the shipped model)")
+    add_options(inside, by_name(PLANNER_SETTINGS, "profile", "samples", "iterations", "model"))
     args = p.parse_args(argv)
     if args.internals is not None:
         if args.bag is not None or args.out is not None or args.figures is not None:
@@ -120,7 +118,6 @@ def report_main(argv: Sequence[str] | None = None) -> int:
 
 def _internals(args) -> int:
     from efe_glean_ros.figures.internals import internals_figures
-    from efe_glean_ros.planning.flat_settings import overrides_from_settings
 
     out = Path(args.internals)
     if (out / "trial").exists():
@@ -130,13 +127,9 @@ def _internals(args) -> int:
     print(f"report: Exp. {args.exp} seed {args.seed} trial {args.trial_index}, "
           f"{args.profile} profile, traced in-process …", file=sys.stderr)
     try:
-        overrides = overrides_from_settings({
-            "exp": args.exp, "profile": args.profile, "samples": args.samples,
-            "iterations": args.iterations,
-            "past_window": 0, "horizon": 0, "selection": "auto", "beta": 100.0,
-            "seed": args.seed, "device": "cpu", "convergence_tol": -1.0})
-        del overrides["seed"]  # run_trial seeds the agent per trial (agent_seed)
-        done = internals_figures(out, args.exp, args.seed, args.trial_index, args.model,
+        values = {s.name: getattr(args, s.name, s.default) for s in PLANNER_SETTINGS}
+        overrides = agent_config_fields(values, args.exp)
+        done = internals_figures(out, args.exp, args.seed, args.trial_index, args.model or None,
                                  **overrides)
     except (BagError, OSError, ValueError) as exc:
         print(f"efe-glean report: {exc}", file=sys.stderr)

@@ -33,6 +33,7 @@ from sensor_msgs.msg import LaserScan
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import MarkerArray
 
+from efe_glean_ros.common.settings import Setting
 from efe_glean_ros.control.decision import (
     Decision,
     Percept,
@@ -43,26 +44,10 @@ from efe_glean_ros.control.decision import (
 )
 from efe_glean_ros.control.teacher_policy import TEACHER_PATTERNS, TeacherPolicy
 from efe_glean_ros.nodes.agent_views import decision_views
-from efe_glean_ros.nodes.node_params import Param, declare_params
+from efe_glean_ros.nodes.node_params import declare_params
 from efe_glean_ros.nodes.percept_assembler import PerceptAssembler
 from efe_glean_ros.nodes.spin import run_node
-from efe_glean_ros.planning.profiles import (
-    EPISTEMIC_POOL_HELP,
-    ER_KL_HELP,
-    EVIDENCE_MARGIN_HELP,
-    KL_NORMS,
-    PAST_WINDOW_SCOPE_HELP,
-    PAST_WINDOW_SCOPES,
-    PLAN_INIT_HELP,
-    PLAN_INITS,
-    PROFILE_NAMES,
-    RISK_CHOICES,
-    RISK_HELP,
-    SELECTION_CHOICES,
-    SYNC_HELP,
-    SYNC_MODES,
-)
-from efe_glean_ros.planning.variants import DEFAULT_VARIANT, VARIANTS
+from efe_glean_ros.planning.planner_settings import PLANNER_SETTINGS
 from msg_defs import contract as c
 from msg_defs import conversions as conv
 from msg_defs.observation import is_red
@@ -70,55 +55,16 @@ from msg_defs.observation import is_red
 PLANNERS = ("efe-glean", "habituation", "t-glean", "t-glean-sampled")  # = AGENT_TYPES (a test
 # checks), spelled out so that a teacher-only node does not import torch
 PARAMS = (
-    Param("exp", 2, "experiment the policy plays", low=2, high=3, read_only=True),
-    Param("policy", "efe-glean", "agent type: a planner on the world model, or the scripted "
-          "teacher", choices=(*PLANNERS, "teacher"), read_only=True),
-    Param("pattern", "cs-goal", "teacher: trajectory pattern (goal/cs-goal use the trial's "
-          "goal side)", choices=TEACHER_PATTERNS),
-    Param("model", "", "planner: checkpoint file (empty: the shipped model of exp)",
-          read_only=True),
-    Param("profile", "paper", "planner: default samples / iterations / tolerance: paper "
-          "(N 100, 100 + 100 iterations) or realtime (a step inside the control period)",
-          choices=PROFILE_NAMES, read_only=True),
-    Param("samples", 0, "planner: N parallel samples (0: the profile's; paper 100)", low=0,
-          high=100000, read_only=True),
-    Param("iterations", 0, "planner: Adam iterations of error regression and of plan "
-          "generation, each (0: the profile's; paper 100)", low=0, high=1000000,
-          read_only=True),
-    Param("past_window", 0, "planner: past window tau_p in steps (0: the whole trial)",
-          low=0, high=100000, read_only=True),
-    Param("past_window_scope", "both", f"planner: {PAST_WINDOW_SCOPE_HELP}",
-          choices=PAST_WINDOW_SCOPES, read_only=True),
-    Param("horizon", 0, "planner: future steps planned (0: to the trial's end)", low=0,
-          high=100000, read_only=True),
-    Param("variant", DEFAULT_VARIANT, "planner: where every setting left at auto / < 0 takes "
-          "its value: paper (the paper's text), reference (the authors' scripts where they "
-          "differ), extended (this project's additions)", choices=VARIANTS, read_only=True),
-    Param("selection", "auto", "planner: auto (the variant's: argmin in paper, follow for "
-          "EFE-GLean in reference and extended), softmax (P ~ exp(-beta G)), argmin (paper's "
-          "Appendix A), sticky or follow (the reference code's)",
-          choices=SELECTION_CHOICES, read_only=True),
-    Param("beta", 100.0, "planner: softmax inverse temperature", low=1e-9, high=1e9,
-          read_only=True),
-    Param("sync", "plan", f"planner: {SYNC_HELP}", choices=SYNC_MODES, read_only=True),
-    Param("er_kl", "sum", f"planner: {ER_KL_HELP}", choices=KL_NORMS, read_only=True),
-    Param("plan_init", "zero", f"planner: {PLAN_INIT_HELP}", choices=PLAN_INITS,
-          read_only=True),
-    Param("risk", "auto", f"planner: {RISK_HELP}", choices=RISK_CHOICES, read_only=True),
-    Param("evidence_margin", -1.0, f"planner: {EVIDENCE_MARGIN_HELP}; < 0: the variant's",
-          low=-1.0, high=1e6, read_only=True),
-    Param("epistemic_pool", -1.0, f"planner: {EPISTEMIC_POOL_HELP}; < 0: the variant's",
-          low=-1.0, high=1e3, read_only=True),
-    Param("extrinsic_scale", -1.0, "planner: factor on the extrinsic term of G (0.5: eq. 7's "
-          "1/(2 sigma^2)); < 0: the variant's", low=-1.0, high=1e6, read_only=True),
-    Param("convergence_tol", -1.0, "planner: stop each optimisation once the free energy "
-          "changes by at most this fraction (0: the full iteration counts; < 0: the "
-          "profile's, paper 0)", low=-1.0, high=1.0, read_only=True),
-    Param("seed", 0, "planner: noise seed; trial i uses agent_seed(seed, i)", low=0,
-          high=2**31 - 1, read_only=True),
-    Param("device", "cpu", "planner: torch device (cpu, cuda, cuda:1, ...)", read_only=True),
-    Param("wait_for_subscribers", 1, "matched subscriptions of /agent/waypoint before the "
-          "first answer of a trial", low=0, high=100),
+    Setting("exp", 2, "experiment the policy plays", low=2, high=3, read_only=True),
+    Setting("policy", "efe-glean", "agent type: a planner on the world model, or the scripted "
+            "teacher", choices=(*PLANNERS, "teacher"), read_only=True),
+    Setting("pattern", "cs-goal", "teacher: trajectory pattern (goal/cs-goal use the trial's "
+            "goal side)", choices=TEACHER_PATTERNS),
+    *PLANNER_SETTINGS,
+    Setting("seed", 0, "planner: noise seed; trial i uses agent_seed(seed, i)", low=0,
+            high=2**31 - 1, read_only=True),
+    Setting("wait_for_subscribers", 1, "matched subscriptions of /agent/waypoint before the "
+            "first answer of a trial", low=0, high=100),
 )
 RETRY_S = 0.02  # wall seconds between retries while the waypoint has too few subscribers
 
@@ -318,12 +264,11 @@ def make_policy(p: dict):
     """The node's policy from its parameters; ValueError (one line) for a bad model file."""
     if p["policy"] == "teacher":
         return TeacherPolicy(p["exp"], p["pattern"])
-    from efe_glean_ros.planning.flat_settings import (  # torch: only for planners
-        overrides_from_settings,
-    )
-    from efe_glean_ros.planning.loading import load_agent
+    from efe_glean_ros.planning.loading import load_agent  # torch: only for planners
+    from efe_glean_ros.planning.planner_settings import agent_config_fields
 
-    return load_agent(p["exp"], p["policy"], p["model"] or None, **overrides_from_settings(p))
+    return load_agent(p["exp"], p["policy"], p["model"] or None, seed=p["seed"],
+                      **agent_config_fields(p, p["exp"]))
 
 
 def main(args: list[str] | None = None) -> None:

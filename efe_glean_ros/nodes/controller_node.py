@@ -27,8 +27,9 @@ from geometry_msgs.msg import PointStamped, Twist
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
+from efe_glean_ros.common.settings import Setting
 from efe_glean_ros.control.law import KP_REFERENCE, ControlLaw
-from efe_glean_ros.nodes.node_params import Param, declare_params
+from efe_glean_ros.nodes.node_params import declare_params
 from efe_glean_ros.nodes.spin import run_node
 from maze_sim.geometry import distance_to_free_space
 from maze_sim.world_params import WorldParams
@@ -36,22 +37,22 @@ from msg_defs import contract as c
 from msg_defs import conversions as conv
 
 PARAMS = (
-    Param("exp", 2, "experiment (sets the interval and the stride cap)", low=2, high=3,
-          read_only=True),
-    Param("step_mode", "lockstep", "lockstep or realtime (must match the simulator)",
-          choices=("lockstep", "realtime"), read_only=True),
-    Param("kp", KP_REFERENCE, "proportional gain", low=1e-3, high=10.0),
-    Param("max_step", 0.0, "stride cap, m per interval (0: the experiment's, 0.5 or 0.2)",
-          low=0.0, high=10.0),
-    Param("interval", 0.0, "seconds per step (0: the experiment's)", low=0.0, high=10.0),
-    Param("maze_tolerance", 0.3, "reject waypoints farther than this from the maze's free "
-          "space, m", low=0.0, high=10.0),
-    Param("waypoint_timeout", 1.0, "realtime: stop the disc after this many seconds without "
-          "a waypoint", low=0.01, high=3600.0),
-    Param("wait_for_subscribers", 1, "matched subscriptions of /cmd_vel before the first "
-          "command", low=0, high=100),
-    Param("resend_guard", 0.5, "lockstep: minimum wall seconds before answering a re-sent "
-          "step again", low=0.01, high=3600.0),
+    Setting("exp", 2, "experiment (sets the interval and the stride cap)", low=2, high=3,
+            read_only=True),
+    Setting("step_mode", "lockstep", "lockstep or realtime (must match the simulator)",
+            choices=("lockstep", "realtime"), read_only=True),
+    Setting("kp", KP_REFERENCE, "proportional gain", low=1e-3, high=10.0),
+    Setting("max_step", 0.0, "stride cap, m per interval (0: the experiment's, 0.5 or 0.2)",
+            low=0.0, high=10.0),
+    Setting("interval", 0.0, "seconds per step (0: the experiment's)", low=0.0, high=10.0),
+    Setting("maze_tolerance", 0.3, "reject waypoints farther than this from the maze's free "
+            "space, m", low=0.0, high=10.0),
+    Setting("waypoint_timeout", 1.0, "realtime: stop the disc after this many seconds without "
+            "a waypoint", low=0.01, high=3600.0),
+    Setting("wait_for_subscribers", 1, "matched subscriptions of /cmd_vel before the first "
+            "command", low=0, high=100),
+    Setting("resend_guard", 0.5, "lockstep: minimum wall seconds before answering a re-sent "
+            "step again", low=0.01, high=3600.0),
 )
 TICK_S = 0.02  # wall seconds between retries / watchdog checks
 

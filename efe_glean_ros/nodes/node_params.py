@@ -1,6 +1,7 @@
 """Declared parameters with descriptors, validated in one place.
 
-Every node lists its parameters as `Param` records; `declare_params` declares them with a
+Every node lists its parameters as `common.settings.Setting` records (the same declarations
+the command line and the launch file are made from); `declare_params` declares them with a
 `ParameterDescriptor` (description, ranges, allowed values) and installs an
 `add_on_set_parameters_callback` that rejects wrong values with the reason, both at start-up
 (from `--ros-args -p` or a params file) and at run time (`ros2 param set`). Overrides that
@@ -11,7 +12,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 from rcl_interfaces.msg import (
@@ -23,52 +23,31 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from efe_glean_ros.common.settings import UNSET, Setting
 
-@dataclass(frozen=True)
-class Param:
-    """One declared parameter."""
 
-    name: str
-    default: Any
-    description: str
-    choices: tuple[str, ...] | None = None  # allowed values of a string parameter
-    low: float | None = None  # inclusive bounds of a numeric parameter
-    high: float | None = None
-    read_only: bool = False  # structural values (exp, step mode) that a running node cannot change
-
-    def descriptor(self) -> ParameterDescriptor:
-        d = ParameterDescriptor(description=self.description, read_only=self.read_only)
-        if self.choices:
-            d.additional_constraints = "one of: " + ", ".join(self.choices)
-        if self.low is not None or self.high is not None:
-            lo = -math.inf if self.low is None else self.low
-            hi = math.inf if self.high is None else self.high
-            if isinstance(self.default, bool):
-                pass
-            elif isinstance(self.default, int):
-                d.integer_range = [IntegerRange(from_value=int(max(lo, -(2**62))),
-                                                to_value=int(min(hi, 2**62)), step=0)]
-            else:
-                d.floating_point_range = [FloatingPointRange(from_value=float(lo),
-                                                             to_value=float(hi), step=0.0)]
-        return d
-
-    def check(self, value: Any) -> str | None:
-        """The reason `value` is not acceptable, or None."""
-        if isinstance(value, float) and not math.isfinite(value):
-            return f"{self.name} must be finite, got {value}"
-        if self.choices is not None and value not in self.choices:
-            return f"{self.name} must be one of {', '.join(self.choices)}; got {value!r}"
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            if self.low is not None and value < self.low:
-                return f"{self.name} must be >= {self.low}, got {value}"
-            if self.high is not None and value > self.high:
-                return f"{self.name} must be <= {self.high}, got {value}"
-        return None
+def descriptor(setting: Setting) -> ParameterDescriptor:
+    """The parameter descriptor of a setting: its description, choices and range."""
+    d = ParameterDescriptor(description=setting.description, read_only=setting.read_only)
+    if setting.choices:
+        d.additional_constraints = "one of: " + ", ".join(setting.choices)
+    if (setting.low is not None or setting.high is not None) and \
+            not isinstance(setting.default, bool):
+        lo = -math.inf if setting.low is None else setting.low
+        hi = math.inf if setting.high is None else setting.high
+        if setting.inherits:  # the unset spelling -1 must pass the descriptor's range
+            lo = min(lo, UNSET)
+        if isinstance(setting.default, int):
+            d.integer_range = [IntegerRange(from_value=int(max(lo, -(2**62))),
+                                            to_value=int(min(hi, 2**62)), step=0)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(lo),
+                                                         to_value=float(hi), step=0.0)]
+    return d
 
 
 def declare_params(
-    node: Node, params: Sequence[Param], on_change: Callable[[dict[str, Any]], None] | None = None
+    node: Node, params: Sequence[Setting], on_change: Callable[[dict[str, Any]], None] | None = None
 ) -> dict[str, Any]:
     """Declare `params` on `node`, validate them, and return their values by name.
 
@@ -96,7 +75,7 @@ def declare_params(
     errors: list[str] = []
     for spec in params:
         try:
-            declared = node.declare_parameter(spec.name, spec.default, spec.descriptor())
+            declared = node.declare_parameter(spec.name, spec.default, descriptor(spec))
             values[spec.name] = declared.value
         except Exception as exc:  # wrong type or out of descriptor range, from rclpy
             errors.append(f"{spec.name}: {exc}")

@@ -21,7 +21,8 @@ from pathlib import Path
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
-from efe_glean_ros.nodes.node_params import Param, declare_params
+from efe_glean_ros.common.settings import Setting
+from efe_glean_ros.nodes.node_params import declare_params
 from efe_glean_ros.nodes.spin import FatalError, run_node
 from efe_glean_ros.recording.bag_writer import BagWriter
 from msg_defs import contract as c
@@ -30,16 +31,16 @@ from msg_defs.conversions import status_values, trial_setup
 QUEUE_DEPTH = 1000  # messages per topic the recorder may lag behind without losing any
 
 PARAMS = (
-    Param("bag_dir", "runs", "directory that receives one bag directory per run",
-          read_only=True),
-    Param("bag_name", "", "name of this run's bag directory (empty: date-time)",
-          read_only=True),
-    Param("run_args", "", "the command line that started the run (stored in metadata.yaml)",
-          read_only=True),
-    Param("chunk_bytes", 65536, "MCAP chunk size in bytes: a SIGKILL loses at most one chunk",
-          low=1024, high=64 * 2**20, read_only=True),
-    Param("flush_period", 1.0, "close a chunk at least this often, seconds", low=0.01,
-          high=3600.0, read_only=True),
+    Setting("bag_dir", "runs", "directory that receives one bag directory per run",
+            read_only=True),
+    Setting("bag_name", "", "name of this run's bag directory (empty: date-time)",
+            read_only=True),
+    Setting("run_args", "", "the command line that started the run (stored in metadata.yaml)",
+            read_only=True),
+    Setting("chunk_bytes", 65536, "MCAP chunk size in bytes: a SIGKILL loses at most one chunk",
+            low=1024, high=64 * 2**20, read_only=True),
+    Setting("flush_period", 1.0, "close a chunk at least this often, seconds", low=0.01,
+            high=3600.0, read_only=True),
 )
 
 

@@ -17,19 +17,20 @@ from pathlib import Path
 
 from rclpy.node import Node
 
-from efe_glean_ros.nodes.node_params import Param, declare_params
+from efe_glean_ros.common.settings import Setting
+from efe_glean_ros.nodes.node_params import declare_params
 from efe_glean_ros.nodes.spin import run_node
 from efe_glean_ros.recording.bag_reader import BagError, read_bag
 from msg_defs import contract as c
 
 PARAMS = (
-    Param("bag", "", "bag directory (or .mcap file) to replay", read_only=True),
-    Param("rate", 1.0, "speed factor: 2.0 plays twice as fast", low=1e-3, high=1e4,
-          read_only=True),
-    Param("wait_for_subscribers", 0, "matched subscriptions per topic before playing starts",
-          low=0, high=100, read_only=True),
-    Param("allow_damaged", False, "replay what can be recovered from a truncated or damaged bag",
-          read_only=True),
+    Setting("bag", "", "bag directory (or .mcap file) to replay", read_only=True),
+    Setting("rate", 1.0, "speed factor: 2.0 plays twice as fast", low=1e-3, high=1e4,
+            read_only=True),
+    Setting("wait_for_subscribers", 0, "matched subscriptions per topic before playing starts",
+            low=0, high=100, read_only=True),
+    Setting("allow_damaged", False, "replay what can be recovered from a truncated or damaged bag",
+            read_only=True),
 )
 
 

@@ -33,7 +33,8 @@ from std_msgs.msg import ColorRGBA
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from efe_glean_ros.nodes.node_params import Param, declare_params
+from efe_glean_ros.common.settings import Setting
+from efe_glean_ros.nodes.node_params import declare_params
 from efe_glean_ros.nodes.sim_messages import start_extra, trial_event, world_markers
 from efe_glean_ros.nodes.spin import StopNode, run_node
 from maze_sim.world import Observation, TMazeWorld
@@ -48,35 +49,36 @@ from msg_defs import contract as c
 from msg_defs import conversions as conv
 
 PARAMS = (
-    Param("exp", 2, "experiment: 2 (one-hot colour) or 3 (RGB, range sensors, obstacle)",
-          low=2, high=3, read_only=True),
-    Param("step_mode", "lockstep", "lockstep: wait for each command; realtime: wall-clock timer",
-          choices=("lockstep", "realtime"), read_only=True),
-    Param("goal_side", "random", "side of the red goal", choices=("random", "left", "right")),
-    Param("obstacle", "default", "obstacle in the top corridor (default: present in Exp. 3, "
-          "absent in Exp. 2)", choices=tuple(OBSTACLE_WORDS)),
-    Param("seed", 0, "run seed; trial i is seeded from (seed, i)", low=0, high=2**31 - 1),
-    Param("interval", 0.0, "seconds of sim time per step (0: the experiment's, 0.5 or 0.2)",
-          low=0.0, high=10.0, read_only=True),
-    Param("trial_steps", 0, "steps per trial (0: the experiment's, 25 or 60)", low=0, high=100000),
-    Param("noise_moving", 0.01, "position noise sigma while moving, m", low=0.0, high=1.0),
-    Param("noise_still", 0.005, "position noise sigma while stationary, m", low=0.0, high=1.0),
-    Param("range_noise", 0.0, "range sensor noise sigma, m", low=0.0, high=1.0),
-    Param("contact", WorldParams.contact, "stop: a move that would hit a wall ends at its "
-          "last collision-free point (the authors' maze); slide: the disc slides along walls",
-          choices=CONTACT_CHOICES),
-    Param("colour_sensing", WorldParams.colour_sensing, "overlap: the colour of any coloured "
-          "end the disc overlaps (the authors' maze); centre: the floor under its centre",
-          choices=COLOUR_SENSING_CHOICES),
-    Param("wait_for_subscribers", 1, "matched subscriptions of each observation topic "
-          "(position, colour, range) before a trial starts", low=0, high=100),
-    Param("resend_period", 1.0, "lockstep: re-send the current step after this many wall "
-          "seconds without a command", low=0.05, high=3600.0),
-    Param("cmd_timeout", 1.0, "realtime: a command older than this (wall s) counts as zero",
-          low=0.01, high=3600.0),
-    Param("realtime_factor", 1.0, "realtime: sim seconds per wall second", low=0.01, high=100.0),
-    Param("max_trials", 0, "0: run one trial, then wait for /maze/reset; N: run N trials back "
-          "to back, then exit", low=0, high=10**9),
+    Setting("exp", 2, "experiment: 2 (one-hot colour) or 3 (RGB, range sensors, obstacle)",
+            low=2, high=3, read_only=True),
+    Setting("step_mode", "lockstep", "lockstep: wait for each command; realtime: wall-clock timer",
+            choices=("lockstep", "realtime"), read_only=True),
+    Setting("goal_side", "random", "side of the red goal", choices=("random", "left", "right")),
+    Setting("obstacle", "default", "obstacle in the top corridor (default: present in Exp. 3, "
+            "absent in Exp. 2)", choices=tuple(OBSTACLE_WORDS)),
+    Setting("seed", 0, "run seed; trial i is seeded from (seed, i)", low=0, high=2**31 - 1),
+    Setting("interval", 0.0, "seconds of sim time per step (0: the experiment's, 0.5 or 0.2)",
+            low=0.0, high=10.0, read_only=True),
+    Setting("trial_steps", 0, "steps per trial (0: the experiment's, 25 or 60)", low=0,
+            high=100000),
+    Setting("noise_moving", 0.01, "position noise sigma while moving, m", low=0.0, high=1.0),
+    Setting("noise_still", 0.005, "position noise sigma while stationary, m", low=0.0, high=1.0),
+    Setting("range_noise", 0.0, "range sensor noise sigma, m", low=0.0, high=1.0),
+    Setting("contact", WorldParams.contact, "stop: a move that would hit a wall ends at its "
+            "last collision-free point (the authors' maze); slide: the disc slides along walls",
+            choices=CONTACT_CHOICES),
+    Setting("colour_sensing", WorldParams.colour_sensing, "overlap: the colour of any coloured "
+            "end the disc overlaps (the authors' maze); centre: the floor under its centre",
+            choices=COLOUR_SENSING_CHOICES),
+    Setting("wait_for_subscribers", 1, "matched subscriptions of each observation topic "
+            "(position, colour, range) before a trial starts", low=0, high=100),
+    Setting("resend_period", 1.0, "lockstep: re-send the current step after this many wall "
+            "seconds without a command", low=0.05, high=3600.0),
+    Setting("cmd_timeout", 1.0, "realtime: a command older than this (wall s) counts as zero",
+            low=0.01, high=3600.0),
+    Setting("realtime_factor", 1.0, "realtime: sim seconds per wall second", low=0.01, high=100.0),
+    Setting("max_trials", 0, "0: run one trial, then wait for /maze/reset; N: run N trials back "
+            "to back, then exit", low=0, high=10**9),
 )
 TICK_S = 0.02  # wall seconds between checks of the start gate, re-sends and realtime steps
 

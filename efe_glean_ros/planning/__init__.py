@@ -13,6 +13,8 @@ Part of the agent core: torch and numpy only (never rclpy, never maze_sim).
     agent_records.py     StepTerms, AgentSnapshot and the phase clock a step leaves behind
     agent.py             EfeGleanAgent (efe-glean | habituation | t-glean): one step; how world
                          steps map onto model time
-    flat_settings.py     the node's and `efe-glean trial`'s flat settings → AgentConfig fields
     loading.py           load_agent: an agent on a checkpoint (default: the shipped expN.pt)
+    planner_settings.py  the user-facing settings, declared once (node, CLI, launch) → AgentConfig
+    profiles.py          the paper and realtime profiles; the choices of the settings
+    variants.py          the paper, reference and extended variants, in one table
 """

@@ -22,12 +22,12 @@ from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
 
-from efe_glean_ros.planning.profiles import (
-    PROFILE_NAMES,
-    SELECTION_CHOICES,
-    add_fit_options,
-    add_variant_option,
-    check_fit_options,
+from efe_glean_ros.common.settings import add_options
+from efe_glean_ros.planning.planner_settings import (
+    PLANNER_SETTINGS,
+    agent_config_fields,
+    check_planner_values,
+    planner_values,
 )
 from efe_glean_ros.rollout.world_options import add_world_options, world_settings
 
@@ -45,27 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object per trial")
     p.add_argument("--record", action="store_true",
                    help="in-process: also write the trial to a bag in --bag-dir")
-    planner = p.add_argument_group("planner (defaults: the variant's and the profile's)")
-    add_variant_option(planner)
-    planner.add_argument("--model", default=None, help="checkpoint (default: shipped model)")
-    planner.add_argument("--profile", choices=PROFILE_NAMES, default="paper",
-                         help="paper (default: N 100, 100 + 100 iterations) or realtime (a "
-                         "step inside the control period; docs/performance.md)")
-    planner.add_argument("--samples", type=int, default=0, help="N (0: the profile's)")
-    planner.add_argument("--iterations", type=int, default=0,
-                         help="Adam iterations of error regression and of plan generation "
-                         "(0: the profile's)")
-    planner.add_argument("--past-window", type=int, default=0, help="τ_p (0: whole trial)")
-    planner.add_argument("--horizon", type=int, default=0, help="future steps (0: to T)")
-    planner.add_argument("--selection", choices=SELECTION_CHOICES,
-                         default="auto", help="auto (default): the variant's (argmin in "
-                         "paper; EFE-GLean follows its plan in reference and extended)")
-    planner.add_argument("--beta", type=float, default=100.0, help="softmax β (default 100)")
-    planner.add_argument("--tol", type=float, default=-1.0, help="stop each optimisation once "
-                         "the free energy changes by at most this fraction (0: fixed counts; "
-                         "< 0: the profile's)")
-    add_fit_options(planner)
-    planner.add_argument("--device", default="cpu", help="torch device (default cpu)")
+    planner = p.add_argument_group("planner (auto / -1: the variant's or the profile's)")
+    add_options(planner, PLANNER_SETTINGS)
     planner.add_argument("--pattern", default="cs-goal", help="teacher: trajectory pattern")
     world = p.add_argument_group("world")
     world.add_argument("--goal-side", choices=("random", "left", "right"), default="random")
@@ -90,27 +71,15 @@ def agent_params(args: argparse.Namespace) -> dict:
     if args.agent == "teacher":
         out["pattern"] = args.pattern
     else:
-        out.update(profile=args.profile, samples=args.samples, iterations=args.iterations,
-                   past_window=args.past_window, horizon=args.horizon,
-                   selection=args.selection, beta=args.beta, device=args.device,
-                   convergence_tol=args.tol, sync=args.sync, er_kl=args.er_kl,
-                   plan_init=args.plan_init, risk=args.risk, variant=args.variant,
-                   past_window_scope=args.past_window_scope,
-                   **{name: -1.0 if getattr(args, name) is None else getattr(args, name)
-                      for name in ("evidence_margin", "epistemic_pool", "extrinsic_scale")},
-                   # −1: the variant's
+        out.update(planner_values(args),
                    model=str(Path(args.model).resolve()) if args.model else "")
     return out
 
 
 def agent_overrides(args: argparse.Namespace) -> dict:
-    """AgentConfig fields for the in-process planner: those the node derives from its
-    parameters (`overrides_from_settings`), without the seed, which run_trial sets."""
-    from efe_glean_ros.planning.flat_settings import overrides_from_settings
-
-    overrides = overrides_from_settings(agent_params(args))
-    del overrides["seed"]  # run_trial seeds the agent per trial (agent_seed)
-    return overrides
+    """AgentConfig fields for the in-process planner, as the node derives them from its
+    parameters; run_trial seeds the agent per trial (agent_seed)."""
+    return agent_config_fields(planner_values(args), args.exp)
 
 
 RESEND_PERIOD_S = 5.0  # a planner at N = 100 takes about a second per step: the default 1 s
@@ -148,7 +117,7 @@ def run_inprocess(args: argparse.Namespace, seed: int, policy=None,
         bag = Path(args.bag_dir).resolve() / name
         recorder = TrialRecorder(bag, "efe-glean trial " + " ".join(map(shlex.quote, argv)),
                                  args.agent)
-    result = run_trial(args.exp, args.agent, seed, model_path=args.model, policy=policy,
+    result = run_trial(args.exp, args.agent, seed, model_path=args.model or None, policy=policy,
                        world=world, recorder=recorder,
                        **({} if args.agent == "teacher" else agent_overrides(args)))
     result["bag"] = None if bag is None else str(bag)
@@ -190,14 +159,12 @@ def check_args(args: argparse.Namespace) -> None:
         raise ValueError("--ros always records; --record is for in-process trials")
     if args.step_mode == "realtime" and not args.ros:
         raise ValueError("--step-mode realtime needs --ros (in-process trials are lockstep)")
-    for name in ("samples", "iterations", "past_window", "horizon", "trial_steps", "seed"):
+    for name in ("trial_steps", "seed"):
         if getattr(args, name) < 0:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got "
                              f"{getattr(args, name)}")
-    if args.model and not Path(args.model).is_file():
-        raise ValueError(f"--model {args.model}: no such file")
     if args.agent != "teacher":
-        check_fit_options(args)
+        check_planner_values(planner_values(args), args.agent)
 
 
 def trial_main(argv: Sequence[str] | None = None) -> int:
@@ -212,7 +179,7 @@ def trial_main(argv: Sequence[str] | None = None) -> int:
             from efe_glean_ros.planning.loading import load_agent
 
             policy = None if args.agent == "teacher" else load_agent(
-                args.exp, args.agent, args.model, **agent_overrides(args))
+                args.exp, args.agent, args.model or None, **agent_overrides(args))
             results = []
             for seed in args.seeds or [args.seed]:
                 args.seed = seed
