@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from efe_glean_ros.nodes.percept_assembler import PerceptAssembler
+from efe_glean_ros.control.percept_assembler import PerceptAssembler
 
 
 def burst(assembler: PerceptAssembler, stamp: int, source: int, rgb: float) -> None:

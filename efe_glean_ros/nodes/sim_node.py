@@ -2,7 +2,7 @@
 
 Publishes, per step, `/clock`, then `/maze/range`, `/maze/position` and `/maze/colour`, in
 that order (ColorRGBA has no stamp, so a receiver pairs a colour with the step whose position
-was published just before it: see `efe_glean_ros.nodes.percept_assembler`), the latched
+was published just before it: see `efe_glean_ros.control.percept_assembler`), the latched
 `/maze/world` and `/maze/trial` events; subscribes `/cmd_vel`; serves `/maze/reset`.
 
 Stepping (parameter `step_mode`):

@@ -23,7 +23,11 @@ from collections.abc import Callable
 
 import rclpy
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import (
+    ExternalShutdownException,
+    MultiThreadedExecutor,
+    SingleThreadedExecutor,
+)
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -40,7 +44,10 @@ class FatalError(Exception):
 
 
 def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = None,
-             drain_s: float = 0.0) -> None:
+             drain_s: float = 0.0, threads: int = 1) -> None:
+    """Run the node made by `factory` until SIGINT / SIGTERM; `threads` > 1 serves its
+    callback groups from that many threads (the agent plans on one while the other answers
+    parameter services); `drain_s` > 0 runs the callbacks already waiting before it ends."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = factory()
@@ -51,7 +58,8 @@ def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = No
     stop: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, _frame: stop.append(signum))
-    executor = SingleThreadedExecutor()
+    executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else \
+        SingleThreadedExecutor()
     executor.add_node(node)
     failure: FatalError | None = None
     try:
@@ -76,7 +84,7 @@ def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = No
         sys.exit(1)
 
 
-def _drain(executor: SingleThreadedExecutor, drain_s: float) -> None:
+def _drain(executor, drain_s: float) -> None:
     deadline = time.monotonic() + drain_s
     idle_since = time.monotonic()
     while time.monotonic() < deadline and time.monotonic() - idle_since < IDLE_S:

@@ -244,7 +244,7 @@ class EfeGleanAgent:
                               use_mad=cfg.agent == "efe-glean", resample=cfg.resample_eps,
                               fused=self.fused, mad_floor=cfg.mad_floor,
                               held_target=held if sticky else None,
-                              plan_source=cfg.plan_source, tol=cfg.convergence_tol,
+                              tol=cfg.convergence_tol,
                               kl_norm=cfg.er_kl, init=cfg.plan_init,
                               pool_bandwidth=cfg.epistemic_pool_in_force)
         if self.plan_window is not self.window:

@@ -46,7 +46,6 @@ import torch
 
 from efe_glean_ros.planning import variants
 from efe_glean_ros.planning.efe_terms import MAD_FLOOR
-from efe_glean_ros.planning.plan_generation import PLAN_SOURCES
 from efe_glean_ros.planning.profiles import (
     KL_NORMS,
     PAST_WINDOW_SCOPES,
@@ -56,6 +55,7 @@ from efe_glean_ros.planning.profiles import (
     SYNC_MODES,
 )
 from efe_glean_ros.planning.variants import DEFAULT_VARIANT, check_variant
+from efe_glean_ros.pvrnn import native_kernel
 
 AGENT_TYPES = ("efe-glean", "habituation", "t-glean", "t-glean-sampled")
 AGENT_OWN = ("evidence_margin", "epistemic_pool")  # numeric settings a variant decides
@@ -102,8 +102,6 @@ class AgentConfig:
     # most the iteration counts above); 0: always the full counts (the paper's)
     start_is_step_zero: bool = True  # START is model step 0: the trained model's own first
     # prediction (`agent`'s module docstring, measured); False: world step k ↔ model step k − 1
-    plan_source: str = "posterior"  # plan and ḡ from the optimised posterior; 'rollout':
-    # the prior's x^p, g^p (checked the CS far less often, see plan_generation's docstring)
     sync: str = "plan"  # after selection, average the A of 'plan' generation only (the paper's
     # Fig. 1a (iii)): each error-regression sample keeps its own posterior from
     # step to step. 'all': one window for both, averaged (every sample then
@@ -157,9 +155,6 @@ class AgentConfig:
             raise ValueError(f"epistemic_weight must be >= 0, got {self.epistemic_weight}")
         if self.dtype not in ("float32", "float64"):
             raise ValueError(f"dtype must be 'float32' or 'float64', got {self.dtype!r}")
-        if self.plan_source not in PLAN_SOURCES:
-            raise ValueError(f"plan_source must be one of {PLAN_SOURCES}, got "
-                             f"{self.plan_source!r}")
         if not (math.isfinite(self.convergence_tol) and self.convergence_tol >= 0):
             raise ValueError(f"convergence_tol must be >= 0, got {self.convergence_tol}")
         if not self.mad_floor > 0:
@@ -221,6 +216,15 @@ class AgentConfig:
     @property
     def epistemic_pool_in_force(self) -> float:
         return self.in_force("epistemic_pool")
+
+    def tick_loops(self) -> str:
+        """Which loops the planner's kernel runs, and why (the agent node logs it)."""
+        if not self.fused:
+            return "autograd (the fused kernel is off)"
+        if self.device != "cpu" or self.dtype != "float32":
+            return (f"torch (the C loops need float32 on the CPU; here {self.dtype} on "
+                    f"{self.device})")
+        return native_kernel.status()
 
     @property
     def steps(self) -> int:

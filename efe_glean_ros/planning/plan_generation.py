@@ -13,15 +13,12 @@ With c observations in model time, the past window [s, c) and the F future steps
    against ĝ, scaled by the MAD precision 1/σ² (σ² from the spread of the rollout's
    predicted positions x^p across candidates), the epistemic term from the future KL of
    the optimised posterior (run with ε = 0), and G = extrinsic − epistemic.
-   `plan_source` says whose predictions are the candidate plan and ḡ: 'posterior' (the
-   default) the optimised posterior-mean run, 'rollout' the prior rollout's x^p, g^p (one
-   reading of the paper's "x^p_{t_c+1}"). Measured with the shipped Exp. 2 model (paper
-   settings, seeds 0–9, START not fed): 'posterior' checked the CS in 7/10 trials,
-   'rollout' in 1/10 (0/10 with START as model step 0).
-   A likely reason (not isolated): the rollout's goal prediction is not conditioned on ĝ,
-   so the extrinsic term differs widely across candidates and favours the direct paths,
-   while the posterior's ḡ is held near ĝ by the past targets, leaving the choice to the
-   epistemic term.
+   The candidate plan and ḡ are the optimised posterior-mean run's predictions. The other
+   reading of the paper's "x^p_{t_c+1}", the prior rollout's x^p, g^p, checked the CS far
+   less often with the shipped Exp. 2 model (1/10 trials against 7/10, paper settings):
+   the rollout's goal prediction is not conditioned on ĝ, so its extrinsic term differs
+   widely across candidates and favours the direct paths, while the posterior's ḡ is held
+   near ĝ by the past targets, leaving the choice to the epistemic term.
    Where the future A start (`init`): 'zero', the paper's, at A = 0 (μ^q 0, σ^q 1) at a
    trial's first plan and from then on at the A the sync left; 'prior', at every step at
    each sample's own prior rollout (μ^p, σ^p; the past columns keep the sync's A). Why it
@@ -66,8 +63,6 @@ from efe_glean_ros.planning.error_regression import (
 from efe_glean_ros.planning.profiles import PLAN_INITS
 from efe_glean_ros.pvrnn.free_energy import meta_prior_weights
 from efe_glean_ros.pvrnn.model import PVRNN, LayerState
-
-PLAN_SOURCES = ("rollout", "posterior")
 
 
 @dataclass
@@ -149,7 +144,7 @@ def generate_plans(model: PVRNN, window: AdaptiveWindow, past_target: Tensor,
                    use_mad: bool = True,
                    resample: bool = True, fused: bool = True,
                    mad_floor: float = MAD_FLOOR, held_target: Tensor | None = None,
-                   plan_source: str = "posterior", tol: float = 0.0,
+                   tol: float = 0.0,
                    kl_norm: str = "sum", init: str = "zero",
                    pool_bandwidth: float = 0.0) -> PlanResult:
     """Roll out, optimise past + future A, and score the N candidates; updates `window`.
@@ -165,7 +160,7 @@ def generate_plans(model: PVRNN, window: AdaptiveWindow, past_target: Tensor,
     held_target (F', D): for sticky selection, slot 0 carries the plan kept from the last
     step; its future targets are that plan's own remaining predictions instead of a new
     rollout (the first min(F', F) future steps), so it is re-fitted and re-scored, not new.
-    plan_source: 'posterior' or 'rollout' (see the module docstring). tol: stop the
+    tol: stop the
     optimisation once converged (`error_regression.converged`; 0: always `n_itr`).
     kl_norm: how the KL enters the fit (`error_regression.kl_scale_of`, over past +
     future); the epistemic term of G always takes the meta-prior as it is. init: where the
@@ -173,8 +168,6 @@ def generate_plans(model: PVRNN, window: AdaptiveWindow, past_target: Tensor,
     averages the epistemic term over candidates on similar routes
     (`efe_terms.pooled_over_routes`), 0 keeps each candidate's own.
     """
-    if plan_source not in PLAN_SOURCES:
-        raise ValueError(f"plan_source must be one of {PLAN_SOURCES}, got {plan_source!r}")
     if init not in PLAN_INITS:
         raise ValueError(f"init must be one of {PLAN_INITS}, got {init!r}")
     config = model.config
@@ -212,7 +205,7 @@ def generate_plans(model: PVRNN, window: AdaptiveWindow, past_target: Tensor,
     with torch.no_grad():
         out = model(a_mu, a_sigma, eval_eps, state=window.held, first_step=first)
     posterior_pred = out.pred[:, steps:]  # (N, F, D)
-    plan = target[:, steps:] if plan_source == "rollout" else posterior_pred  # (N, F, D)
+    plan = posterior_pred  # (N, F, D)
     kl_future = torch.stack([k[:, steps:] for k in out.kl])  # (L, N, F)
     w = meta_prior_weights(config, width, first, model.dtype, device)[:, steps:]  # (L, F)
     mad = preference_variance(rollout.pred[..., pos], floor=mad_floor)
