@@ -19,18 +19,21 @@ and in realtime the disc is stopped until a waypoint of the new trial arrives.
 
 from __future__ import annotations
 
+import sys
 import time
 
 import numpy as np
+import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, Twist
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from efe_glean_ros.common.settings import Setting
 from efe_glean_ros.control.law import KP_REFERENCE, ControlLaw
 from efe_glean_ros.nodes.node_params import declare_params
-from efe_glean_ros.nodes.spin import run_node
 from maze_sim.geometry import distance_to_free_space
 from maze_sim.world_params import WorldParams
 from msg_defs import contract as c
@@ -54,7 +57,7 @@ PARAMS = (
     Setting("resend_guard", 0.5, "lockstep: minimum wall seconds before answering a re-sent "
             "step again", low=0.01, high=3600.0),
 )
-TICK_S = 0.02  # wall seconds between retries / watchdog checks
+TICK_S = 0.02  # wall seconds between checks of the realtime waypoint watchdog
 
 
 class ControllerNode(Node):
@@ -62,7 +65,10 @@ class ControllerNode(Node):
         super().__init__("controller")
         self.p = declare_params(self, PARAMS, self._on_params)
         self.law = self._law()
-        self.pub = self.create_publisher(Twist, c.CMD_VEL.name, c.CMD_VEL.qos.profile())
+        # An answer held back until the simulator listens is retried when it matches.
+        self.pub = self.create_publisher(
+            Twist, c.CMD_VEL.name, c.CMD_VEL.qos.profile(),
+            event_callbacks=PublisherEventCallbacks(matched=lambda _s: self._maybe_answer()))
         self.create_subscription(PointStamped, c.WAYPOINT.name, self._on_waypoint,
                                  c.WAYPOINT.qos.profile())
         self.create_subscription(PointStamped, c.POSITION.name, self._on_position,
@@ -77,10 +83,10 @@ class ControllerNode(Node):
         self.waypoint_wall = -float("inf")
         self.answered: tuple[int, float] | None = None  # (stamp, wall time) of the last answer
         self.stopped = True
-        # Wall-clock timer: in lockstep it retries an answer held back by the subscriber gate,
-        # in realtime it is the waypoint watchdog. (Sim time stops when the sim does.)
-        tick = self._watchdog if self.p["step_mode"] == "realtime" else self._maybe_answer
-        self.create_timer(TICK_S, tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        if self.p["step_mode"] == "realtime":  # the waypoint watchdog, on the wall clock
+            # (sim time stops when the simulator does)
+            self.create_timer(TICK_S, self._watchdog,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _law(self) -> ControlLaw:
         world = WorldParams(exp=self.p["exp"], interval=self.p["interval"] or None)
@@ -179,7 +185,22 @@ class ControllerNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    run_node("controller", ControllerNode, args)
+    """The standard Jazzy main: the controller holds nothing that a shutdown could lose (a
+    command it had no time to send is void once its step is gone)."""
+    rclpy.init(args=args)
+    try:
+        node = ControllerNode()
+    except (ValueError, OSError) as exc:
+        print(f"controller: {exc}", file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        sys.exit(2)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
 
 
 if __name__ == "__main__":

@@ -39,9 +39,3 @@ def trial_event(world: TMazeWorld, event: str, trial: int, start_ns: int,
         "success": world.success, **extra,
     }
     return conv.status_msg("maze/trial", event, values, hardware_id="maze_sim")
-
-
-def start_extra(world: TMazeWorld, seed: int) -> dict:
-    """What a start event adds: the trial's seed and obstacle rectangle (or None)."""
-    rect = world.obstacle_rect
-    return {"seed": seed, "obstacle": None if rect is None else list(rect.as_tuple())}

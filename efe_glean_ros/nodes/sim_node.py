@@ -12,20 +12,20 @@ Stepping (parameter `step_mode`):
   lost to a subscriber that had not yet matched.
 - `realtime`: step on a wall timer; a command older than `cmd_timeout` counts as zero.
 
-A trial starts only once every observation publisher has matched `wait_for_subscribers`
-subscriptions, so a recorder started with the stack loses nothing. Sim time never runs
-backwards: a new trial starts one interval after the previous one ended.
+When trials start, step, are re-sent and end is `maze_sim.trial_stepper` (ROS-free); the
+node publishes what it decides. A trial starts only once every observation publisher has
+matched `wait_for_subscribers` subscriptions, so a recorder started with the stack loses
+nothing.
 """
 
 from __future__ import annotations
 
-import math
-import time
 import uuid
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, Twist
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan
@@ -35,15 +35,15 @@ from visualization_msgs.msg import MarkerArray
 
 from efe_glean_ros.common.settings import Setting
 from efe_glean_ros.nodes.node_params import declare_params
-from efe_glean_ros.nodes.sim_messages import start_extra, trial_event, world_markers
+from efe_glean_ros.nodes.sim_messages import trial_event, world_markers
 from efe_glean_ros.nodes.spin import StopNode, run_node
+from maze_sim.trial_stepper import TrialStepper
 from maze_sim.world import Observation, TMazeWorld
 from maze_sim.world_params import (
     COLOUR_SENSING_CHOICES,
     CONTACT_CHOICES,
     OBSTACLE_WORDS,
     WorldParams,
-    trial_seed,
 )
 from msg_defs import contract as c
 from msg_defs import conversions as conv
@@ -80,17 +80,18 @@ PARAMS = (
     Setting("max_trials", 0, "0: run one trial, then wait for /maze/reset; N: run N trials back "
             "to back, then exit", low=0, high=10**9),
 )
-TICK_S = 0.02  # wall seconds between checks of the start gate, re-sends and realtime steps
+TICK_S = 0.02  # wall seconds between checks for a lockstep re-send or a realtime step
 
 
 class MazeSimNode(Node):
-    """Owns one `TMazeWorld`; publishes its observations and trial events."""
+    """Publishes the trials of a `TrialStepper` (`maze_sim.trial_stepper`) on the contract."""
 
     def __init__(self) -> None:
         super().__init__("maze_sim")
         self.p = declare_params(self, PARAMS, self._on_params)
-        self.world = TMazeWorld(self._world_params())
         self.counts: dict[str, int] = {t.name: 0 for t in c.TOPICS}
+        self.gate_dirty = True  # the start gate is checked only when this is set: at a trial's
+        # start and when a subscription of a burst topic matches or leaves (matched events)
         self.pub_clock = self._publisher(Clock, c.CLOCK)
         self.pub_colour = self._publisher(ColorRGBA, c.COLOUR)
         self.pub_range = self._publisher(LaserScan, c.RANGE)
@@ -102,25 +103,23 @@ class MazeSimNode(Node):
         # Tells this process's trials from a restarted simulator's, whose trial indices and
         # stamps start again from 0 (agent and controller reset on a new run id).
         self.run_id = uuid.uuid4().hex[:12]
-        self.sim_ns = 0  # sim time of the current step, ns
-        self.trial_index = -1
-        self.trial_start_ns = 0
-        self.obs: Observation | None = None
-        self.state = "idle"  # idle | gated | waiting (lockstep) | running (realtime) | ended
-        self.last_sent = 0.0  # wall time of the last publication of the current step
-        self.cmd = np.zeros(2)
-        self.cmd_wall = -math.inf
-        self.next_step_wall = 0.0
+        self.stepper = TrialStepper(self.p, self._world, self)
         self.create_timer(TICK_S, self._on_tick)
-        self._start_trial()
+        self.stepper.start_trial()
 
     # ----------------------------------------------------------------- set-up helpers
     def _publisher(self, msg_type: type, topic: c.Topic):
-        return self.create_publisher(msg_type, topic.name, topic.qos.profile())
+        return self.create_publisher(msg_type, topic.name, topic.qos.profile(),
+                                     event_callbacks=PublisherEventCallbacks(
+                                         matched=self._on_matched))
 
-    def _world_params(self) -> WorldParams:
+    def _on_matched(self, _status) -> None:
+        self.gate_dirty = True
+        self._on_tick()
+
+    def _world(self) -> TMazeWorld:
         p = self.p
-        return WorldParams(
+        return TMazeWorld(WorldParams(
             exp=p["exp"],
             interval=p["interval"] or None,
             trial_steps=p["trial_steps"] or None,
@@ -131,56 +130,48 @@ class MazeSimNode(Node):
             obstacle=OBSTACLE_WORDS[p["obstacle"]],
             contact=p["contact"],
             colour_sensing=p["colour_sensing"],
-        )
+        ))
 
     def _on_params(self, changes: dict) -> None:
         """Run-time changes apply from the next trial on (the running trial keeps its world)."""
         self.p.update(changes)
         self.get_logger().info(f"parameters changed, effective next trial: {changes}")
 
-    # ----------------------------------------------------------------- trials
-    def _start_trial(self) -> None:
-        if self.trial_index >= 0:
-            self.sim_ns += self._interval_ns()
-            self.world = TMazeWorld(self._world_params())
-        self.trial_index += 1
-        seed = trial_seed(self.p["seed"], self.trial_index)
-        self.obs = self.world.reset(seed=seed)
-        self.trial_start_ns = self.sim_ns
-        self._publish(self.pub_world, c.WORLD, world_markers(self.world, self.sim_ns))
-        rect = self.world.obstacle_rect
-        self.start_extra = start_extra(self.world, seed) | {
-            "step_mode": self.p["step_mode"], "wall_period": self._wall_interval()}
-        self._event("start", **self.start_extra)
-        self.state = "gated"
-        self.get_logger().info(
-            f"trial {self.trial_index} seed {seed}: goal {self.world.goal_side}, "
-            f"obstacle {'none' if rect is None else rect.as_tuple()}"
-        )
+    # ----------------------------------------------------------------- the stepper's outlet
+    def world(self, world: TMazeWorld, sim_ns: int) -> None:
+        self._publish(self.pub_world, c.WORLD, world_markers(world, sim_ns))
+        self.gate_dirty = True  # a new trial: its gate may be open already
 
-    def _interval_ns(self) -> int:
-        return int(round(self.world.params.interval_s * 1e9))
-
-    def _event(self, event: str, **extra) -> None:
-        msg = trial_event(self.world, event, self.trial_index, self.trial_start_ns,
-                          run=self.run_id, **extra)
+    def event(self, name: str, extra: dict) -> None:
+        if name == "end":
+            extra = {**extra, "published": dict(self.counts)}
+        s = self.stepper
+        msg = trial_event(s.world, name, s.trial_index, s.trial_start_ns, run=self.run_id,
+                          **extra)
         self._publish(self.pub_trial, c.TRIAL, msg)
 
-    # ----------------------------------------------------------------- publishing
+    def observation(self, obs: Observation, sim_ns: int) -> None:
+        """The burst of one step: clock, range, position, then colour."""
+        interval = self.stepper.world.params.interval_s
+        self._publish(self.pub_clock, c.CLOCK, conv.clock_msg(sim_ns))
+        self._publish(self.pub_range, c.RANGE, conv.range_msg(sim_ns, obs.ranges, interval))
+        self._publish(self.pub_position, c.POSITION, conv.point_msg(sim_ns, obs.position))
+        self._publish(self.pub_colour, c.COLOUR, conv.colour_msg(obs.rgb))
+
+    def log(self, line: str) -> None:
+        self.get_logger().info(line)
+
     def _publish(self, pub, topic: c.Topic, msg) -> None:
         pub.publish(msg)
         self.counts[topic.name] += 1
 
-    def _send_observation(self) -> None:
-        """The burst of one step: clock, range, position, then colour."""
-        obs = self.obs
-        assert obs is not None
-        self._publish(self.pub_clock, c.CLOCK, conv.clock_msg(self.sim_ns))
-        self._publish(self.pub_range, c.RANGE,
-                      conv.range_msg(self.sim_ns, obs.ranges, self.world.params.interval_s))
-        self._publish(self.pub_position, c.POSITION, conv.point_msg(self.sim_ns, obs.position))
-        self._publish(self.pub_colour, c.COLOUR, conv.colour_msg(obs.rgb))
-        self.last_sent = time.monotonic()
+    # ----------------------------------------------------------------- inputs
+    def _gate_open(self) -> bool:
+        """Whether the trial may start: checked after a match or a trial start only."""
+        if not self.gate_dirty:
+            return False
+        self.gate_dirty = False
+        return self._subscribers_ready()
 
     def _subscribers_ready(self) -> bool:
         """Each observation publisher has matched `wait_for_subscribers` subscriptions, and
@@ -203,47 +194,9 @@ class MazeSimNode(Node):
             for pub, t in burst
         )
 
-    # ----------------------------------------------------------------- stepping
-    def _advance(self, velocity: np.ndarray) -> None:
-        was_cs = self.world.cs_seen
-        self.obs = self.world.step(velocity)
-        self.sim_ns += self._interval_ns()
-        self._send_observation()
-        if self.world.cs_seen and not was_cs:
-            self._event("cs_seen")
-        if self.world.done:
-            if self.world.success:
-                self._event("goal_reached")
-            self.state = "ended"
-            self._event("end", published=dict(self.counts))
-            self.get_logger().info(
-                f"trial {self.trial_index} ended after {self.world.step_index} steps: "
-                f"cs_seen={self.world.cs_seen} success={self.world.success}"
-            )
-            limit = self.p["max_trials"]
-            if limit and self.trial_index + 1 >= limit:
-                self._exit_when_delivered()
-            elif limit:
-                self._start_trial()
-
     def _on_tick(self) -> None:
-        now = time.monotonic()
-        if self.state == "gated" and self._subscribers_ready():
-            self._send_observation()
-            self.state = "waiting" if self.p["step_mode"] == "lockstep" else "running"
-            self.next_step_wall = now + self._wall_interval()
-        elif self.state == "waiting" and now - self.last_sent >= self.p["resend_period"]:
-            # Nobody answered: re-send the step, and the trial's start event with it, in case
-            # a late-matched subscriber missed the latched copy (it is ignored if known).
-            self._event("start", **self.start_extra)
-            self._send_observation()
-        elif self.state == "running" and now >= self.next_step_wall:
-            self.next_step_wall += self._wall_interval()
-            fresh = now - self.cmd_wall <= self.p["cmd_timeout"]
-            self._advance(self.cmd if fresh else np.zeros(2))
-
-    def _wall_interval(self) -> float:
-        return self.world.params.interval_s / self.p["realtime_factor"]
+        if self.stepper.tick(self._gate_open):
+            self._exit_when_delivered()
 
     def _on_cmd_vel(self, msg: Twist) -> None:
         velocity = conv.twist_xy(msg)
@@ -253,21 +206,17 @@ class MazeSimNode(Node):
                 throttle_duration_sec=1.0,
             )
             return
-        speed, limit = float(np.hypot(*velocity)), self.world.params.speed_limit
+        speed, limit = float(np.hypot(*velocity)), self.stepper.world.params.speed_limit
         if speed > limit:
             self.get_logger().warning(f"/cmd_vel of {speed:.3g} m/s is over the speed limit "
                                       f"{limit:.3g} m/s: scaled down to it",
                                       throttle_duration_sec=1.0)
-        self.cmd, self.cmd_wall = velocity, time.monotonic()
-        if self.state == "waiting":
-            self._advance(velocity)
+        if self.stepper.command(velocity):
+            self._exit_when_delivered()
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        if self.state not in ("ended", "idle"):
-            self._event("end", aborted=True, published=dict(self.counts))
-        self._start_trial()
+        response.message = self.stepper.reset()
         response.success = True
-        response.message = f"trial {self.trial_index} started (goal {self.world.goal_side})"
         return response
 
     def _exit_when_delivered(self) -> None:

@@ -1,4 +1,6 @@
-"""The `main()` shared by every node: init, build, spin, and a shutdown that loses nothing.
+"""The `main()` of the nodes whose shutdown must lose nothing (simulator, agent, recorder,
+replay): init, build, spin, and a shutdown that drains and waits for acknowledgements. The
+controller, which holds nothing worth keeping, has the standard Jazzy main.
 
 A node whose constructor rejects its configuration raises ValueError or OSError (bad
 parameter, missing model file, unwritable bag directory); that becomes one

@@ -17,8 +17,9 @@ from rclpy.serialization import serialize_message
 
 from efe_glean_ros.control.decision import Decision
 from efe_glean_ros.nodes.agent_views import decision_views
-from efe_glean_ros.nodes.sim_messages import start_extra, trial_event, world_markers
+from efe_glean_ros.nodes.sim_messages import trial_event, world_markers
 from efe_glean_ros.recording.bag_writer import BagWriter
+from maze_sim.trial_stepper import start_extra
 from maze_sim.world import Observation, TMazeWorld
 from msg_defs import contract as c
 from msg_defs import conversions as conv
