@@ -3,16 +3,17 @@
 /**:
   ros__parameters:
     exp: 3
-    step_mode: lockstep
 maze_sim:
   ros__parameters:
+    step_mode: lockstep
     goal_side: random
-    obstacle: "on"
+    obstacle: present
     seed: 0
     noise_moving: 0.01
     noise_still: 0.005
 controller:
   ros__parameters:
+    step_mode: lockstep
     kp: 0.85
     max_step: 0.2
 agent:

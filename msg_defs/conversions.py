@@ -63,6 +63,8 @@ def colour_rgb(msg: ColorRGBA) -> np.ndarray:
 
 
 def range_msg(stamp: int, ranges: Sequence[float], scan_time: float) -> LaserScan:
+    """The four beams as a LaserScan; a beam that sees nothing within reach (RANGE_MAX) goes
+    out as +inf, as REP 117 asks."""
     return LaserScan(
         header=header(stamp, SENSOR_FRAME_ID),
         angle_min=BEAM_ANGLES[0],
@@ -72,16 +74,22 @@ def range_msg(stamp: int, ranges: Sequence[float], scan_time: float) -> LaserSca
         scan_time=float(scan_time),
         range_min=0.0,
         range_max=RANGE_MAX,
-        ranges=[float(r) for r in ranges],
+        ranges=[math.inf if r >= RANGE_MAX else float(r) for r in ranges],
         intensities=[],
     )
 
 
 def scan_ranges(msg: LaserScan) -> np.ndarray:
-    """(4,) beam distances; raises ValueError if the scan is not the contract's 4 beams."""
+    """(4,) beam distances as the sensor model has them (a beam that sees nothing within
+    reach is RANGE_MAX); raises ValueError if the scan is not the contract's 4 beams.
+
+    REP 117: +inf is no return within range_max, -inf a detection closer than range_min,
+    NaN an invalid reading (kept NaN: the receiver refuses the scan)."""
     if len(msg.ranges) != len(BEAM_ANGLES):
         raise ValueError(f"range scan has {len(msg.ranges)} beams, the contract has 4")
-    return np.asarray(msg.ranges, dtype=float)
+    ranges = np.asarray(msg.ranges, dtype=float)
+    return np.where(ranges == math.inf, RANGE_MAX,
+                    np.where(ranges == -math.inf, msg.range_min, ranges))
 
 
 def twist_msg(velocity: Sequence[float]) -> Twist:

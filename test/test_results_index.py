@@ -50,3 +50,13 @@ def test_reproduced_means_a_faithful_row_whose_intervals_hold_the_paper(tmp_path
     assert results_main(["--root", str(tmp_path), "--check"]) == 0
     assert "up to date" in capsys.readouterr().out
     assert inside(96, 100, 0.96) and not inside(50, 100, 0.96)
+
+
+def test_an_unfinished_row_says_of_how_many(tmp_path):
+    maze_row(tmp_path, "table4", "tau60", variant="reference", agent="efe-glean", cs=40,
+             success=20, past_window=60)
+    path = tmp_path / "table4" / "tau60" / "summary.json"
+    summary = json.loads(path.read_text())
+    summary["results"].update(trials=40, trials_planned=100, complete=False)
+    path.write_text(json.dumps(summary))
+    assert "| 40 of 100 (unfinished) |" in index_markdown(tmp_path)

@@ -78,6 +78,12 @@ def model_cell(config: Mapping) -> str:
     return f"{origin} (`{config.get('model_sha256', '?')[:8]}`)"
 
 
+def n_cell(results: Mapping) -> str:
+    """n, and of how many planned while the row is unfinished (its interval is of n)."""
+    n, planned = results["trials"], results.get("trials_planned", results["trials"])
+    return f"{n}" if results.get("complete", True) else f"{n} of {planned} (unfinished)"
+
+
 def world_cell(config: Mapping) -> str:
     if "contact" not in config:
         return "–"
@@ -100,7 +106,7 @@ def table2_lines(rows: list[tuple[str, dict]]) -> list[str]:
         g = (f"{g_pref[0]:.2f} ± {g_pref[1]:.2f} / {g_other[0]:.2f} ± {g_other[1]:.2f}"
              if g_pref and g_other else "–")
         ok = verdict(c, [inside(picked, n, PAPER_TABLE2["preferred_selected"])])
-        out.append(f"| {name} | {c.get('variant', '?')} | {model_cell(c)} | {n} | "
+        out.append(f"| {name} | {c.get('variant', '?')} | {model_cell(c)} | {n_cell(r)} | "
                    f"{with_interval(picked, n)} | {100 * r.get('preferred_sample_share', 0):.2f} %"
                    f" | {g} | {ok} | `{s['run']['command']}` |")
         for beta, values in r.get("table_a1", {}).items():
@@ -122,7 +128,7 @@ def maze_lines(title: str, rows: list[tuple[str, dict]], paper_of, key_name: str
         ok = verdict(c, [inside(r["cs"], n, paper[0]), inside(r["success"], n, paper[1])]) \
             if paper else "–"
         out.append(f"| {name} | {key} | {c.get('variant', '?')} | {model_cell(c)} | "
-                   f"{world_cell(c)} | {c['seed']} | {n} | {with_interval(r['cs'], n)} | "
+                   f"{world_cell(c)} | {c['seed']} | {n_cell(r)} | {with_interval(r['cs'], n)} | "
                    f"{with_interval(r['success'], n)} | {shown} | {ok} | "
                    f"`{s['run']['command']}` |")
     return out

@@ -34,6 +34,7 @@ from rclpy.node import Node
 from efe_glean_ros.common.settings import Setting
 from efe_glean_ros.control.law import KP_REFERENCE, ControlLaw
 from efe_glean_ros.nodes.node_params import declare_params
+from efe_glean_ros.nodes.ros_init import init_or_exit
 from maze_sim.geometry import distance_to_free_space
 from maze_sim.world_params import WorldParams
 from msg_defs import contract as c
@@ -121,7 +122,7 @@ class ControllerNode(Node):
         if int(info["source_timestamp"]) < self.started_ns:
             return  # sent for an earlier trial, delivered late
         xy = conv.point_xy(msg)
-        reason = self._reject_reason(xy)
+        reason = self._reject_reason(xy, msg.header.frame_id)
         if reason:
             self.get_logger().error(f"rejected waypoint {xy.tolist()}: {reason}; disc holds still",
                                     throttle_duration_sec=1.0)
@@ -143,7 +144,9 @@ class ControllerNode(Node):
         self.position = (conv.stamp_ns(msg.header.stamp), xy, int(info["source_timestamp"]))
         self._maybe_answer()
 
-    def _reject_reason(self, xy: np.ndarray) -> str | None:
+    def _reject_reason(self, xy: np.ndarray, frame_id: str) -> str | None:
+        if frame_id != c.FRAME_ID:
+            return f"in frame {frame_id!r}, not the maze's {c.FRAME_ID!r}"
         if not np.all(np.isfinite(xy)):
             return "not finite"
         distance = distance_to_free_space(float(xy[0]), float(xy[1]))
@@ -187,7 +190,7 @@ class ControllerNode(Node):
 def main(args: list[str] | None = None) -> None:
     """The standard Jazzy main: the controller holds nothing that a shutdown could lose (a
     command it had no time to send is void once its step is gone)."""
-    rclpy.init(args=args)
+    init_or_exit("controller", args)
     try:
         node = ControllerNode()
     except (ValueError, OSError) as exc:

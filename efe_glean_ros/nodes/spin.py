@@ -33,6 +33,8 @@ from rclpy.executors import (
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from efe_glean_ros.nodes.ros_init import init_or_exit
+
 IDLE_S = 0.1  # a drain ends once no callback has run for this long
 ACK_TIMEOUT_S = 5.0  # at most this long, all publishers together, for acknowledgements
 
@@ -50,7 +52,7 @@ def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = No
     """Run the node made by `factory` until SIGINT / SIGTERM; `threads` > 1 serves its
     callback groups from that many threads (the agent plans on one while the other answers
     parameter services); `drain_s` > 0 runs the callbacks already waiting before it ends."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    init_or_exit(name, args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = factory()
     except (ValueError, OSError) as exc:

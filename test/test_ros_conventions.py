@@ -1,0 +1,73 @@
+"""ROS conventions the stack keeps: REP 117 ranges, waypoints only in the maze's frame, and
+params files that load as shipped, with one line for one that cannot be read."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from ros_harness import VENV_BIN, NodeProcess, ros_env
+
+from msg_defs import contract as c
+from msg_defs import conversions as conv
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = sorted((ROOT / "config").glob("*.yaml"))
+
+
+def test_a_beam_without_return_is_plus_infinity_and_reads_back_as_out_of_reach() -> None:
+    msg = conv.range_msg(0, (0.3, conv.RANGE_MAX, 0.7, 0.5), 0.2)
+    assert msg.ranges[0] == pytest.approx(0.3) and msg.ranges[3] == pytest.approx(0.5)
+    assert msg.ranges[1] == math.inf and msg.ranges[2] == math.inf
+    np.testing.assert_allclose(conv.scan_ranges(msg), [0.3, 0.7, 0.7, 0.5], rtol=1e-6)
+    msg.ranges = [math.nan, -math.inf, 0.4, math.inf]
+    read = conv.scan_ranges(msg)
+    assert math.isnan(read[0]) and read[1] == msg.range_min and read[3] == conv.RANGE_MAX
+
+
+def test_a_waypoint_in_another_frame_is_refused_and_the_disc_holds_still(stack) -> None:
+    got, pub_pos, pub_wp = stack.controller_io(exp=2, resend_guard=0.01)
+    pub_pos.publish(conv.point_msg(0, (1.5, 1.5)))
+    elsewhere = conv.point_msg(0, (1.5, 2.0))
+    elsewhere.header.frame_id = "map"
+    pub_wp.publish(elsewhere)
+    stack.spin_until(lambda: len(got) >= 1, 30.0, "the answer to the waypoint in 'map'")
+    np.testing.assert_array_equal(got[0], [0.0, 0.0])
+    pub_wp.publish(conv.point_msg(0, (1.5, 2.0)))
+    stack.spin_until(lambda: len(got) >= 2, 30.0, "the answer to the waypoint in 'maze'")
+    assert got[1][1] > 0
+    assert "in frame 'map', not the maze's 'maze'" in stack.procs[0].log()
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=[p.stem for p in CONFIGS])
+def test_each_shipped_params_file_loads_into_its_nodes(stack, config, tmp_path) -> None:
+    sections = {name for name in yaml.safe_load(config.read_text()) if name != "/**"}
+    topics = {"maze_sim": c.CLOCK, "controller": c.WAYPOINT, "agent": c.POSITION}
+    graph = stack.probe.node
+    for node in sorted(sections):
+        proc = NodeProcess(node, {}, stack.domain_id, tmp_path,
+                           extra_args=["--params-file", str(config)])
+        stack.procs.append(proc)
+        topic = topics[node]
+        stack.spin_until(lambda t=topic: graph.count_publishers(t.name)
+                         + graph.count_subscribers(t.name) >= 1, 60.0, f"{node} with {config}")
+        assert "unknown parameter" not in proc.log() and "must be" not in proc.log(), proc.log()
+
+
+@pytest.mark.parametrize("text, why", [(None, "No such file"),
+                                       ("controller:\n  ros__parameters:\n    kp: [unclosed\n",
+                                        "not valid YAML (line 4)")])
+def test_an_unreadable_params_file_is_one_line_and_status_2(tmp_path, text, why) -> None:
+    path = tmp_path / "params.yaml"
+    if text is not None:
+        path.write_text(text)
+    for node in ("controller", "maze_sim"):
+        done = subprocess.run([str(VENV_BIN / node), "--ros-args", "--params-file", str(path)],
+                              capture_output=True, text=True, timeout=60, env=ros_env(99))
+        assert done.returncode == 2, done.stderr
+        lines = done.stderr.strip().splitlines()
+        assert len(lines) == 1 and str(path) in lines[0] and why in lines[0], done.stderr
