@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -71,3 +72,31 @@ def test_an_unreadable_params_file_is_one_line_and_status_2(tmp_path, text, why)
         assert done.returncode == 2, done.stderr
         lines = done.stderr.strip().splitlines()
         assert len(lines) == 1 and str(path) in lines[0] and why in lines[0], done.stderr
+
+
+def test_the_start_gate_says_what_it_waits_for(stack) -> None:
+    sim = stack.start("maze_sim", exp=2, wait_for_subscribers=1)
+    stack.spin_until(lambda: "waits for subscribers of /maze/position (0 of 1)" in sim.log(),
+                     30.0, "the gate's line")
+
+
+def test_a_stop_nobody_hears_is_logged_at_most_once_a_second(stack) -> None:
+    from geometry_msgs.msg import Twist
+
+    node = stack.probe.node
+    commands: list = []
+    listener = node.create_subscription(Twist, c.CMD_VEL.name, commands.append,
+                                        c.CMD_VEL.qos.profile())
+    pub_wp = node.create_publisher(type(conv.point_msg(0, (0, 0))), c.WAYPOINT.name,
+                                   c.WAYPOINT.qos.profile())
+    pub_pos = node.create_publisher(type(conv.point_msg(0, (0, 0))), c.POSITION.name,
+                                    c.POSITION.qos.profile())
+    controller = stack.start("controller", exp=2, step_mode="realtime", waypoint_timeout=1.0)
+    stack.spin_until(lambda: pub_wp.get_subscription_count() == 1, 30.0, "the controller")
+    pub_pos.publish(conv.point_msg(0, (1.5, 1.5)))
+    pub_wp.publish(conv.point_msg(0, (1.5, 2.0)))
+    stack.spin_until(lambda: commands, 30.0, "a command toward the waypoint")
+    node.destroy_subscription(listener)  # nobody hears the stop from now on
+    deadline = time.monotonic() + 3.5  # the watchdog fires from 1 s on, 50 times a second
+    stack.spin_until(lambda: time.monotonic() > deadline, 10.0, "three seconds")
+    assert 1 <= controller.log().count("stopping the disc") <= 5, controller.log()

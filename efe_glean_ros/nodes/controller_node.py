@@ -182,7 +182,8 @@ class ControllerNode(Node):
     def _watchdog(self) -> None:
         if time.monotonic() - self.waypoint_wall > self.p["waypoint_timeout"] and not self.stopped:
             self.get_logger().warning(
-                f"no waypoint for {self.p['waypoint_timeout']} s: stopping the disc")
+                f"no waypoint for {self.p['waypoint_timeout']} s: stopping the disc",
+                throttle_duration_sec=1.0)  # repeated while nobody listens to the stop
             self.waypoint = None
             self._send(np.zeros(2))
 

@@ -81,6 +81,7 @@ PARAMS = (
             "to back, then exit", low=0, high=10**9),
 )
 TICK_S = 0.02  # wall seconds between checks for a lockstep re-send or a realtime step
+GATE_LOG_S = 5.0  # wall seconds between the start gate's lines while it waits
 
 
 class MazeSimNode(Node):
@@ -197,6 +198,20 @@ class MazeSimNode(Node):
     def _on_tick(self) -> None:
         if self.stepper.tick(self._gate_open):
             self._exit_when_delivered()
+        if self.stepper.state == "gated":
+            self.get_logger().info(f"trial {self.stepper.trial_index} waits for "
+                                   f"{self._missing_listeners()}",
+                                   throttle_duration_sec=GATE_LOG_S)
+
+    def _missing_listeners(self) -> str:
+        """What the start gate waits for, in words."""
+        need = self.p["wait_for_subscribers"]
+        missing = [f"{t.name} ({pub.get_subscription_count()} of {need})"
+                   for pub, t in ((self.pub_position, c.POSITION), (self.pub_colour, c.COLOUR),
+                                  (self.pub_range, c.RANGE))
+                   if pub.get_subscription_count() < need]
+        return "subscribers of " + ", ".join(missing) if missing else \
+            "every subscription the graph shows to match"
 
     def _on_cmd_vel(self, msg: Twist) -> None:
         velocity = conv.twist_xy(msg)
