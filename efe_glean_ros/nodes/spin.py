@@ -81,7 +81,7 @@ def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = No
         close = getattr(node, "close", None)
         if close is not None:
             close()
-        executor.remove_node(node)
+        executor.shutdown(timeout_sec=ACK_TIMEOUT_S)  # lets a running callback finish first
         node.destroy_node()
         rclpy.try_shutdown()
     if failure is not None:
