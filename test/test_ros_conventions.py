@@ -100,3 +100,22 @@ def test_a_stop_nobody_hears_is_logged_at_most_once_a_second(stack) -> None:
     deadline = time.monotonic() + 3.5  # the watchdog fires from 1 s on, 50 times a second
     stack.spin_until(lambda: time.monotonic() > deadline, 10.0, "three seconds")
     assert 1 <= controller.log().count("stopping the disc") <= 5, controller.log()
+
+
+def test_a_trial_runs_with_use_sim_time_on_every_node(stack) -> None:
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    events: list[dict] = []
+    stack.probe.node.create_subscription(
+        DiagnosticStatus, c.TRIAL.name, lambda m: events.append(conv.status_values(m)),
+        c.TRIAL.qos.profile())
+    sim_time = {"use_sim_time": True}
+    realtime = {"step_mode": "realtime", **sim_time}  # stepped by the simulator's timer
+    stack.start("maze_sim", exp=2, seed=5, wait_for_subscribers=1, max_trials=1,
+                realtime_factor=4.0, **realtime)
+    stack.may_exit.add("maze_sim")
+    stack.start("controller", exp=2, wait_for_subscribers=1, **realtime)
+    stack.start("agent", exp=2, policy="teacher", wait_for_subscribers=1, **sim_time)
+    stack.spin_until(lambda: any(e["event"] == "end" for e in events), 120.0, "the trial's end")
+    end = next(e for e in events if e["event"] == "end")
+    assert end["success"] == "true", stack.logs()

@@ -25,6 +25,8 @@ import uuid
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, Twist
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -105,7 +107,9 @@ class MazeSimNode(Node):
         # stamps start again from 0 (agent and controller reset on a new run id).
         self.run_id = uuid.uuid4().hex[:12]
         self.stepper = TrialStepper(self.p, self._world, self)
-        self.create_timer(TICK_S, self._on_tick)
+        # The wall clock drives the steps, never the ROS clock: with use_sim_time the ROS
+        # clock is the /clock this node publishes, and a timer on it would never fire.
+        self.create_timer(TICK_S, self._on_tick, clock=RosClock(clock_type=ClockType.STEADY_TIME))
         self.stepper.start_trial()
 
     # ----------------------------------------------------------------- set-up helpers
