@@ -135,6 +135,12 @@ TOPICS: tuple[Topic, ...] = (
     POSITION, COLOUR, RANGE, WORLD, CLOCK, TRIAL, WAYPOINT, PLAN, CANDIDATES, STATUS, CMD_VEL,
 )
 TOPIC_BY_NAME: dict[str, Topic] = {t.name: t for t in TOPICS}
+DIAGNOSTICS = Topic(
+    "/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", VIEW, "-",
+    "1 Hz from every node: its rates, and the agent's step time against the control period, "
+    "overruns, model and tick loops",
+)
+MONITORING: tuple[Topic, ...] = (DIAGNOSTICS,)  # the ROS convention's topics; not recorded
 
 
 @dataclass(frozen=True)

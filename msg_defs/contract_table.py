@@ -4,7 +4,7 @@ nodes use (a test compares them)."""
 
 from __future__ import annotations
 
-from msg_defs.contract import FRAME_ID, SERVICES, TOPICS, Qos
+from msg_defs.contract import FRAME_ID, MONITORING, SERVICES, TOPICS, Qos
 
 
 def qos_words(qos: Qos) -> str:
@@ -21,7 +21,7 @@ def contract_markdown() -> str:
              "",
              "| topic | type | QoS | units | meaning |", "|---|---|---|---|---|"]
     lines += [f"| `{t.name}` | {t.type_name} | {qos_words(t.qos)} | {t.units} | {t.meaning} |"
-              for t in TOPICS]
+              for t in (*TOPICS, *MONITORING)]
     lines += ["", "| service | type | meaning |", "|---|---|---|"]
     lines += [f"| `{s.name}` | {s.type_name} | {s.meaning} |" for s in SERVICES]
     return "\n".join(lines) + "\n"

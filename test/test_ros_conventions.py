@@ -119,3 +119,25 @@ def test_a_trial_runs_with_use_sim_time_on_every_node(stack) -> None:
     stack.spin_until(lambda: any(e["event"] == "end" for e in events), 120.0, "the trial's end")
     end = next(e for e in events if e["event"] == "end")
     assert end["success"] == "true", stack.logs()
+
+
+def test_every_node_reports_on_diagnostics(stack, tmp_path) -> None:
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    seen: dict[str, dict] = {}
+
+    def take(msg) -> None:
+        for status in msg.status:
+            seen[status.name] = conv.status_values(status)
+
+    stack.probe.node.create_subscription(DiagnosticArray, c.DIAGNOSTICS.name, take,
+                                         c.DIAGNOSTICS.qos.profile())
+    stack.start("recorder", bag_dir=str(tmp_path))
+    stack.start("maze_sim", exp=2, seed=3, wait_for_subscribers=1)
+    stack.start("controller", exp=2)
+    stack.start("agent", exp=2, policy="teacher")
+    stack.spin_until(lambda: {"maze_sim", "controller", "agent", "recorder"} <= set(seen)
+                     and "steps planned per s" in seen["agent"], 60.0, "every node's status")
+    assert "/maze/position per s" in seen["maze_sim"] and "state" in seen["maze_sim"]
+    assert {"planning_ms", "period_ms", "overruns", "tick loops"} <= set(seen["agent"])
+    assert "bag" in seen["recorder"]

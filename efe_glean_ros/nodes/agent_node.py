@@ -35,6 +35,7 @@ from efe_glean_ros.control.decision import Decision, TrialInfo
 from efe_glean_ros.control.teacher_policy import TEACHER_PATTERNS, TeacherPolicy
 from efe_glean_ros.control.trial_follower import TrialFollower
 from efe_glean_ros.nodes.agent_views import decision_views
+from efe_glean_ros.nodes.diagnostics import OK, WARN, Diagnostics
 from efe_glean_ros.nodes.node_params import declare_params
 from efe_glean_ros.nodes.spin import run_node
 from efe_glean_ros.planning.planner_settings import PLANNER_SETTINGS
@@ -72,6 +73,10 @@ class AgentNode(Node):
                 f"epistemic pool {cfg.epistemic_pool_in_force:g} m, risk {cfg.risk_in_force}, "
                 f"device {cfg.device}; tick loops: {cfg.tick_loops()}")
         self.follower = TrialFollower(policy, self.p["seed"], self.p["policy"] == "teacher")
+        self.last_step = {"planning_ms": 0.0, "period_ms": 0.0, "overrun": False}
+        self.overruns = 0
+        self.tick_loops = policy.config.tick_loops() if self.p["policy"] != "teacher" else "-"
+        self.diagnostics = Diagnostics(self, self._report)
         # Observations, trial events and the waypoint's matches share one group, served by
         # one thread of the executor, so a plan never interleaves with the inputs it uses;
         # the parameter services stay in the node's default group and answer while it plans.
@@ -101,6 +106,16 @@ class AgentNode(Node):
             self.follower.policy = TeacherPolicy(self.p["exp"], self.p["pattern"])
             if self.trial is not None:
                 self.follower.policy.reset(self.trial.goal_side)
+
+    def _report(self) -> tuple[int, str, dict]:
+        """The agent's /diagnostics: its last step's time against the control period."""
+        step = self.last_step
+        message = (f"last step {step['planning_ms']:.0f} ms"
+                   + (f" of a {step['period_ms']:.0f} ms period" if step["period_ms"] else ""))
+        return WARN if step["overrun"] else OK, message, {
+            **step, "overruns": self.overruns, "policy": self.p["policy"],
+            "model": self.p["model"] or f"shipped Exp. {self.p['exp']}",
+            "tick loops": self.tick_loops}
 
     # ----------------------------------------------------------------- inputs
     def _on_trial(self, msg: DiagnosticStatus, msg_info: dict) -> None:
@@ -185,6 +200,10 @@ class AgentNode(Node):
         realtime = self.trial is not None and self.trial.step_mode == "realtime"
         period_ms = self.trial.wall_period_s * 1e3 if self.trial else 0.0
         overrun = realtime and decision.planning_ms > period_ms
+        self.last_step = {"planning_ms": round(decision.planning_ms, 1),
+                          "period_ms": round(period_ms, 1), "overrun": overrun}
+        self.overruns += int(overrun)
+        self.diagnostics.count("steps planned")
         if overrun:
             self.get_logger().warning(
                 f"step {step} planned for {decision.planning_ms:.0f} ms, longer than the "

@@ -33,6 +33,7 @@ from rclpy.node import Node
 
 from efe_glean_ros.common.settings import Setting
 from efe_glean_ros.control.law import KP_REFERENCE, ControlLaw
+from efe_glean_ros.nodes.diagnostics import OK, Diagnostics
 from efe_glean_ros.nodes.node_params import declare_params
 from efe_glean_ros.nodes.ros_init import init_or_exit
 from maze_sim.geometry import distance_to_free_space
@@ -84,6 +85,9 @@ class ControllerNode(Node):
         self.waypoint_wall = -float("inf")
         self.answered: tuple[int, float] | None = None  # (stamp, wall time) of the last answer
         self.stopped = True
+        self.diagnostics = Diagnostics(self, lambda: (
+            OK, "stopped" if self.stopped else "driving",
+            {"step_mode": self.p["step_mode"], "kp": self.p["kp"]}))
         if self.p["step_mode"] == "realtime":  # the waypoint watchdog, on the wall clock
             # (sim time stops when the simulator does)
             self.create_timer(TICK_S, self._watchdog,
@@ -129,6 +133,7 @@ class ControllerNode(Node):
             self.waypoint = None
             self._send(np.zeros(2))
             return
+        self.diagnostics.count(c.WAYPOINT.name)
         self.waypoint = (conv.stamp_ns(msg.header.stamp), xy, int(info["source_timestamp"]))
         self.waypoint_wall = time.monotonic()
         self._maybe_answer()
@@ -177,6 +182,7 @@ class ControllerNode(Node):
             return False
         self.stopped = not np.any(velocity)
         self.pub.publish(conv.twist_msg(velocity))
+        self.diagnostics.count(c.CMD_VEL.name)
         return True
 
     def _watchdog(self) -> None:

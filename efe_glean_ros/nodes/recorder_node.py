@@ -22,6 +22,7 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
 from efe_glean_ros.common.settings import Setting
+from efe_glean_ros.nodes.diagnostics import OK, Diagnostics
 from efe_glean_ros.nodes.node_params import declare_params
 from efe_glean_ros.nodes.spin import FatalError, run_node
 from efe_glean_ros.recording.bag_writer import BagWriter
@@ -64,10 +65,13 @@ class RecorderNode(Node):
             self.create_subscription(topic.msg_class, topic.name, self._writer_for(topic.name),
                                      topic.qos.deeper(QUEUE_DEPTH).profile(), raw=True)
         self.agent_noted = False  # the planner's settings are in custom_data
+        self.diagnostics = Diagnostics(self, lambda: (OK, f"recording to {self.bag_path}", {
+            "bag": str(self.bag_path)}))
         self.get_logger().info(f"recording {len(c.TOPICS)} topics to {self.bag_path}")
 
     def _writer_for(self, topic: str):
         def write(data: bytes, info: dict) -> None:
+            self.diagnostics.count(topic)
             try:
                 self.bag.write(topic, data, time.time_ns(), int(info["source_timestamp"]))
             except OSError as exc:

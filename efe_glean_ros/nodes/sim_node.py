@@ -36,6 +36,7 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from efe_glean_ros.common.settings import Setting
+from efe_glean_ros.nodes.diagnostics import OK, Diagnostics
 from efe_glean_ros.nodes.node_params import declare_params
 from efe_glean_ros.nodes.sim_messages import trial_event, world_markers
 from efe_glean_ros.nodes.spin import StopNode, run_node
@@ -107,6 +108,7 @@ class MazeSimNode(Node):
         # stamps start again from 0 (agent and controller reset on a new run id).
         self.run_id = uuid.uuid4().hex[:12]
         self.stepper = TrialStepper(self.p, self._world, self)
+        self.diagnostics = Diagnostics(self, self._report)
         # The wall clock drives the steps, never the ROS clock: with use_sim_time the ROS
         # clock is the /clock this node publishes, and a timer on it would never fire.
         self.create_timer(TICK_S, self._on_tick, clock=RosClock(clock_type=ClockType.STEADY_TIME))
@@ -169,6 +171,13 @@ class MazeSimNode(Node):
     def _publish(self, pub, topic: c.Topic, msg) -> None:
         pub.publish(msg)
         self.counts[topic.name] += 1
+        self.diagnostics.count(topic.name)
+
+    def _report(self) -> tuple[int, str, dict]:
+        s = self.stepper
+        return OK, f"trial {s.trial_index}: {s.state}", {
+            "trial": s.trial_index, "state": s.state, "step": s.world.step_index,
+            "step_mode": self.p["step_mode"], "run": self.run_id}
 
     # ----------------------------------------------------------------- inputs
     def _gate_open(self) -> bool:
