@@ -1,5 +1,6 @@
 """The agent node plans on an executor thread of its own: while a long plan is computed, its
-parameter services answer at once, and its start-up log says which tick loops it runs."""
+parameter services answer at once, its start-up log says which tick loops it runs, and
+Ctrl-C in the middle of a plan ends it with status 0 and nothing on stderr but its log."""
 
 from __future__ import annotations
 
@@ -36,3 +37,14 @@ def test_parameter_services_answer_while_the_agent_plans(stack) -> None:
     stack.spin_until(lambda: statuses, 300.0, "the first plan's status")
     log = agent.log()
     assert "tick loops: native" in log or "tick loops: torch" in log, log
+
+
+def test_ctrl_c_while_the_agent_plans_ends_it_quietly(stack) -> None:
+    agent = stack.start("agent", exp=2, samples=100, iterations=1000)  # a plan of seconds
+    stack.start("maze_sim", exp=2, seed=1, wait_for_subscribers=1)
+    stack.spin_until(lambda: "trial 0 started" in agent.log(), 60.0, "the agent's trial")
+    time.sleep(1.0)  # its first plan is under way on the planning thread
+    status = agent.stop()
+    log = agent.log_path.read_text(errors="replace")
+    assert status == 0, log
+    assert "Traceback" not in log and "never retrieved" not in log, log

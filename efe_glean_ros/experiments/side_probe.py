@@ -1,15 +1,17 @@
 """`efe-glean side-probe`: does the agent's belief follow the CS to the junction?
 
-    efe-glean side-probe --exp 3 [--model FILE] [--samples 30] [--seeds 2]
+    efe-glean side-probe --exp 3 [--seeds 2] [any planner option of `efe-glean trial`]
                          [--obstacle | --obstacle-side left|right|goal|other] [--explain]
 
 The teacher drives a CS-then-goal run ('cs-goal') while the EFE-GLean agent plans at every
 step and its waypoints are ignored. The probe prints, per step, the share of the agent's
 candidate plans that end in the goal's arm: 0.5 before the CS is expected (nothing tells
 the arms apart yet), near 1 after it if the model carries the CS colour forward. The
-runs are world seeds 100, 101, … with each goal side, agent seeds 0, 1, … (paper
-iterations, 100 + 100). This measures the world model and the error regression directly,
-without the agent's own choice of whether to visit the CS. `--obstacle` places the obstacle
+runs are world seeds 100, 101, … with each goal side, agent seeds 0, 1, …; the agent is
+the one `efe-glean trial` runs with the same planner options (by default the reference
+variant, N = 100, 100 + 100 iterations). This measures the world model, the error
+regression and plan generation directly, without the agent's own choice of whether to
+visit the CS. `--obstacle` places the obstacle
 where the world's seed draws it; `--obstacle-side` puts it in one arm (the middle of that
 arm's range, `geometry.OBSTACLE_X0_RANGES`), or in the goal's arm or the other one, which
 is where Exp. 3's belief about the hidden side is tested hardest: the range sensors see the
@@ -24,6 +26,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from efe_glean_ros.common.settings import add_options
+from efe_glean_ros.planning.planner_settings import (
+    PLANNER_SETTINGS,
+    agent_config_fields,
+    check_planner_values,
+    planner_values,
+)
 from maze_sim import geometry as g
 
 PROBE_STEPS = 34  # through the junction (about step 26 for the teacher) and into the arm
@@ -80,12 +89,12 @@ def _is_cs(rgb: np.ndarray) -> bool:
     return g.COLOUR_NAMES[int(np.argmax(colour_one_hot(rgb)))] in g.CS_COLOURS.values()
 
 
-def goal_arm_shares(exp: int, model: str | None, samples: int, seeds: int,
-                    obstacle: bool | str, iterations: int = 100,
-                    explain: bool = False) -> dict[str, list[list[float]]]:
+def goal_arm_shares(exp: int, model: str | None, seeds: int, obstacle: bool | str,
+                    explain: bool = False, **fields) -> dict[str, list[list[float]]]:
     """{'left': [[share per step] per seed], 'right': …} for teacher-driven runs; `obstacle`
     as `obstacle_for` takes it (Exp. 3 only). `explain` prints, at every step after the
-    CS, what the belief holds (`posterior_reading`)."""
+    CS, what the belief holds (`posterior_reading`). `fields`: the agent's AgentConfig
+    fields (`planner_settings.agent_config_fields`)."""
     from efe_glean_ros.control.law import KP_REFERENCE, ControlLaw
     from efe_glean_ros.control.teacher_policy import TeacherPolicy
     from efe_glean_ros.planning.loading import load_agent
@@ -93,8 +102,7 @@ def goal_arm_shares(exp: int, model: str | None, samples: int, seeds: int,
     from maze_sim.world import TMazeWorld
     from maze_sim.world_params import WorldParams
 
-    agent = load_agent(exp, "efe-glean", model, samples=samples, er_iterations=iterations,
-                       plan_iterations=iterations)
+    agent = load_agent(exp, "efe-glean", model, **fields)
     params = WorldParams(exp=exp)
     law = ControlLaw(kp=KP_REFERENCE, max_step=params.max_step, interval=params.interval_s)
     out: dict[str, list[list[float]]] = {side: [] for side in g.GOAL_SIDES}
@@ -131,10 +139,7 @@ def goal_arm_shares(exp: int, model: str | None, samples: int, seeds: int,
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="efe-glean side-probe", description=__doc__.splitlines()[0])
     p.add_argument("--exp", type=int, choices=(2, 3), default=3)
-    p.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
-    p.add_argument("--samples", type=int, default=30, help="N (default 30)")
     p.add_argument("--seeds", type=int, default=2, help="runs per goal side (default 2)")
-    p.add_argument("--iterations", type=int, default=100, help="Adam iterations (100)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--obstacle", action="store_true",
                        help="Exp. 3: with an obstacle where the world's seed puts it")
@@ -143,16 +148,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--explain", action="store_true",
                    help="Exp. 3: after the CS, print the colour the belief reconstructs there "
                    "and the goal it predicts, step by step")
+    add_options(p.add_argument_group("planner (auto / -1: the variant's or the profile's)"),
+                PLANNER_SETTINGS)
     args = p.parse_args(argv)
     if args.exp != 3 and (args.obstacle or args.obstacle_side or args.explain):
         p.error("--obstacle, --obstacle-side and --explain are for Exp. 3")
-    for name in ("samples", "seeds", "iterations"):
-        if getattr(args, name) < 1:
-            p.error(f"--{name} must be >= 1")
+    if args.seeds < 1:
+        p.error("--seeds must be >= 1")
     try:
-        shares = goal_arm_shares(args.exp, args.model, args.samples, args.seeds,
-                                 args.obstacle_side or args.obstacle, args.iterations,
-                                 args.explain)
+        values = planner_values(args)
+        check_planner_values(values, "efe-glean")
+        shares = goal_arm_shares(args.exp, args.model or None, args.seeds,
+                                 args.obstacle_side or args.obstacle, args.explain,
+                                 **agent_config_fields(values, args.exp))
     except (OSError, ValueError) as exc:
         print(f"efe-glean side-probe: {exc}", file=sys.stderr)
         return 2

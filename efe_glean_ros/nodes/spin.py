@@ -81,7 +81,8 @@ def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = No
         close = getattr(node, "close", None)
         if close is not None:
             close()
-        executor.shutdown(timeout_sec=ACK_TIMEOUT_S)  # lets a running callback finish first
+        executor.shutdown(timeout_sec=ACK_TIMEOUT_S)
+        _finish_running_callbacks(executor, ACK_TIMEOUT_S)
         node.destroy_node()
         rclpy.try_shutdown()
     if failure is not None:
@@ -96,6 +97,20 @@ def _drain(executor, drain_s: float) -> None:
         executor.spin_once(timeout_sec=IDLE_S / 2)
         if time.monotonic() - before < IDLE_S / 2 * 0.9:  # returned early: a callback ran
             idle_since = time.monotonic()
+
+
+def _finish_running_callbacks(executor, timeout_s: float) -> None:
+    """Wait, bounded, for the callbacks a multi-threaded executor still runs, and collect
+    their outcome. Why: Jazzy's `Executor.shutdown` returns without waiting (it sets its
+    shut-down flag before testing it), so a plan still being computed would meet its node
+    destroyed under it and print "exception was never retrieved" on Ctrl-C."""
+    running = list(getattr(executor, "_futures", ()))  # MultiThreadedExecutor's handlers
+    deadline = time.monotonic() + timeout_s
+    while any(not task.done() for task in running) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    for task in running:
+        if task.done():
+            task.exception()  # seen: a fault at shutdown is not news to print
 
 
 def _await_acknowledgements(node: Node) -> None:
