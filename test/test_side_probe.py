@@ -26,6 +26,10 @@ def test_side_probe_prints_one_share_per_step() -> None:
     # --explain: from the CS visit on, one line per step with what the belief holds there
     explained = [line for line in done.stderr.splitlines() if "the belief's CS colour" in line]
     assert explained and all("goal block [" in line for line in explained)
+    # and from step 0 on, one line per step with the split of rollouts and candidates
+    split = [line for line in done.stderr.splitlines() if "rollouts in the goal's arm" in line]
+    assert len(split) == 2 * 34, done.stderr[-2000:]
+    assert all("candidates in it" in line and "in the other" in line for line in split)
 
 
 def test_side_probe_refuses_bad_counts() -> None:

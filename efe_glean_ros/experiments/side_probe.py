@@ -78,6 +78,23 @@ def posterior_reading(agent, cs_step: int) -> tuple[np.ndarray, np.ndarray]:
             pred[-1, heads.head("goal").channels].numpy())
 
 
+def arm_split(terms, in_arm: np.ndarray, rollout_in_arm: np.ndarray) -> str:
+    """One line of what the candidates ending in the goal's arm and in the other arm hold,
+    means over each group: extrinsic and epistemic term, the past free energy of their
+    belief, the goal they predict at their end. Why: when the plans leave the goal's arm,
+    this tells a choice made by the extrinsic term (the other arm predicts the wrong goal)
+    from one left to the epistemic term (every candidate predicts ĝ), and whether the
+    beliefs behind the wrong arm explain the past worse."""
+    def group(mask: np.ndarray) -> str:
+        if not mask.any():
+            return "none"
+        return (f"{int(mask.sum())} (extrinsic {terms.extrinsic[mask].mean():.3f}, epistemic "
+                f"{terms.epistemic[mask].mean():.3f}, past F_e {terms.past_fe[mask].mean():.1f}, "
+                f"goal [{_fixed(terms.goal_ends[mask].mean(0))}])")
+    return (f"rollouts in the goal's arm {rollout_in_arm.mean():.2f}; candidates in it "
+            f"{group(in_arm)}, in the other {group(~in_arm)}")
+
+
 def _fixed(values: np.ndarray) -> str:
     return " ".join(f"{v:.2f}" for v in values)
 
@@ -118,8 +135,12 @@ def goal_arm_shares(exp: int, model: str | None, seeds: int, obstacle: bool | st
             for step in range(min(PROBE_STEPS, params.steps)):
                 percept = percept_of(obs)
                 ends = agent.step(percept).candidates[:, -1, 0]
-                in_arm = ends < g.STEM_X if side == "left" else ends >= g.STEM_X
+                in_arm = (ends < g.STEM_X) == (side == "left")
                 shares.append(float(np.mean(in_arm)))
+                if explain:
+                    rolled = (agent.terms.rollout_ends[:, 0] < g.STEM_X) == (side == "left")
+                    print(f"[side-probe] goal {side}, seed {seed}, step {step}: "
+                          + arm_split(agent.terms, in_arm, rolled), file=sys.stderr, flush=True)
                 if cs_step is None and exp == 3 and _is_cs(percept.rgb):
                     cs_step = step
                 if explain and cs_step is not None:
@@ -146,8 +167,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     where.add_argument("--obstacle-side", choices=OBSTACLE_SIDES, default=None,
                        help="Exp. 3: with an obstacle in this arm (goal: the goal's arm)")
     p.add_argument("--explain", action="store_true",
-                   help="Exp. 3: after the CS, print the colour the belief reconstructs there "
-                   "and the goal it predicts, step by step")
+                   help="Exp. 3: print, step by step, the rollouts' and the candidates' split "
+                   "between the arms with their terms, and after the CS the colour the "
+                   "belief reconstructs there and the goal it predicts")
     add_options(p.add_argument_group("planner (auto / -1: the variant's or the profile's)"),
                 PLANNER_SETTINGS)
     args = p.parse_args(argv)

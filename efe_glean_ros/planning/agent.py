@@ -267,10 +267,22 @@ class EfeGleanAgent:
         self.terms.efe, self.terms.extrinsic, self.terms.epistemic = efe, extrinsic, epistemic
         self.terms.plan_losses = plan.losses.numpy()
         self.terms.a_mu, self.terms.past_steps = plan.a_mu, past.shape[0]
+        self._record_ends(plan)
         return Decision(waypoint=candidates[index, 0].copy(), plan=candidates[index].copy(),
                         candidates=candidates, selected=index, efe=float(efe[index]),
                         extrinsic=float(extrinsic[index]), epistemic=float(epistemic[index]),
                         preference_variance=float(plan.mad), timings_ms=timings)
+
+    def _record_ends(self, plan) -> None:
+        """Where each sample's prior rollout ends and which goal each candidate predicts
+        at its end (StepTerms): what tells a belief that carries the CS into its future from
+        a plan generation or a goal head that does not (`efe-glean side-probe --explain`)."""
+        heads = self.model.config
+        with torch.no_grad():
+            rollout = self.model.denormalise(plan.rollout.pred[:, -1])
+            ends = self.model.denormalise(plan.plan[:, -1])
+        self.terms.rollout_ends = rollout[:, heads.head("position").channels].cpu().numpy()
+        self.terms.goal_ends = ends[:, heads.head("goal").channels].cpu().numpy()
 
     def _contingent_risk(self, plan) -> np.ndarray:
         """(N,) each candidate's `contingent.contingent_risk` over the maze's decision,

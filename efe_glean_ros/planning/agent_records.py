@@ -30,6 +30,8 @@ class StepTerms:
     plan_losses: np.ndarray | None = None
     a_mu: list[Tensor] | None = None  # per layer (N, P + F, z): the candidates' A^μ (figures)
     past_steps: int = 0  # P: the window's past columns; column P is the first future step
+    rollout_ends: np.ndarray | None = None  # (N, 2) m: where each sample's prior rollout ends
+    goal_ends: np.ndarray | None = None  # (N, G) data units: each candidate's goal at its end
 
 
 @dataclass
