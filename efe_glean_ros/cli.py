@@ -200,7 +200,14 @@ def default_ament_prefix() -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    argv = sys.argv[1:] if argv is None else argv
+    try:
+        _main(sys.argv[1:] if argv is None else argv)
+    except BrokenPipeError:  # `efe-glean … | head`: the reader left; no traceback
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        sys.exit(141)  # 128 + SIGPIPE, as a shell tool would end
+
+
+def _main(argv: list[str]) -> None:
     default_ament_prefix()
     if argv and argv[0] in DELEGATED:
         module, function = DELEGATED[argv[0]]

@@ -49,6 +49,9 @@ def test_imported_model_reconstructs_the_authors_training_set(exp, tmp_path, cap
     assert r["colour_accuracy"] >= 0.98
     assert r["rec_pattern_accuracy"] >= 0.98
     assert r["pattern_share_gap"] <= 0.1, r["pattern_counts"]
+    again = tmp_path / "again" / out.name  # the same folder gives the same bytes
+    assert import_authors(exp, again) == 0
+    assert again.read_bytes() == out.read_bytes()
 
 
 @pytest.mark.parametrize("exp", [1, 2, 3])
@@ -131,3 +134,19 @@ def test_broken_folders_get_one_line_naming_the_file(tmp_path, capsys):
     assert import_main([str(copy), "--config", str(bad), "--out", str(tmp_path / "x.pt")]) == 2
     err = capsys.readouterr().err.strip()
     assert "bad.toml: not valid TOML" in err and len(err.splitlines()) == 1
+
+
+def test_a_reader_that_leaves_early_gets_no_traceback(tmp_path):
+    """`efe-glean import-model … | head -1`: head exits after the first line, the second
+    line meets a closed pipe; the command ends quietly with 141, as shell tools do."""
+    import subprocess
+
+    from ros_harness import VENV_BIN
+
+    folder, config, data = AUTHORS[1]
+    command = (f"'{VENV_BIN / 'efe-glean'}' import-model '{MODELS / folder}' --config "
+               f"'{MODELS / 'configs' / config}' --data '{DATA / data}' --out "
+               f"'{tmp_path / 'exp1.pt'}' | head -1; echo \"status ${{PIPESTATUS[0]}}\" >&2")
+    done = subprocess.run(["bash", "-c", command], capture_output=True, text=True, timeout=300)
+    assert done.stdout.startswith("imported "), done.stdout
+    assert "Traceback" not in done.stderr and "status 141" in done.stderr, done.stderr

@@ -21,6 +21,10 @@ from efe_glean_ros.pvrnn.checkpoint import UNKNOWN_DATA, data_sha256, save_check
 from efe_glean_ros.pvrnn.inspect_model import reconstruction
 from efe_glean_ros.pvrnn.libpvrnn_import import import_libpvrnn
 
+IMPORT_REVISION = "none: imported from LibPvrnn"  # the file is a function of the authors'
+# folder alone, so that the same folder gives the same bytes and sha256 at every revision of
+# this project (results name a model by its sha256); each result records its own revision
+
 
 def _training_set(args: argparse.Namespace, settings: dict) -> Path | None:
     """--data, else the config's dataset_path (relative to the config) if it exists."""
@@ -71,7 +75,7 @@ def import_main(argv: Sequence[str] | None = None) -> int:
                        "dataset": data_path.name if data_path else None,
                        **({"channel_permutation": got.channel_permutation}
                           if got.channel_permutation else {})},
-            train_settings={"libpvrnn": got.settings})
+            train_settings={"libpvrnn": got.settings}, revision=IMPORT_REVISION)
     except ValueError as exc:
         print(f"efe-glean import-model: {exc}", file=sys.stderr)
         return 2
