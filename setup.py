@@ -23,6 +23,7 @@ setup(
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
     ],
     install_requires=["setuptools"],
+    extras_require={"ray": ["ray==2.61.0"]},  # efe-glean experiment --executor ray
     zip_safe=True,
     maintainer="efe_glean_ros developers",
     maintainer_email="efe-glean-ros@example.org",

@@ -12,12 +12,20 @@ if [ ! -x "$venv/bin/python" ]; then
   "$python" -m venv "$venv"
 fi
 
-# Dependencies: reinstall only when the lock file changes.
-deps_hash="$(sha256sum "$root/requirements.lock" | cut -d' ' -f1)"
-if [ "$(cat "$venv/.deps-hash" 2>/dev/null)" != "$deps_hash" ]; then
-  echo "[setup] installing pinned dependencies (requirements.lock)"
-  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$root/requirements.lock"
-  echo "$deps_hash" > "$venv/.deps-hash"
+# Dependencies: each lock file is reinstalled only when it changes. EFE_WITH_RAY=1 adds the
+# optional Ray extra (requirements-ray.lock) for `efe-glean experiment --executor ray`.
+install_lock() {  # install_lock FILE HASH-FILE
+  local hash
+  hash="$(sha256sum "$1" | cut -d' ' -f1)"
+  if [ "$(cat "$2" 2>/dev/null)" != "$hash" ]; then
+    echo "[setup] installing pinned dependencies ($(basename "$1"))"
+    "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$1"
+    echo "$hash" > "$2"
+  fi
+}
+install_lock "$root/requirements.lock" "$venv/.deps-hash"
+if [ "${EFE_WITH_RAY:-0}" = 1 ]; then
+  install_lock "$root/requirements-ray.lock" "$venv/.ray-hash"
 fi
 
 # The package: installed like colcon installs it (not editable, so that the ament index

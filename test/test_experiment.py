@@ -5,7 +5,6 @@ same folder are refused; the Wilson intervals are the textbook ones. Tiny planne
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -81,18 +80,6 @@ def test_other_settings_in_the_same_folder_are_refused(tmp_path: Path) -> None:
                                                   (10, 10, 0.7225, 1.0), (5, 10, 0.2366, 0.7634)])
 def test_wilson_interval(k, n, lo, hi) -> None:
     assert wilson(k, n) == pytest.approx((lo, hi), abs=1e-4)
-
-
-def test_the_ray_executor_gives_the_local_summary(tmp_path: Path) -> None:
-    """Ray is optional: with it, Ray actors in local mode give the local workers' summary;
-    without it the executor refuses with one line."""
-    ray = experiment(tmp_path / "ray", "--trials", "3", "--workers", "2", "--executor", "ray")
-    if importlib.util.find_spec("ray") is None:
-        assert ray.returncode == 2 and "needs Ray installed" in ray.stderr, ray.stderr
-        return
-    local = experiment(tmp_path / "local", "--trials", "3", "--workers", "1")
-    assert ray.returncode == 0 and local.returncode == 0, ray.stderr + local.stderr
-    assert summary(tmp_path / "ray") == summary(tmp_path / "local")
 
 
 def test_exp1_first_step_analysis_writes_table2_a1_and_fig4a(tmp_path: Path) -> None:

@@ -1,5 +1,6 @@
 """`efe-glean experiment --executor ray`: the same trials as Ray tasks, for users who outgrow
-one machine. Ray is optional (`pip install ray`); without it the executor says so.
+one machine. Ray is an optional extra, pinned in requirements-ray.lock (`EFE_WITH_RAY=1
+launch_scripts/setup.sh`); without it the executor says so.
 
 One actor per worker loads the model once (as a local worker process does) and runs the
 trials it is given; each trial is still seeded by (run seed, index) alone, so the summary is
