@@ -19,7 +19,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml") + glob("config/*.json")),
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
     ],
     install_requires=["setuptools"],
@@ -37,6 +37,7 @@ setup(
             "agent = efe_glean_ros.nodes.agent_node:main",
             "recorder = efe_glean_ros.nodes.recorder_node:main",
             "replay = efe_glean_ros.nodes.replay_node:main",
+            "view = efe_glean_ros.nodes.view_node:main",
             "efe-glean = efe_glean_ros.cli:main",
         ],
     },

@@ -57,6 +57,7 @@ NODE_MODULES = {
     "agent": "efe_glean_ros.nodes.agent_node",
     "recorder": "efe_glean_ros.nodes.recorder_node",
     "replay": "efe_glean_ros.nodes.replay_node",
+    "view": "efe_glean_ros.nodes.view_node",
 }
 
 

@@ -2,24 +2,29 @@
 # Starts the whole stack — recorder, simulator, controller, agent — as separate processes:
 #   launch_scripts/start_stack.sh exp:=3 policy:=teacher seed:=7 step_mode:=realtime bag_dir:=/tmp/bags
 # Every key:=value goes to each node that declares that parameter; stack keys: trials:=N (stop
-# after N trials; 0 = run until Ctrl-C), record:=false (no recorder). Anything after
+# after N trials; 0 = run until Ctrl-C), record:=false (no recorder), view:=true (the live
+# Foxglove view on ws://127.0.0.1:8765, view_port:=), ns:=robot1 (every node, topic and
+# service in that namespace, but /clock and /diagnostics). Anything after
 # --ros-args goes to every node. A node that dies (a crash, kill -9) is restarted after a
 # back-off of 1, 2, 4 ... 30 s, with a line saying so; one that exits 2 (bad configuration)
 # is not, and ends the stack. Ctrl-C or SIGTERM stops every process cleanly, the recorder
 # last so that it loses nothing; the bag directory is printed at the end.
 set -euo pipefail
-usage() { sed -n '2,9p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'; }
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 
 declare -A KEYS
-all=" trials record "
-for node in recorder maze_sim controller agent; do
+all=" trials record view ns "
+for node in recorder maze_sim controller agent view; do
   KEYS[$node]="$(node_keys "$node")"
   all+="${KEYS[$node]} "
 done
 parse_launch_args "$all" "$@"
 trials="${LAUNCH_VALUES[trials]:-0}"
 record="${LAUNCH_VALUES[record]:-true}"
+view="${LAUNCH_VALUES[view]:-false}"
+ns="${LAUNCH_VALUES[ns]:-}"
+ns="/${ns#/}"
 exp="${LAUNCH_VALUES[exp]:-2}"
 policy="${LAUNCH_VALUES[policy]:-efe-glean}"
 seed="${LAUNCH_VALUES[seed]:-0}"
@@ -40,6 +45,7 @@ launch() {  # launch NODE GATE: supervise NODE in the background with its share 
     if [ "$key" = wait_for_subscribers ]; then ROS_PARAMS+=(-p "$key:=$gate")
     elif [ -n "${LAUNCH_VALUES[$key]+x}" ]; then ROS_PARAMS+=(-p "$key:=${LAUNCH_VALUES[$key]}"); fi
   done
+  if [ "$ns" != / ]; then ROS_PARAMS+=(-r "__ns:=$ns"); fi
   supervise "$node" "$VIRTUAL_ENV/bin/$node" --ros-args "${ROS_PARAMS[@]}" "${EXTRA_ROS_ARGS[@]}" &
   pids+=($!)
   names+=("$node")
@@ -95,8 +101,9 @@ trap 'stop_all; exit 130' INT TERM
 if [ "$record" = true ]; then
   launch recorder 0
   # The recorder listens before anything is published, so the bag holds the whole run.
-  "$VIRTUAL_ENV/bin/efe-glean" wait-topic /cmd_vel --subscribers 1 --timeout 30
+  "$VIRTUAL_ENV/bin/efe-glean" wait-topic "${ns%/}/cmd_vel" --subscribers 1 --timeout 30
 fi
+if [ "$view" = true ]; then launch view 0; fi
 launch maze_sim "$sim_gate"
 launch controller "$hop_gate"
 launch agent "$hop_gate"

@@ -79,6 +79,14 @@ class Topic:
     qos: Qos
     units: str
     meaning: str
+    global_name: bool = False  # the same for every namespace (/clock, /diagnostics)
+
+    @property
+    def ros_name(self) -> str:
+        """The name a node publishes or subscribes: relative to the node's namespace, so that
+        `--ros-args -r __ns:=/robot1` moves the whole stack; the global ones absolute. In
+        the root namespace it resolves to `name`, under which bags store the topic."""
+        return self.name if self.global_name else self.name.lstrip("/")
 
     @property
     def msg_class(self) -> type:
@@ -111,7 +119,8 @@ WORLD = Topic(
     "/maze/world", "visualization_msgs/msg/MarkerArray", LATCHED, "m",
     "walls, coloured floors and the obstacle (latched)",
 )
-CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", STREAM, "s", "simulation time")
+CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", STREAM, "s", "simulation time",
+              global_name=True)  # what use_sim_time listens to, namespace or not
 TRIAL = Topic(
     "/maze/trial", "diagnostic_msgs/msg/DiagnosticStatus", EVENTS, "-",
     "trial events: start (goal side, obstacle), cs_seen, goal_reached, end",
@@ -130,15 +139,29 @@ STATUS = Topic(
     "step, selected candidate, EFE, extrinsic, epistemic, prior-preference variance, planning ms",
 )
 CMD_VEL = Topic("/cmd_vel", "geometry_msgs/msg/Twist", STREAM, "m/s", "velocity command")
+CMD_VEL_STAMPED = Topic(  # the same command as ros2_controllers take it since Jazzy
+    "/cmd_vel", "geometry_msgs/msg/TwistStamped", STREAM, "m/s",
+    "velocity command; stamp = stamp of the position it answers, frame maze")
 
 TOPICS: tuple[Topic, ...] = (
     POSITION, COLOUR, RANGE, WORLD, CLOCK, TRIAL, WAYPOINT, PLAN, CANDIDATES, STATUS, CMD_VEL,
 )
 TOPIC_BY_NAME: dict[str, Topic] = {t.name: t for t in TOPICS}
+
+
+def cmd_vel_topic(stamped: bool) -> Topic:
+    """/cmd_vel as the stack is set (the nodes' `cmd_vel_stamped`)."""
+    return CMD_VEL_STAMPED if stamped else CMD_VEL
+
+
+def topics(cmd_vel_stamped: bool = False) -> tuple[Topic, ...]:
+    """The stack's topics, with /cmd_vel of the type the stack is set to."""
+    return tuple(cmd_vel_topic(cmd_vel_stamped) if t is CMD_VEL else t for t in TOPICS)
 DIAGNOSTICS = Topic(
     "/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", VIEW, "-",
     "1 Hz from every node: its rates, and the agent's step time against the control period, "
     "overruns, model and tick loops",
+    global_name=True,  # the aggregator's topic; each status names its node
 )
 MONITORING: tuple[Topic, ...] = (DIAGNOSTICS,)  # the ROS convention's topics; not recorded
 
@@ -150,6 +173,11 @@ class Service:
     name: str
     type_name: str
     meaning: str
+
+    @property
+    def ros_name(self) -> str:
+        """Relative to the serving node's namespace, as the topics (`Topic.ros_name`)."""
+        return self.name.lstrip("/")
 
     @property
     def srv_class(self) -> type:
@@ -170,4 +198,4 @@ STATUS_KEYS = (
 )
 
 # Node names (also the executables registered in setup.py).
-NODE_NAMES = ("maze_sim", "controller", "agent", "recorder", "replay")
+NODE_NAMES = ("maze_sim", "controller", "agent", "recorder", "replay", "view")

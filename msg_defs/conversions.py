@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, PointStamped, Pose, PoseStamped, Twist
+from geometry_msgs.msg import Point, PointStamped, Pose, PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import Path
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan
@@ -98,8 +98,13 @@ def twist_msg(velocity: Sequence[float]) -> Twist:
     return msg
 
 
-def twist_xy(msg: Twist) -> np.ndarray:
-    return np.array([msg.linear.x, msg.linear.y], dtype=float)
+def twist_stamped_msg(stamp: int, velocity: Sequence[float]) -> TwistStamped:
+    return TwistStamped(header=header(stamp), twist=twist_msg(velocity))
+
+
+def twist_xy(msg: Twist | TwistStamped) -> np.ndarray:
+    twist = msg.twist if isinstance(msg, TwistStamped) else msg
+    return np.array([twist.linear.x, twist.linear.y], dtype=float)
 
 
 def path_msg(stamp: int, points: Iterable[Sequence[float]]) -> Path:

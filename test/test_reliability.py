@@ -10,6 +10,7 @@ from __future__ import annotations
 import resource
 import signal
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -169,6 +170,21 @@ def test_the_controller_never_drives_a_new_trial_with_an_old_waypoint(stack) -> 
     first = next(v for v in commands[stopped:] if np.any(v))
     assert first[1] < 0, commands[stopped:]  # never the old plan's direction
     assert "voiding the old position and waypoint" in stack.procs[-1].log()
+
+
+def test_in_realtime_each_step_gets_one_command(stack) -> None:
+    """The controller answers a position once, when the waypoint that answers it arrives,
+    rather than once for the position (with the old waypoint) and again for the waypoint."""
+    commands, pub_pos, pub_wp = stack.controller_io(exp=2, step_mode="realtime",
+                                                    waypoint_timeout=60.0)
+    for k in range(5):
+        stamp = k * 500_000_000
+        pub_pos.publish(conv.point_msg(stamp, (1.5, 1.5 + 0.1 * k)))
+        pub_wp.publish(conv.point_msg(stamp, (1.5, 1.6 + 0.1 * k)))
+        stack.spin_until(lambda k=k: len(commands) > k, 30.0, f"the answer to step {k}")
+    settle = time.monotonic() + 1.0  # a second answer to any step would arrive by now
+    stack.spin_until(lambda: time.monotonic() > settle, 5.0, "a second")
+    assert len(commands) == 5, commands
 
 
 # ------------------------------------------------------------------ 3/4. recorder faults

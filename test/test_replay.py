@@ -1,5 +1,6 @@
 """Replay republishes a bag's messages (bytes unchanged, order kept, recorded timing scaled by
-`rate`); damaged bags are refused with a clear line and exit status 2."""
+`rate`) once its listeners have matched, to a listener of some topics as to one of all;
+damaged bags are refused with a clear line and exit status 2."""
 
 from __future__ import annotations
 
@@ -84,3 +85,22 @@ def test_bag_info_names_topics_counts_and_damage(tmp_path: Path) -> None:
     out = subprocess.run([exe, "bag", "info", str(bag)], capture_output=True, text=True,
                          timeout=60, check=True).stdout
     assert "TRUNCATED" in out
+
+
+def test_replay_of_a_whole_stack_bag_plays_to_a_listener_of_one_topic(stack, tmp_path) -> None:
+    """A bag of every contract topic, and a listener of only one of them: playing starts once
+    that listener has matched (the default, wait_for_subscribers 1, given here explicitly)
+    rather than waiting for subscribers of all eleven topics, and it loses nothing."""
+    from bag_samples import _write_bag
+
+    schedule = _write_bag(tmp_path / "whole", steps=10)
+    sent = [data for topic, _, data, _ in schedule if topic == c.POSITION.name]
+    got: list[bytes] = []
+    stack.probe.node.create_subscription(PointStamped, c.POSITION.name, got.append,
+                                         c.POSITION.qos.profile(), raw=True)
+    replay = stack.start("replay", bag=str(tmp_path / "whole"), rate=20.0,
+                         wait_for_subscribers=1)
+    stack.may_exit.add("replay")
+    stack.spin_until(lambda: len(got) == len(sent), 60.0, "every replayed position")
+    assert got == sent
+    assert replay.wait(30.0) == 0

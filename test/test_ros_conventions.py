@@ -136,8 +136,38 @@ def test_every_node_reports_on_diagnostics(stack, tmp_path) -> None:
     stack.start("maze_sim", exp=2, seed=3, wait_for_subscribers=1)
     stack.start("controller", exp=2)
     stack.start("agent", exp=2, policy="teacher")
-    stack.spin_until(lambda: {"maze_sim", "controller", "agent", "recorder"} <= set(seen)
-                     and "steps planned per s" in seen["agent"], 60.0, "every node's status")
-    assert "/maze/position per s" in seen["maze_sim"] and "state" in seen["maze_sim"]
-    assert {"planning_ms", "period_ms", "overruns", "tick loops"} <= set(seen["agent"])
-    assert "bag" in seen["recorder"]
+    stack.spin_until(lambda: {"/maze_sim", "/controller", "/agent", "/recorder"} <= set(seen)
+                     and "steps planned per s" in seen["/agent"], 60.0, "every node's status")
+    assert "/maze/position per s" in seen["/maze_sim"] and "state" in seen["/maze_sim"]
+    assert {"planning_ms", "period_ms", "overruns", "tick loops"} <= set(seen["/agent"])
+    assert "bag" in seen["/recorder"]
+
+
+def test_cmd_vel_as_twist_stamped_drives_a_trial_and_is_recorded_so(stack, tmp_path) -> None:
+    """`cmd_vel_stamped:=true` on the stack: the controller sends TwistStamped (the stamp of
+    the position it answers, frame maze), the simulator steps on it, the bag stores it."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from geometry_msgs.msg import TwistStamped
+
+    from efe_glean_ros.recording.bag_reader import read_bag
+
+    events: list[dict] = []
+    commands: list[TwistStamped] = []
+    node = stack.probe.node
+    node.create_subscription(DiagnosticStatus, c.TRIAL.name,
+                             lambda m: events.append(conv.status_values(m)), c.TRIAL.qos.profile())
+    node.create_subscription(TwistStamped, c.CMD_VEL.name, commands.append,
+                             c.CMD_VEL_STAMPED.qos.profile())
+    stamped = {"cmd_vel_stamped": True}
+    stack.start("recorder", bag_dir=str(tmp_path), bag_name="bag", **stamped)
+    stack.start("maze_sim", exp=2, seed=4, wait_for_subscribers=2, max_trials=1, **stamped)
+    stack.may_exit.add("maze_sim")
+    stack.start("controller", exp=2, **stamped)
+    stack.start("agent", exp=2, policy="teacher")
+    stack.spin_until(lambda: any(e["event"] == "end" for e in events), 120.0, "the trial's end")
+    assert next(e for e in events if e["event"] == "end")["success"] == "true", stack.logs()
+    assert commands and all(m.header.frame_id == c.FRAME_ID for m in commands)
+    assert len({conv.stamp_ns(m.header.stamp) for m in commands}) > 5  # each its step's stamp
+    stack.stop()
+    assert read_bag(tmp_path / "bag").topic_info[c.CMD_VEL.name].type_name \
+        == "geometry_msgs/msg/TwistStamped"

@@ -61,9 +61,9 @@ class _Flooder:
 
         from msg_defs import contract as c
 
-        self.pub_wp = node.create_publisher(PointStamped, c.WAYPOINT.name,
+        self.pub_wp = node.create_publisher(PointStamped, c.WAYPOINT.ros_name,
                                             c.WAYPOINT.qos.profile())
-        self.pub_pos = node.create_publisher(PointStamped, c.POSITION.name,
+        self.pub_pos = node.create_publisher(PointStamped, c.POSITION.ros_name,
                                              c.POSITION.qos.profile())
         self.sent: list[float] = []  # send time of waypoint k (monotonic s)
 
@@ -123,7 +123,7 @@ def bench_flood(seconds: float = 30.0, rate: float = 1000.0, domain_id: int = 42
         now, vy = time.monotonic(), twist_xy(msg)[1]
         commands.append((now, vy, flood.latency_ms(code_of(vy), now)))
 
-    node.create_subscription(Twist, c.CMD_VEL.name, on_command, c.CMD_VEL.qos.profile())
+    node.create_subscription(Twist, c.CMD_VEL.ros_name, on_command, c.CMD_VEL.qos.profile())
 
     def spin_until(condition, timeout: float, what: str) -> None:
         deadline = time.monotonic() + timeout

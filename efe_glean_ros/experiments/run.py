@@ -101,7 +101,8 @@ def check_args(args: argparse.Namespace) -> None:
     if args.exp == 1 and args.agent != "efe-glean":
         raise ValueError("Exp. 1 (Table 2) is an EFE-GLean analysis: --agent efe-glean")
     if args.executor == "ray" and importlib.util.find_spec("ray") is None:
-        raise ValueError("--executor ray needs Ray installed (the pinned extra: EFE_WITH_RAY=1 launch_scripts/setup.sh)")
+        raise ValueError("--executor ray needs Ray installed (the pinned extra: "
+                         "EFE_WITH_RAY=1 launch_scripts/setup.sh)")
     if args.address and args.executor != "ray":
         raise ValueError("--address is for --executor ray")
 

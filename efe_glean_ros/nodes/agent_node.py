@@ -82,18 +82,18 @@ class AgentNode(Node):
         # the parameter services stay in the node's default group and answer while it plans.
         inputs = MutuallyExclusiveCallbackGroup()
         self.pub_waypoint = self.create_publisher(
-            PointStamped, c.WAYPOINT.name, c.WAYPOINT.qos.profile(), callback_group=inputs,
+            PointStamped, c.WAYPOINT.ros_name, c.WAYPOINT.qos.profile(), callback_group=inputs,
             event_callbacks=PublisherEventCallbacks(matched=lambda _s: self._try_answer()))
-        self.pub_plan = self.create_publisher(Path, c.PLAN.name, c.PLAN.qos.profile())
-        self.pub_candidates = self.create_publisher(MarkerArray, c.CANDIDATES.name,
+        self.pub_plan = self.create_publisher(Path, c.PLAN.ros_name, c.PLAN.qos.profile())
+        self.pub_candidates = self.create_publisher(MarkerArray, c.CANDIDATES.ros_name,
                                                     c.CANDIDATES.qos.profile())
-        self.pub_status = self.create_publisher(DiagnosticStatus, c.STATUS.name,
+        self.pub_status = self.create_publisher(DiagnosticStatus, c.STATUS.ros_name,
                                                 c.STATUS.qos.profile())
         for msg_type, topic, callback in ((PointStamped, c.POSITION, self._on_position),
                                           (LaserScan, c.RANGE, self._on_range),
                                           (ColorRGBA, c.COLOUR, self._on_colour),
                                           (DiagnosticStatus, c.TRIAL, self._on_trial)):
-            self.create_subscription(msg_type, topic.name, callback, topic.qos.profile(),
+            self.create_subscription(msg_type, topic.ros_name, callback, topic.qos.profile(),
                                      callback_group=inputs)
 
     @property

@@ -6,8 +6,11 @@
   duplicate of an answered S (the simulator's re-send) is answered again only after
   `resend_guard` seconds, which heals a lost command without ever sending two answers to one
   step in quick succession.
-- realtime: every position is answered with the newest waypoint; when waypoints stop coming
-  for `waypoint_timeout` seconds the disc is stopped (zero command), as turtlesim does.
+- realtime: one command per observation too: a position is answered once, with the newest
+  waypoint, as soon as a waypoint answers it (or, from an agent that lags, as soon as any
+  waypoint arrives after it); the simulator holds the last command between steps. When
+  waypoints stop coming for `waypoint_timeout` seconds the disc is stopped (zero command),
+  as turtlesim does.
 
 A waypoint that is not finite or lies outside the maze (farther than `maze_tolerance` from
 the free space) is rejected with the reason in the log, and the disc holds still.
@@ -25,7 +28,7 @@ import time
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import PointStamped, Twist
+from geometry_msgs.msg import PointStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException
@@ -33,6 +36,7 @@ from rclpy.node import Node
 
 from efe_glean_ros.common.settings import Setting
 from efe_glean_ros.control.law import KP_REFERENCE, ControlLaw
+from efe_glean_ros.nodes.cmd_vel import CMD_VEL_STAMPED
 from efe_glean_ros.nodes.diagnostics import OK, Diagnostics
 from efe_glean_ros.nodes.node_params import declare_params
 from efe_glean_ros.nodes.ros_init import init_or_exit
@@ -58,6 +62,7 @@ PARAMS = (
             "command", low=0, high=100),
     Setting("resend_guard", 0.5, "lockstep: minimum wall seconds before answering a re-sent "
             "step again", low=0.01, high=3600.0),
+    CMD_VEL_STAMPED,
 )
 TICK_S = 0.02  # wall seconds between checks of the realtime waypoint watchdog
 
@@ -68,14 +73,15 @@ class ControllerNode(Node):
         self.p = declare_params(self, PARAMS, self._on_params)
         self.law = self._law()
         # An answer held back until the simulator listens is retried when it matches.
+        cmd_vel = c.cmd_vel_topic(self.p["cmd_vel_stamped"])
         self.pub = self.create_publisher(
-            Twist, c.CMD_VEL.name, c.CMD_VEL.qos.profile(),
+            cmd_vel.msg_class, cmd_vel.ros_name, cmd_vel.qos.profile(),
             event_callbacks=PublisherEventCallbacks(matched=lambda _s: self._maybe_answer()))
-        self.create_subscription(PointStamped, c.WAYPOINT.name, self._on_waypoint,
+        self.create_subscription(PointStamped, c.WAYPOINT.ros_name, self._on_waypoint,
                                  c.WAYPOINT.qos.profile())
-        self.create_subscription(PointStamped, c.POSITION.name, self._on_position,
+        self.create_subscription(PointStamped, c.POSITION.ros_name, self._on_position,
                                  c.POSITION.qos.profile())
-        self.create_subscription(DiagnosticStatus, c.TRIAL.name, self._on_trial,
+        self.create_subscription(DiagnosticStatus, c.TRIAL.ros_name, self._on_trial,
                                  c.TRIAL.qos.profile())
         self.trial_key: tuple[str, str] | None = None  # (run id, trial index) now running
         self.started_ns = 0  # source time of its start event: older inputs are stale
@@ -117,6 +123,7 @@ class ControllerNode(Node):
             self.get_logger().info(f"trial {key[1]} of run {key[0]} started; voiding the "
                                    f"old {' and '.join(stale) or 'nothing'}")
         self.trial_key, self.started_ns = key, started
+        self.answered = None  # the new trial's stamps begin again at 0
         for name in stale:
             setattr(self, name, None)
         if "waypoint" in stale and self.p["step_mode"] == "realtime" and not self.stopped:
@@ -136,7 +143,7 @@ class ControllerNode(Node):
         self.diagnostics.count(c.WAYPOINT.name)
         self.waypoint = (conv.stamp_ns(msg.header.stamp), xy, int(info["source_timestamp"]))
         self.waypoint_wall = time.monotonic()
-        self._maybe_answer()
+        self._maybe_answer(new_waypoint=True)
 
     def _on_position(self, msg: PointStamped, info: dict) -> None:
         if int(info["source_timestamp"]) < self.started_ns:
@@ -160,12 +167,15 @@ class ControllerNode(Node):
                     f"tolerance {self.p['maze_tolerance']} m)")
         return None
 
-    def _maybe_answer(self) -> None:
+    def _maybe_answer(self, new_waypoint: bool = False) -> None:
         if self.position is None or self.waypoint is None:
             return
         stamp, position, _ = self.position
         if self.p["step_mode"] == "realtime":
-            self._send(self.law.velocity(position, self.waypoint[1]))
+            answered = self.answered is not None and self.answered[0] == stamp
+            if not answered and (new_waypoint or self.waypoint[0] == stamp) and self._send(
+                    self.law.velocity(position, self.waypoint[1])):
+                self.answered = (stamp, time.monotonic())
             return
         if self.waypoint[0] != stamp:
             return  # the waypoint answers another step; wait for the matching pair
@@ -181,7 +191,11 @@ class ControllerNode(Node):
         if self.pub.get_subscription_count() < self.p["wait_for_subscribers"]:
             return False
         self.stopped = not np.any(velocity)
-        self.pub.publish(conv.twist_msg(velocity))
+        if self.p["cmd_vel_stamped"]:  # the position it answers (none yet: the stop of a start)
+            stamp = self.position[0] if self.position is not None else 0
+            self.pub.publish(conv.twist_stamped_msg(stamp, velocity))
+        else:
+            self.pub.publish(conv.twist_msg(velocity))
         self.diagnostics.count(c.CMD_VEL.name)
         return True
 

@@ -30,22 +30,26 @@ class Diagnostics:
         self.node = node
         self.report = report
         self.counts: Counter[str] = Counter()
+        self.known: set[str] = set()
         self.since = time.monotonic()
-        self.pub = node.create_publisher(DiagnosticArray, c.DIAGNOSTICS.name,
+        self.pub = node.create_publisher(DiagnosticArray, c.DIAGNOSTICS.ros_name,
                                          c.DIAGNOSTICS.qos.profile())
         node.create_timer(PERIOD_S, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def count(self, what: str) -> None:
         self.counts[what] += 1
+        self.known.add(what)
 
     def publish(self) -> None:
         now = time.monotonic()
         span = max(now - self.since, 1e-9)
         level, message, values = self.report()
-        rates = {f"{what} per s": round(n / span, 2) for what, n in sorted(self.counts.items())}
+        # every rate once counted, 0 included: a reader sees the same keys in every report
+        rates = {f"{what} per s": round(self.counts[what] / span, 2)
+                 for what in sorted(self.known)}
         self.counts.clear()
         self.since = now
-        status = status_msg(self.node.get_name(), message, {**rates, **values},
+        status = status_msg(self.node.get_fully_qualified_name(), message, {**rates, **values},
                             level=level, hardware_id="efe_glean_ros")
         header = Header(stamp=self.node.get_clock().now().to_msg())
         self.pub.publish(DiagnosticArray(header=header, status=[status]))

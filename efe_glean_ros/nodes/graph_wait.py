@@ -24,7 +24,7 @@ class StatusWatcher(Node):
         super().__init__("efe_glean_watcher")
         self.progress = progress
         if progress is not None:
-            self.create_subscription(DiagnosticStatus, c.STATUS.name, self._on_status,
+            self.create_subscription(DiagnosticStatus, c.STATUS.ros_name, self._on_status,
                                      c.STATUS.qos.profile())
 
     def _on_status(self, msg: DiagnosticStatus) -> None:

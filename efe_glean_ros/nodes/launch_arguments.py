@@ -10,13 +10,19 @@ have one default; `launch_arguments` refuses the table otherwise.
 from __future__ import annotations
 
 from efe_glean_ros.common.settings import Setting
-from efe_glean_ros.nodes import agent_node, controller_node, recorder_node, sim_node
+from efe_glean_ros.nodes import agent_node, controller_node, recorder_node, sim_node, view_node
 
 NODE_PARAMS: dict[str, tuple[Setting, ...]] = {
     "recorder": recorder_node.PARAMS, "maze_sim": sim_node.PARAMS,
     "controller": controller_node.PARAMS, "agent": agent_node.PARAMS,
+    "view": view_node.PARAMS,
 }  # the nodes of the stack, in start order
-STACK_SETTINGS = (Setting("record", True, "start the recorder"),)  # the launch file's own
+STACK_SETTINGS = (  # the launch file's own
+    Setting("record", True, "start the recorder"),
+    Setting("view", False, "start the live Foxglove view (the view node)"),
+    Setting("ns", "", "namespace of every node, topic and service but /clock and /diagnostics "
+            "(two stacks in two namespaces share a domain)"),
+)
 
 
 def launch_arguments() -> dict[str, Setting]:

@@ -2,7 +2,10 @@
 
 Subscribes to each contract topic in serialized form (the CDR bytes exactly as rmw delivers
 them: nothing is decoded and re-encoded) with the contract's QoS, and writes them through
-`recording.bag_writer.BagWriter` into `<bag_dir>/<bag_name>/`. SIGINT or SIGTERM stops it
+`recording.bag_writer.BagWriter` into `<bag_dir>/<bag_name>/`. In a namespace it listens to
+that stack's topics and stores them under the contract's names (`/maze/position`), with the
+namespace in the bag's metadata, so one bag format serves every namespace and replays into
+any (`replay` publishes relative to its own). SIGINT or SIGTERM stops it
 after draining what has already arrived; the bag is then finalised (summary, index,
 metadata.yaml). After a SIGKILL the bag still reads up to its last complete chunk (at most
 `flush_period` seconds old), and `efe-glean bag repair` finalises it. A write that fails
@@ -22,6 +25,7 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
 from efe_glean_ros.common.settings import Setting
+from efe_glean_ros.nodes.cmd_vel import CMD_VEL_STAMPED
 from efe_glean_ros.nodes.diagnostics import OK, Diagnostics
 from efe_glean_ros.nodes.node_params import declare_params
 from efe_glean_ros.nodes.spin import FatalError, run_node
@@ -42,6 +46,7 @@ PARAMS = (
             low=1024, high=64 * 2**20, read_only=True),
     Setting("flush_period", 1.0, "close a chunk at least this often, seconds", low=0.01,
             high=3600.0, read_only=True),
+    CMD_VEL_STAMPED,
 )
 
 
@@ -56,13 +61,14 @@ class RecorderNode(Node):
                 self.bag_path, chunk_size=self.p["chunk_bytes"],
                 flush_period_s=self.p["flush_period"],
                 metadata_extra={"run_args": self.p["run_args"], "recorder": "efe_glean_ros",
-                                "ros_domain_id": _domain_id()},
+                                "ros_domain_id": _domain_id(),
+                                "namespace": self.get_namespace()},
             )
         except (OSError, ValueError) as exc:
             raise OSError(f"cannot record to {self.bag_path}: {exc}") from exc
-        for topic in c.TOPICS:
+        for topic in c.topics(self.p["cmd_vel_stamped"]):
             self.bag.add_topic(topic.name, topic.type_name, topic.qos.as_yaml())
-            self.create_subscription(topic.msg_class, topic.name, self._writer_for(topic.name),
+            self.create_subscription(topic.msg_class, topic.ros_name, self._writer_for(topic.name),
                                      topic.qos.deeper(QUEUE_DEPTH).profile(), raw=True)
         self.agent_noted = False  # the planner's settings are in custom_data
         self.diagnostics = Diagnostics(self, lambda: (OK, f"recording to {self.bag_path}", {

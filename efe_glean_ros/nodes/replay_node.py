@@ -4,7 +4,10 @@ Every message is sent as the CDR bytes the bag holds (nothing is re-encoded), on
 with the contract's QoS, `rate` times as fast as it was recorded; the bag's own `/clock`
 messages are republished, so nodes running with `use_sim_time` follow the replayed time. A
 damaged bag is refused with the reason (exit status 2) unless `allow_damaged:=true`, which
-replays what could be recovered. The node exits once everything has been delivered.
+replays what could be recovered. Playing starts once its listeners have matched
+(`wait_for_subscribers`), so a listener started first loses nothing; the node exits once
+everything has been delivered. Topics of the contract are published relative to the node's
+namespace (`__ns:=/robot1` replays into that stack's names).
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import threading
 import time
 from pathlib import Path
 
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 
 from efe_glean_ros.common.settings import Setting
@@ -27,11 +31,15 @@ PARAMS = (
     Setting("bag", "", "bag directory (or .mcap file) to replay", read_only=True),
     Setting("rate", 1.0, "speed factor: 2.0 plays twice as fast", low=1e-3, high=1e4,
             read_only=True),
-    Setting("wait_for_subscribers", 0, "matched subscriptions per topic before playing starts",
+    Setting("wait_for_subscribers", 1, "play once a topic of the bag has this many matched "
+            "subscriptions and every subscription the graph shows has matched (0: at once)",
             low=0, high=100, read_only=True),
     Setting("allow_damaged", False, "replay what can be recovered from a truncated or damaged bag",
             read_only=True),
 )
+
+
+GATE_LOG_S = 3.0  # while it waits for listeners, a line this often says so
 
 
 class ReplayNode(Node):
@@ -48,12 +56,14 @@ class ReplayNode(Node):
         if self.contents.problems:
             problems = "; ".join(self.contents.problems)
             self.get_logger().warning(f"replaying a damaged bag: {problems}")
+        self.matched = threading.Event()  # set by every publisher's matched event
         self.pubs = {}
         for name, info in self.contents.topic_info.items():
             topic = c.TOPIC_BY_NAME.get(name)
-            qos = topic.qos if topic is not None else c.STREAM
-            self.pubs[name] = self.create_publisher(c.message_class(info.type_name), name,
-                                                    qos.profile())
+            self.pubs[name] = self.create_publisher(
+                c.message_class(info.type_name), topic.ros_name if topic else name.lstrip("/"),
+                (topic.qos if topic else c.STREAM).profile(),
+                event_callbacks=PublisherEventCallbacks(matched=lambda _s: self.matched.set()))
         self.sent = 0
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._play, name="replay", daemon=True)
@@ -62,9 +72,12 @@ class ReplayNode(Node):
     def _play(self) -> None:
         messages = self.contents.messages
         need = self.p["wait_for_subscribers"]
-        while need and not self.stop.is_set() and any(
-                pub.get_subscription_count() < need for pub in self.pubs.values()):
-            self.stop.wait(0.02)  # polling the match count: DDS offers no event for it here
+        while need and not self.stop.is_set() and not self._listeners_matched(need):
+            if not self.matched.wait(GATE_LOG_S):
+                self.get_logger().info(
+                    f"waiting for {need} subscription(s) of any of the bag's "
+                    f"{len(self.pubs)} topics (wait_for_subscribers:=0 plays at once)")
+            self.matched.clear()
         self.get_logger().info(f"replaying {len(messages)} messages from {self.contents.path} "
                                f"at rate {self.p['rate']}")
         if messages:
@@ -77,6 +90,14 @@ class ReplayNode(Node):
                 self.sent += 1
         self.get_logger().info(f"replay finished: {self.sent} messages sent")
         os.kill(os.getpid(), signal.SIGINT)  # run_node's clean stop: acknowledgements, exit 0
+
+    def _listeners_matched(self, need: int) -> bool:
+        """A topic has `need` matched subscriptions, and every topic has matched every
+        subscription the graph shows for it (a listener's topics are discovered together)."""
+        counts = [(pub.get_subscription_count(), self.count_subscribers(pub.topic_name))
+                  for pub in self.pubs.values()]
+        return (max((matched for matched, _ in counts), default=0) >= need
+                and all(matched >= shown for matched, shown in counts))
 
     def close(self) -> None:
         self.stop.set()

@@ -24,7 +24,7 @@ import uuid
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import PointStamped, Twist
+from geometry_msgs.msg import PointStamped, Twist, TwistStamped
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.event_handler import PublisherEventCallbacks
@@ -36,6 +36,7 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from efe_glean_ros.common.settings import Setting
+from efe_glean_ros.nodes.cmd_vel import CMD_VEL_STAMPED
 from efe_glean_ros.nodes.diagnostics import OK, Diagnostics
 from efe_glean_ros.nodes.node_params import declare_params
 from efe_glean_ros.nodes.sim_messages import trial_event, world_markers
@@ -82,6 +83,7 @@ PARAMS = (
     Setting("realtime_factor", 1.0, "realtime: sim seconds per wall second", low=0.01, high=100.0),
     Setting("max_trials", 0, "0: run one trial, then wait for /maze/reset; N: run N trials back "
             "to back, then exit", low=0, high=10**9),
+    CMD_VEL_STAMPED,
 )
 TICK_S = 0.02  # wall seconds between checks for a lockstep re-send or a realtime step
 GATE_LOG_S = 5.0  # wall seconds between the start gate's lines while it waits
@@ -102,8 +104,10 @@ class MazeSimNode(Node):
         self.pub_position = self._publisher(PointStamped, c.POSITION)
         self.pub_world = self._publisher(MarkerArray, c.WORLD)
         self.pub_trial = self._publisher(DiagnosticStatus, c.TRIAL)
-        self.create_subscription(Twist, c.CMD_VEL.name, self._on_cmd_vel, c.CMD_VEL.qos.profile())
-        self.create_service(Trigger, c.RESET.name, self._on_reset)
+        cmd_vel = c.cmd_vel_topic(self.p["cmd_vel_stamped"])
+        self.create_subscription(cmd_vel.msg_class, cmd_vel.ros_name, self._on_cmd_vel,
+                                 cmd_vel.qos.profile())
+        self.create_service(Trigger, c.RESET.ros_name, self._on_reset)
         # Tells this process's trials from a restarted simulator's, whose trial indices and
         # stamps start again from 0 (agent and controller reset on a new run id).
         self.run_id = uuid.uuid4().hex[:12]
@@ -116,7 +120,7 @@ class MazeSimNode(Node):
 
     # ----------------------------------------------------------------- set-up helpers
     def _publisher(self, msg_type: type, topic: c.Topic):
-        return self.create_publisher(msg_type, topic.name, topic.qos.profile(),
+        return self.create_publisher(msg_type, topic.ros_name, topic.qos.profile(),
                                      event_callbacks=PublisherEventCallbacks(
                                          matched=self._on_matched))
 
@@ -204,7 +208,7 @@ class MazeSimNode(Node):
         unforced = (c.CLOCK, c.WORLD, c.TRIAL)
         return all(
             pub.get_subscription_count()
-            >= max(0 if t in unforced else need, self.count_subscribers(t.name))
+            >= max(0 if t in unforced else need, self.count_subscribers(t.ros_name))
             for pub, t in burst
         )
 
@@ -226,7 +230,7 @@ class MazeSimNode(Node):
         return "subscribers of " + ", ".join(missing) if missing else \
             "every subscription the graph shows to match"
 
-    def _on_cmd_vel(self, msg: Twist) -> None:
+    def _on_cmd_vel(self, msg: Twist | TwistStamped) -> None:
         velocity = conv.twist_xy(msg)
         if not np.all(np.isfinite(velocity)):
             self.get_logger().error(
