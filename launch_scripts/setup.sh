@@ -40,5 +40,12 @@ if [ "$(cat "$venv/.pkg-hash" 2>/dev/null)" != "$pkg_hash" ]; then
   "$venv/bin/python" -m pip install --quiet --disable-pip-version-check --no-deps \
     --no-build-isolation --force-reinstall "$root"
   rm -rf "$root/build" "$root"/*.egg-info
+  # Where `ros2 run` and `ros2 launch` look for a package's executables: <prefix>/lib/<pkg>/
+  # (pip puts console scripts in bin/), so that a sourced ROS 2 install with this venv on
+  # AMENT_PREFIX_PATH (env.sh) runs the nodes as a colcon install would.
+  mkdir -p "$venv/lib/efe_glean_ros"
+  "$venv/bin/python" -c 'from importlib.metadata import distribution as d
+print("\n".join(e.name for e in d("efe_glean_ros").entry_points if e.group == "console_scripts"))' \
+    | while read -r exe; do ln -sfn "../../bin/$exe" "$venv/lib/efe_glean_ros/$exe"; done
   echo "$pkg_hash" > "$venv/.pkg-hash"
 fi

@@ -3,6 +3,7 @@ ROS-free cores import without rclpy; the launch file is valid Python."""
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -12,7 +13,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
-EXECUTABLES = ("maze_sim", "controller", "agent", "recorder", "replay", "efe-glean")
+EXECUTABLES = ("maze_sim", "controller", "agent", "recorder", "replay", "view", "efe-glean")
 CORES = ("maze_sim.geometry", "maze_sim.world", "maze_sim.teacher", "maze_sim.discrete_env",
          "efe_glean_ros.control.law", "efe_glean_ros.control.decision", "msg_defs.observation",
          "efe_glean_ros.pvrnn.model", "efe_glean_ros.planning.loading")
@@ -40,6 +41,24 @@ def test_colcon_builds_an_ament_python_package_with_ros2_run_executables(tmp_pat
     package = next((prefix / "lib").glob("python3*/site-packages/efe_glean_ros"))
     for data in ("models/exp3.pt", "pvrnn/native/window_ticks.c"):
         assert (package / data).is_file(), data  # package data: the checkpoints, the C kernel
+
+
+def test_the_venv_install_has_its_executables_where_ros2_run_looks() -> None:
+    """`ros2 run PKG EXE` runs <prefix>/lib/PKG/EXE of the prefix the ament index names, and
+    `ros2 launch PKG FILE` reads <prefix>/share/PKG/launch/FILE: with the venv on
+    AMENT_PREFIX_PATH (env.sh), both find the venv install's."""
+    from ament_index_python.packages import get_package_prefix, get_package_share_directory
+
+    prefix = Path(get_package_prefix("efe_glean_ros"))
+    assert prefix == VENV_BIN.parent
+    for exe in EXECUTABLES:
+        path = prefix / "lib" / "efe_glean_ros" / exe
+        assert path.is_file() and os.access(path, os.X_OK), exe
+    assert (Path(get_package_share_directory("efe_glean_ros")) / "launch"
+            / "stack.launch.py").is_file()
+    helped = subprocess.run([str(prefix / "lib" / "efe_glean_ros" / "efe-glean"), "--help"],
+                            capture_output=True, text=True, timeout=60)
+    assert helped.returncode == 0 and "efe-glean" in helped.stdout
 
 
 @pytest.mark.parametrize("module", CORES)
