@@ -5,7 +5,6 @@ loading, one Exp. 3 step)."""
 
 from __future__ import annotations
 
-import math
 import subprocess
 import sys
 from pathlib import Path
@@ -15,7 +14,7 @@ import pytest
 from planning_agent_helpers import percepts, tiny_model
 
 from efe_glean_ros.control.decision import Percept
-from efe_glean_ros.planning import agent_config, contingent, observation_rows
+from efe_glean_ros.planning import agent_config, observation_rows
 from efe_glean_ros.planning.agent import EfeGleanAgent
 from efe_glean_ros.planning.agent_config import AgentConfig
 from efe_glean_ros.planning.observation_rows import observation_row
@@ -30,9 +29,6 @@ def test_observation_rows_and_constants_match_the_simulator_side():
 
     assert observation_rows.COLOUR_NAMES == g.COLOUR_NAMES
     assert agent_config.TRIAL_STEPS == TRIAL_STEPS
-    assert (contingent.CS_POINT, contingent.STEM_X, contingent.BAR_Y0) == (
-        g.CS_POINT, g.STEM_X, g.BAR.y0)
-    assert contingent.CS_REACH < math.dist(g.CS_POINT, g.START) / 2  # nearer the CS
     for name, rgb in g.COLOUR_RGB.items():
         assert tuple(observation_rows.COLOUR_RGB[g.COLOUR_NAMES.index(name)]) == rgb
     for exp in (2, 3):
@@ -115,3 +111,40 @@ def test_one_exp3_step_with_the_shipped_model():
     decision = agent.step(start)
     assert decision.candidates.shape == (4, 59, 2)  # Exp. 3: model steps 1 … 59
     assert np.all(np.abs(decision.waypoint - 1.5) < 0.5)  # one stride of 0.2 m, give or take
+
+
+PLANNER_SOURCES = sorted((ROOT / "efe_glean_ros" / "planning").glob("*.py")) + [
+    ROOT / "efe_glean_ros" / "experiments" / "exp1_lookahead.py"]
+
+
+def test_the_planner_and_its_extensions_know_nothing_of_the_maze() -> None:
+    """No maze coordinate, transition table or goal position in the planner's code: no
+    identifier of `maze_sim.geometry`'s places and sizes or of the discrete maze's table is
+    used there, and importing the planner loads no module of the simulator."""
+    import ast
+    import numbers
+    import subprocess
+    import sys
+
+    from maze_sim import discrete_env
+    from maze_sim import geometry as g
+
+    def is_place(value) -> bool:
+        return isinstance(value, numbers.Real) or isinstance(value, tuple) and all(
+            is_place(v) for v in value)
+
+    vocabulary = {"COLOUR_NAMES", "COLOUR_RGB"}  # the colour sensor's, not the maze's
+    maze = ({n for n in dir(g) if n.isupper() and is_place(getattr(g, n))}
+            | {n for n in dir(discrete_env) if n.isupper()} | {"CS_COLOURS"}) - vocabulary
+    assert {"CS_POINT", "STEM_X", "BAR_Y0", "LEFT_GOAL", "TRANSITIONS"} <= maze
+    for path in PLANNER_SOURCES:
+        tree = ast.parse(path.read_text())
+        used = {node.id for node in ast.walk(tree) if isinstance(node, ast.Name)} | {
+            node.attr for node in ast.walk(tree) if isinstance(node, ast.Attribute)} | {
+            node.name for node in ast.walk(tree) if isinstance(node, ast.alias)}
+        assert not used & maze, f"{path.name} uses {sorted(used & maze)}"
+    modules = ", ".join(f"efe_glean_ros.planning.{p.stem}" for p in PLANNER_SOURCES[:-1]
+                        if p.stem != "__init__")
+    code = (f"import sys, {modules}, efe_glean_ros.experiments.exp1_lookahead; "
+            "assert not [m for m in sys.modules if m.startswith('maze_sim')], 'maze_sim'")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120, cwd=ROOT)

@@ -11,7 +11,7 @@ import torch
 from planning_agent_helpers import T_TINY, percepts, tiny_agent, tiny_model
 
 from efe_glean_ros.planning.agent_config import AgentConfig
-from efe_glean_ros.planning.efe_terms import pooled_over_routes
+from efe_glean_ros.planning.efe_terms import pooled_within_groups
 from efe_glean_ros.planning.error_regression import (
     AdaptiveWindow,
     atanh_clipped,
@@ -111,27 +111,28 @@ def test_plan_generation_is_batched_and_a_is_averaged_after_selection():
         torch.testing.assert_close(synced, before.mean(0, keepdim=True).expand_as(before))
 
 
-def test_a_pooled_epistemic_term_scores_the_same_plans_averaged_over_routes():
-    """pool_bandwidth changes the scores only: the same seed gives the same plans, and the
-    epistemic term and G are the route-pooled ones of the unpooled run."""
-    model = tiny_model(dtype=torch.float64).requires_grad_(False)
-    target = model.normalise(torch.tensor(np.stack([observation_row(2, p)
-                                                    for p in percepts(3)]),
-                                          dtype=torch.float64))
-    goal = torch.tensor([0.0, 0.0, 1.0, 0.0], dtype=torch.float64)
-    plans = []
-    for bandwidth in (0.0, 0.3):
-        gen = torch.Generator().manual_seed(2)
-        window = AdaptiveWindow.empty(model, 6)
-        er = error_regression(model, window, target, n_itr=3, lr=0.1, generator=gen)
-        plans.append(generate_plans(model, window, target, er, 4, goal, n_itr=3, lr=0.1,
-                                    generator=gen, pool_bandwidth=bandwidth))
-    own, pooled = plans
-    torch.testing.assert_close(pooled.positions, own.positions)
-    torch.testing.assert_close(pooled.epistemic,
-                               pooled_over_routes(own.epistemic, own.positions, 0.3))
-    torch.testing.assert_close(pooled.efe, pooled.extrinsic - pooled.epistemic)
-    assert not torch.allclose(pooled.epistemic, own.epistemic)
+def test_a_pooled_epistemic_term_scores_the_same_plans_averaged_within_decisions(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """epistemic_pool changes the scores only: the same seed gives the same plans, and each
+    candidate's epistemic term is the mean over the candidates the model predicts to make
+    its decision (`contingent.decision_groups`)."""
+    from efe_glean_ros.planning import agent as agent_module
+
+    seen: list[np.ndarray] = []
+    grouped = agent_module.decision_groups
+    monkeypatch.setattr(agent_module, "decision_groups",
+                        lambda *a: seen.append(grouped(*a)) or seen[-1])
+    own, pooled = tiny_agent(samples=12), tiny_agent(samples=12, epistemic_pool=2.0)
+    percept = percepts(1)[0]
+    a, b = own.step(percept), pooled.step(percept)
+    np.testing.assert_array_equal(a.candidates, b.candidates)
+    assert len(seen) == 1 and len(seen[0]) == 12  # the pooled agent's one call
+    np.testing.assert_allclose(
+        pooled.terms.epistemic,
+        pooled_within_groups(torch.as_tensor(own.terms.epistemic), seen[0]).numpy(),
+        rtol=1e-6)
+    np.testing.assert_allclose(pooled.terms.efe - pooled.terms.extrinsic,
+                               -pooled.terms.epistemic, rtol=1e-5, atol=1e-7)
     with pytest.raises(ValueError, match="epistemic_pool"):
         AgentConfig(epistemic_pool=-1.0)
 

@@ -130,7 +130,7 @@ def test_follow_drops_a_belief_the_past_refutes_and_never_picks_one():
 def test_only_the_extended_variant_adds_a_margin_a_pool_and_the_contingent_risk():
     extended = AgentConfig(variant="extended")
     assert extended.evidence_margin_in_force == 3.0
-    assert extended.epistemic_pool_in_force == 1.0
+    assert extended.epistemic_pool_in_force == 2.0
     assert extended.risk_in_force == "contingent" and extended.extrinsic_scale_in_force == 1.0
     assert AgentConfig(variant="extended", risk="sample").risk_in_force == "sample"
     for variant in ("paper", "reference"):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -13,7 +14,7 @@ from efe_glean_ros.planning.efe_terms import (
     epistemic_term,
     expected_free_energy,
     extrinsic_term,
-    pooled_over_routes,
+    pooled_within_groups,
     preference_variance,
     refuted_by_the_past,
     select,
@@ -160,20 +161,24 @@ def test_the_past_refutes_beliefs_more_than_the_margin_above_the_best():
             refuted_by_the_past(past_fe, bad)
 
 
-def test_the_epistemic_term_pools_over_candidates_on_similar_routes():
-    """Two candidates down the stem 1 cm apart and one up it: a 0.1 m kernel averages the
-    pair and leaves the third alone, a wide one averages all three, 0 changes nothing."""
-    steps = torch.linspace(0.0, 1.0, 5)[:, None]
-    down = torch.cat([torch.full_like(steps, 1.5), 1.5 - steps], 1)  # (F, 2)
-    paths = torch.stack([down, down + 0.01, torch.cat([down[:, :1], 1.5 + steps], 1)])
-    values = t([1.0, 3.0, 10.0])
-    assert pooled_over_routes(values, paths, 0.1).tolist() == pytest.approx([2, 2, 10],
-                                                                            abs=0.01)
-    assert pooled_over_routes(values, paths, 1e3).tolist() == pytest.approx([14 / 3] * 3)
-    assert torch.equal(pooled_over_routes(values, paths, 0.0), values)
-    for bad in (-0.1, math.nan):
-        with pytest.raises(ValueError, match="bandwidth"):
-            pooled_over_routes(values, paths, bad)
+def test_the_epistemic_term_pools_within_the_groups_of_one_decision():
+    """Each candidate takes its group's mean; a group of one keeps its own value."""
+    values = t([1.0, 3.0, 10.0, 4.0])
+    assert pooled_within_groups(values, [0, 0, 1, 0]).tolist() == pytest.approx(
+        [8 / 3, 8 / 3, 10, 8 / 3])
+    assert torch.equal(pooled_within_groups(values, [0, 1, 2, 3]), values)
+    with pytest.raises(ValueError, match="groups"):
+        pooled_within_groups(values, [0, 1])
+
+
+def test_decision_groups_are_the_candidates_on_one_path_of_the_tree():
+    from efe_glean_ros.planning.contingent import decision_groups
+
+    moves = np.array([[1, 0], [0, 1], [1, 0], [0, 2]])
+    seen = np.array([[1, 0], [-1, 0], [1, 0], [-1, 0]])
+    assert decision_groups(moves, seen).tolist() == [0, 1, 0, 2]
+    seen[2, 0] = 0  # the same moves with another cue colour: another decision
+    assert decision_groups(moves, seen).tolist() == [0, 1, 2, 3]
 
 
 def test_unknown_rule_is_refused():
@@ -228,17 +233,36 @@ def test_imagined_risks_pool_with_the_candidates_and_fill_their_gaps() -> None:
             contingent_risk(moves, seen, risk, bad)
 
 
-def test_maze_branches_read_the_cs_check_its_colour_and_the_end_off_each_plan() -> None:
+def test_observed_branches_read_the_cue_where_it_is_passed_and_the_end_off_each_plan() -> None:
+    """From the plans' predicted observations alone: a plan that passes a colour and leaves
+    it (green at the bottom) has a cue; one that only ends in a colour (red) has none; the
+    places where plans pass cues and end are grouped by where they lie."""
     import numpy as np
 
-    from efe_glean_ros.planning.contingent import NO_CS, NO_END, maze_branches
+    from efe_glean_ros.planning.contingent import NO_CUE, observed_branches
 
-    via_cs = [(1.5, 1.0), (1.5, 0.3), (1.5, 2.5), (2.7, 2.5)]  # the CS, then the right end
+    via_cue = [(1.5, 1.0), (1.5, 0.3), (1.5, 2.5), (2.7, 2.5)]  # a cue, then the right end
+    via_cue_too = [(1.5, 1.1), (1.5, 0.35), (1.6, 2.5), (2.6, 2.5)]  # the same policy
     straight = [(1.5, 2.0), (1.5, 2.5), (0.8, 2.5), (0.3, 2.5)]  # the left end
     waits = [(1.5, 1.5)] * 4
-    colours = np.array([[3, 1, 3, 2], [3, 3, 3, 2], [3, 3, 3, 3]])  # green at the CS
-    moves, seen = maze_branches(np.array([via_cs, straight, waits]), colours)
-    assert moves.tolist() == [[1, 1], [0, 0], [0, NO_END]]
-    assert seen[:, 0].tolist() == [1, NO_CS, NO_CS]
+    colours = np.array([[3, 1, 3, 2], [3, 0, 3, 2], [3, 3, 3, 2], [3, 3, 3, 3]])
+    moves, seen = observed_branches(np.array([via_cue, via_cue_too, straight, waits]),
+                                    colours)
+    assert moves[0].tolist() == moves[1].tolist() and moves[0, 0] > 0
+    assert moves[2, 0] == moves[3, 0] == 0 and len(set(moves[:, 1])) == 3
+    assert seen[:, 0].tolist() == [1, 0, NO_CUE, NO_CUE]  # its colour: green, blue
     with pytest.raises(ValueError, match="positions must be"):
-        maze_branches(np.zeros((2, 4)), colours)
+        observed_branches(np.zeros((2, 4)), colours)
+
+
+def test_place_groups_never_chain_along_a_corridor() -> None:
+    """Complete linkage: points every 0.5 m along a corridor, within 1 m of their
+    neighbours, are not one group; two tight clusters are two."""
+    import numpy as np
+
+    from efe_glean_ros.planning.contingent import place_groups
+
+    corridor = np.array([[x, 2.5] for x in (0.25, 0.75, 1.25, 1.75, 2.25, 2.75)])
+    assert len(set(place_groups(corridor, 1.0))) >= 3
+    tight = np.array([[0.2, 2.5], [0.3, 2.5], [2.7, 2.5], [2.8, 2.6]])
+    assert place_groups(tight, 0.5).tolist() == [0, 0, 1, 1]

@@ -74,7 +74,7 @@ def first_step(model, seed: int, index: int, samples: int, iterations: int,
     if score not in SCORES:
         raise ValueError(f"score must be one of {SCORES}, got {score!r}")
     from efe_glean_ros.control.decision import agent_seed
-    from efe_glean_ros.experiments.exp1_lookahead import imagined_risks
+    from efe_glean_ros.experiments.exp1_lookahead import imagined_risks, predicted_moves
     from efe_glean_ros.planning.contingent import contingent_risk, leaf_paths
     from efe_glean_ros.planning.efe_terms import expected_free_energy, extrinsic_term
     from efe_glean_ros.planning.error_regression import AdaptiveWindow, error_regression
@@ -110,7 +110,8 @@ def first_step(model, seed: int, index: int, samples: int, iterations: int,
         extrinsic = extrinsic_scale * (extrinsic_term(colour, red, 1.0)
                                        + extrinsic_term(plans.goal_pred[:, -1:], goal_pref, 1.0))
     efe = expected_free_energy(extrinsic, plans.epistemic).numpy().astype(float)
-    paths = (leaf_paths(places.tolist(), seen.tolist(), lambda p: de.TRANSITIONS[p[-2]])
+    moves = predicted_moves(places.tolist())
+    paths = (leaf_paths(places.tolist(), seen.tolist(), lambda p: moves.get(p[-2], ()))
              if score == "lookahead" else [])
     imagined = imagined_risks(model, observed, paths, goal_pref, plans.sigma2,
                               COLOUR_NAMES.index("red"), n_itr=iterations, lr=lr,

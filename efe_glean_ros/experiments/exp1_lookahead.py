@@ -30,6 +30,17 @@ from efe_glean_ros.pvrnn.model import PVRNN
 REPLICAS = 8  # posterior fits per path, each counted as one sample there (docs/agent.md)
 
 
+def predicted_moves(places: Sequence[Sequence[int]]) -> dict[int, tuple[int, ...]]:
+    """place → the places that some sample's plan moves to next from it (`places` (N, F):
+    each plan's decoded place per future step): the moves the tree may ask about after a
+    colour, as the model predicts them, rather than the maze's own transition table."""
+    moves: dict[int, set[int]] = {}
+    for row in places:
+        for here, there in zip(row[:-1], row[1:], strict=True):
+            moves.setdefault(int(here), set()).add(int(there))
+    return {place: tuple(sorted(to)) for place, to in moves.items()}
+
+
 def imagined_target(model: PVRNN, observed: torch.Tensor, path: Sequence[int],
                     red: int) -> torch.Tensor:
     """(1 + K, D) targets for a path (m1, c1, …, mK) after the observed start (1, D):

@@ -70,7 +70,7 @@ class AgentNode(Node):
                 f"{self.p['model'] or 'the shipped Exp. ' + str(cfg.exp)} "
                 f"model: N {cfg.samples}, {cfg.er_iterations} iterations, selection "
                 f"{cfg.selection_rule}, evidence margin {cfg.evidence_margin_in_force:g} nats, "
-                f"epistemic pool {cfg.epistemic_pool_in_force:g} m, risk {cfg.risk_in_force}, "
+                f"epistemic pool {cfg.epistemic_pool_in_force:g} steps, risk {cfg.risk_in_force}, "
                 f"device {cfg.device}; tick loops: {cfg.tick_loops()}")
         self.follower = TrialFollower(policy, self.p["seed"], self.p["policy"] == "teacher")
         self.last_step = {"planning_ms": 0.0, "period_ms": 0.0, "overrun": False}

@@ -53,8 +53,15 @@ from torch import Tensor
 from efe_glean_ros.control.decision import Decision, Percept
 from efe_glean_ros.planning.agent_config import AgentConfig, torch_device
 from efe_glean_ros.planning.agent_records import AgentSnapshot, StepTerms, _Clock
-from efe_glean_ros.planning.contingent import contingent_risk, maze_branches
+from efe_glean_ros.planning.contingent import (
+    REACH_STEPS,
+    contingent_risk,
+    decision_groups,
+    observed_branches,
+)
 from efe_glean_ros.planning.efe_terms import (
+    expected_free_energy,
+    pooled_within_groups,
     preference_variance,
     refuted_by_the_past,
     select,
@@ -245,12 +252,16 @@ class EfeGleanAgent:
                               fused=self.fused, mad_floor=cfg.mad_floor,
                               held_target=held if sticky else None,
                               tol=cfg.convergence_tol,
-                              kl_norm=cfg.er_kl, init=cfg.plan_init,
-                              pool_bandwidth=cfg.epistemic_pool_in_force)
+                              kl_norm=cfg.er_kl, init=cfg.plan_init)
         if self.plan_window is not self.window:
             self.window.ensure_width(past.shape[0] + n_future)
             start_at_prior(model, self.window, plan.rollout, past.shape[0])
         past = plan_past  # the candidates' columns, for the terms below
+        if cfg.epistemic_pool_in_force > 0:
+            plan.epistemic = pooled_within_groups(plan.epistemic, decision_groups(
+                *self._branches(plan, cfg.epistemic_pool_in_force)))
+            plan.efe = expected_free_energy(plan.extrinsic, plan.epistemic,
+                                            cfg.epistemic_weight)
         efe = plan.efe
         if cfg.risk_in_force == "contingent":
             efe = efe + torch.as_tensor(self._contingent_risk(plan)).to(efe)
@@ -285,19 +296,35 @@ class EfeGleanAgent:
         self.terms.goal_ends = ends[:, heads.head("goal").channels].cpu().numpy()
 
     def _contingent_risk(self, plan) -> np.ndarray:
-        """(N,) each candidate's `contingent.contingent_risk` over the maze's decision,
-        read off its planned positions and the colours it predicts (`maze_branches`), in
+        """(N,) each candidate's `contingent.contingent_risk` over the decision its plan
+        predicts: the cue it passes, where, and where it ends (`observed_branches`), in
         excess of the least: 0 for the best policy's candidates. Only the excess ranks,
         and it keeps G on the footing of the later steps, where every candidate's
         extrinsic term and so its contingent risk is ≈ 0: the whole risk, several nats at
         the first step, would let any candidate of the next step beat the G that
         'follow' recorded (measured: trials 2–4 of Exp. 3 then skipped the CS)."""
-        model = self.model
-        predicted = model.denormalise(plan.plan)[..., model.config.head("colour").channels]
-        moves, seen = maze_branches(plan.positions.cpu().numpy(),
-                                    colour_indices(predicted.cpu().numpy(), self.config.exp))
+        moves, seen = self._branches(plan, REACH_STEPS)
         risk = contingent_risk(moves, seen, plan.extrinsic.cpu().numpy())
         return risk - risk.min()
+
+    def _branches(self, plan, reach_steps: float) -> tuple[np.ndarray, np.ndarray]:
+        """`contingent.observed_branches` of the candidates' predicted positions and
+        colours. Its step is the agent's own scale of a move: the largest it has made so
+        far, and at least the plans' median step (which shrinks to nothing once the plans
+        stand on the goal, and would split one place into many)."""
+        model = self.model
+        heads = model.config
+        predicted = model.denormalise(plan.plan)[..., heads.head("colour").channels]
+        positions = plan.positions.cpu().numpy()
+        step = float(np.median(np.linalg.norm(np.diff(positions, axis=1), axis=-1))) \
+            if positions.shape[1] > 1 else 0.0
+        if len(self.observations) > 1:
+            past = model.denormalise(torch.stack(self.observations))[
+                :, heads.head("position").channels].cpu().numpy()
+            step = max(step, float(np.linalg.norm(np.diff(past, axis=0), axis=-1).max()))
+        return observed_branches(positions,
+                                 colour_indices(predicted.cpu().numpy(), self.config.exp),
+                                 reach_steps, step)
 
     def _select(self, efe: Tensor, past_fe: Tensor, rule: str, held: Tensor | None) -> int:
         """The candidate to execute under `rule` (efe_terms.select), keeping the state that

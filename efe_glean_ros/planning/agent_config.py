@@ -21,11 +21,11 @@ With an evidence margin > 0 (config.evidence_margin; extended: EFE-GLean 3 nats)
 rule passes over the candidates whose
 belief explains the past worse than the best one's by more than the margin, and 'follow'
 drops a followed one that the past refutes (`efe_terms.refuted_by_the_past`). With an
-epistemic pool > 0 (config.epistemic_pool; extended: EFE-GLean 1 m)
-each candidate is scored with its route's mean epistemic term
-(`efe_terms.pooled_over_routes`). With risk 'contingent' (config.risk; extended: EFE-GLean)
-each candidate's G adds the excess of its policy's
-contingent risk over the best policy's (`contingent`).
+epistemic pool > 0 (config.epistemic_pool; extended: EFE-GLean 2 steps)
+each candidate is scored with the mean epistemic term of the candidates that the model
+predicts to make the same decision (`efe_terms.pooled_within_groups`). With risk
+'contingent' (config.risk; extended: EFE-GLean) each candidate's G adds the excess of its
+policy's contingent risk over the best policy's (`contingent`).
 
 Two sets of adaptive vectors, as in the paper's Fig. 1a (config.sync = 'plan', default):
 the error-regression belief `window`, one posterior per sample carried from step to step
@@ -120,10 +120,11 @@ class AgentConfig:
     # (eq. 7, the paper's); 'contingent' plus the risk of its policy as a contingent plan,
     # checking the CS or not and then which end (`contingent`); 'auto': the variant's
     # (extended: contingent for EFE-GLean)
-    epistemic_pool: float | None = None  # > 0: metres, the bandwidth over which each
-    # candidate's epistemic term is averaged with the candidates planning similar paths
-    # (`efe_terms.pooled_over_routes`); 0: each its own (the paper's); None: the
-    # variant's (extended: EFE-GLean 1 m)
+    epistemic_pool: float | None = None  # > 0: each candidate's epistemic term is
+    # averaged over the candidates the model predicts to make the same decision, places
+    # within this many of the plans' own steps being one (`contingent.decision_groups`,
+    # `efe_terms.pooled_within_groups`); 0: each its own (the paper's); None: the
+    # variant's (extended: EFE-GLean 2 steps)
 
     def __post_init__(self) -> None:
         if self.exp not in TRIAL_STEPS:

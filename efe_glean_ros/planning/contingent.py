@@ -24,9 +24,11 @@ elsewhere (`imagined`), and takes the paths no candidate made as options too;
 (`exp1_lookahead`).
 
 Exp. 1's moves and colours are its decoded places (`exp1_analysis`). In the continuous
-maze there is one such decision, which `maze_branches` reads off each plan: check the CS
-or not, the colour imagined there, then which end. The constants below mirror
-`maze_sim.geometry`, which the agent core may not import; a test checks that they agree.
+maze `observed_branches` reads the decision off what each plan predicts it will observe,
+knowing nothing of the maze: the first colour it predicts passing through on its way (a
+cue, seen and left again before the plan's last colour), where it passes it, and where it
+ends; places are grouped by where the plans predict them, within the distance the plans
+cover in `REACH_STEPS` steps.
 """
 
 from __future__ import annotations
@@ -36,12 +38,8 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
-CS_POINT = (1.5, 0.25)  # m, the middle of the bottom end (the conditioning stimulus)
-STEM_X = 1.5  # m, the stem's centre line: left of it is the left end's side
-BAR_Y0 = 2.0  # m, where the top bar (and the two coloured ends) begins
-CS_REACH = 0.4  # m: a plan checks the CS when it comes this close to CS_POINT, i.e. to
-# within 0.15 m of the bottom end's 0.5 m deep floor; the start is 1.25 m away
-NO_CS, NO_END = -1, 2  # the colour of a plan that does not check the CS; not at an end
+REACH_STEPS = 2  # places nearer than this many of the plans' own (median) steps are one
+NO_CUE = -1  # the colour of a plan that passes no cue
 
 
 def interleaved(moves: Sequence[int], seen: Sequence[int]) -> tuple[int, ...]:
@@ -118,11 +116,18 @@ def leaf_paths(moves: Sequence[Sequence[int]], seen: Sequence[Sequence[int]],
                    for move in {*made, *next_moves(prefix)}})
 
 
-def maze_branches(positions: np.ndarray, colours: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The T-maze decision of each plan, as `contingent_risk`'s (moves, seen), each (N, 2):
-    moves = (checks the CS: 1 or 0, the end it stops at: 0 left, 1 right, NO_END neither),
-    seen = (the colour index it imagines at its step nearest the CS, NO_CS when it does not
-    check it; 0, unused: the outcome).
+def observed_branches(positions: np.ndarray, colours: np.ndarray,
+                      reach_steps: float = REACH_STEPS,
+                      step: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The decision of each plan, as `contingent_risk`'s (moves, seen), each (N, 2), read off
+    the plans' predicted observations alone: moves = (0 when the plan passes no cue, else
+    1 + the group of the place where it first does; the group of the place where it ends),
+    seen = (the cue's colour, NO_CUE without one; 0, unused: the outcome).
+
+    A cue is a run of predicted colour, other than the plan's first, that the plan leaves
+    again before its last run (its outcome). Places are grouped by complete linkage within
+    `reach_steps` steps (`place_groups`); a step is `step` metres (the agent's: its largest
+    move so far, at least the plans' median step), None: the plans' median predicted step.
 
     positions (N, F, 2) metres; colours (N, F) colour indices, the plans' predictions.
     """
@@ -130,11 +135,56 @@ def maze_branches(positions: np.ndarray, colours: np.ndarray) -> tuple[np.ndarra
     if positions.ndim != 3 or positions.shape[-1] != 2 or colours.shape != positions.shape[:2]:
         raise ValueError(f"positions must be (N, F, 2) and colours (N, F), got "
                          f"{positions.shape} and {colours.shape}")
-    distance = np.linalg.norm(positions - np.asarray(CS_POINT), axis=-1)  # (N, F)
-    checks = distance.min(1) < CS_REACH
-    nearest = colours[np.arange(len(colours)), distance.argmin(1)]
-    final = positions[:, -1]
-    end = np.where(final[:, 1] > BAR_Y0, (final[:, 0] >= STEM_X).astype(int), NO_END)
-    moves = np.stack([checks.astype(int), end], axis=1)
-    seen = np.stack([np.where(checks, nearest, NO_CS), np.zeros(len(end), int)], axis=1)
-    return moves, seen
+    n, f = colours.shape
+    if step is None:
+        strides = np.linalg.norm(np.diff(positions, axis=1), axis=-1)
+        step = float(np.median(strides)) if strides.size else 0.0
+    reach = reach_steps * step
+    cue_step = np.full(n, -1)
+    for k in range(n):
+        last_run = f - 1
+        while last_run > 0 and colours[k, last_run - 1] == colours[k, -1]:
+            last_run -= 1
+        on_way = np.flatnonzero(colours[k, :last_run] != colours[k, 0])
+        cue_step[k] = on_way[0] if on_way.size else -1
+    has_cue = cue_step >= 0
+    first = np.zeros(n, int)
+    if has_cue.any():
+        first[has_cue] = 1 + place_groups(positions[has_cue, cue_step[has_cue]], reach)
+    moves = np.stack([first, place_groups(positions[:, -1], reach)], axis=1)
+    cue = np.where(has_cue, colours[np.arange(n), np.maximum(cue_step, 0)], NO_CUE)
+    return moves, np.stack([cue, np.zeros(n, int)], axis=1)
+
+
+def decision_groups(moves: np.ndarray, seen: np.ndarray) -> np.ndarray:
+    """(N,) labels 0, 1, … of the candidates that make the same decision: the same path of
+    moves and colours seen (`observed_branches`), in the order of their first member."""
+    paths = [tuple(m) + tuple(s) for m, s in zip(np.asarray(moves).tolist(),
+                                                  np.asarray(seen).tolist(), strict=True)]
+    first = {path: label for label, path in enumerate(dict.fromkeys(paths))}
+    return np.array([first[path] for path in paths], dtype=int)
+
+
+def place_groups(points: np.ndarray, reach: float) -> np.ndarray:
+    """(M,) group labels 0, 1, … of points (M, 2): complete-linkage clusters whose every two
+    members lie within `reach` (no chaining along a corridor), merged closest first;
+    labelled in the order of their first member."""
+    points = np.asarray(points, dtype=float)
+    m = len(points)
+    owner = np.arange(m)  # each point's group, named by one member
+    span = np.linalg.norm(points[:, None] - points[None], axis=-1)  # between groups
+    np.fill_diagonal(span, np.inf)
+    alive = np.ones(m, bool)
+    while alive.sum() > 1:
+        masked = np.where(alive[:, None] & alive[None], span, np.inf)
+        i, j = np.unravel_index(np.argmin(masked), masked.shape)
+        if masked[i, j] > reach:
+            break
+        span[i] = span[:, i] = np.maximum(span[i], span[j])  # complete linkage
+        span[i, i] = np.inf
+        alive[j] = False
+        owner[owner == j] = i
+    labels = np.empty(m, int)
+    for label, group in enumerate(dict.fromkeys(owner)):  # in the order of first members
+        labels[owner == group] = label
+    return labels

@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -78,29 +79,26 @@ def epistemic_term(kl_future: Sequence[Tensor] | Tensor, weights: Tensor) -> Ten
     return (w[:, None, :] * kl).sum(0).mean(-1)  # (L, N, F) → (N, F) → (N,)
 
 
-def pooled_over_routes(values: Tensor, positions: Tensor, bandwidth: float) -> Tensor:
-    """(N,) each candidate's `values` averaged over the candidates whose planned paths run
-    near its own: Gaussian kernel weights exp(−d²/2h²) of the RMS distance d between two
-    position paths (`positions` (N, F, 2), metres), h = `bandwidth` metres; 0: unchanged.
+def pooled_within_groups(values: Tensor, groups: Sequence[int]) -> Tensor:
+    """(N,) each candidate's `values` replaced by the mean over the candidates of its group
+    (`groups` (N,) labels: those the model predicts to make the same decision,
+    `contingent.decision_groups`).
 
     Why, for the epistemic term: information gain is an expectation over a policy's
-    outcomes, and a candidate is one sampled outcome of the route it plans. Its own future
-    KL also carries how far its optimisation got (docs/agent.md);
-    averaged over the candidates on the same route, that leftover evens out and what the
-    route itself tells remains.
+    outcomes, and a candidate is one sampled outcome of the policy it plans. Its own future
+    KL also carries how far its optimisation got (docs/agent.md); averaged over the
+    candidates of the same policy, that leftover evens out and what the policy itself
+    tells remains.
     """
-    if values.dim() != 1 or positions.dim() != 3 or positions.shape[0] != values.shape[0]:
-        raise ValueError(f"values must be (N,) and positions (N, F, 2), got "
-                         f"{tuple(values.shape)} and {tuple(positions.shape)}")
-    if not (math.isfinite(bandwidth) and bandwidth >= 0):
-        raise ValueError(f"the pooling bandwidth must be a finite number of metres >= 0, "
-                         f"got {bandwidth}")
-    if bandwidth == 0:
-        return values
-    path = positions.to(values)
-    d2 = ((path[:, None] - path[None]) ** 2).sum(-1).mean(-1)  # (N, N) mean squared distance
-    kernel = torch.exp(-d2 / (2 * bandwidth ** 2))
-    return kernel @ values / kernel.sum(1)
+    labels = torch.as_tensor(np.asarray(groups), dtype=torch.long, device=values.device)
+    if values.dim() != 1 or labels.shape != values.shape:
+        raise ValueError(f"values and groups must both be (N,), got {tuple(values.shape)} "
+                         f"and {tuple(labels.shape)}")
+    sums = torch.zeros(int(labels.max()) + 1, dtype=values.dtype, device=values.device)
+    counts = torch.zeros_like(sums)
+    sums.index_add_(0, labels, values)
+    counts.index_add_(0, labels, torch.ones_like(values))
+    return (sums / counts)[labels]
 
 
 def preference_variance(positions: Tensor, floor: float = MAD_FLOOR) -> Tensor:

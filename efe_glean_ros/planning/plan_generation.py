@@ -47,7 +47,6 @@ from efe_glean_ros.planning.efe_terms import (
     epistemic_term,
     expected_free_energy,
     extrinsic_term,
-    pooled_over_routes,
     preference_variance,
 )
 from efe_glean_ros.planning.error_regression import (
@@ -127,8 +126,7 @@ class PlanResult:
     goal_pred: Tensor  # (N, F, G) plan's goal block, the ḡ of the extrinsic term
     kl_future: Tensor  # (L, N, F) KL(q ‖ p) per layer at the future steps (unweighted)
     extrinsic: Tensor  # (N,) as it enters G (scaled by 1/σ²)
-    epistemic: Tensor  # (N,) meta-prior-weighted future KL (before epistemic_weight),
-    # pooled over routes when generate_plans' pool_bandwidth > 0
+    epistemic: Tensor  # (N,) meta-prior-weighted future KL (before epistemic_weight)
     efe: Tensor  # (N,) G = extrinsic − epistemic_weight · epistemic
     mad: Tensor  # () the measured prior-preference variance (MAD), floored
     sigma2: Tensor  # () the σ² used in the extrinsic term (the MAD, or 1 without it)
@@ -145,8 +143,7 @@ def generate_plans(model: PVRNN, window: AdaptiveWindow, past_target: Tensor,
                    resample: bool = True, fused: bool = True,
                    mad_floor: float = MAD_FLOOR, held_target: Tensor | None = None,
                    tol: float = 0.0,
-                   kl_norm: str = "sum", init: str = "zero",
-                   pool_bandwidth: float = 0.0) -> PlanResult:
+                   kl_norm: str = "sum", init: str = "zero") -> PlanResult:
     """Roll out, optimise past + future A, and score the N candidates; updates `window`.
 
     past_target (P, D): normalised observations of the past columns (goal block ĝ), P ≥ 0;
@@ -164,9 +161,7 @@ def generate_plans(model: PVRNN, window: AdaptiveWindow, past_target: Tensor,
     optimisation once converged (`error_regression.converged`; 0: always `n_itr`).
     kl_norm: how the KL enters the fit (`error_regression.kl_scale_of`, over past +
     future); the epistemic term of G always takes the meta-prior as it is. init: where the
-    future A start, 'zero' or 'prior' (the module docstring). pool_bandwidth: metres; > 0
-    averages the epistemic term over candidates on similar routes
-    (`efe_terms.pooled_over_routes`), 0 keeps each candidate's own.
+    future A start, 'zero' or 'prior' (the module docstring).
     """
     if init not in PLAN_INITS:
         raise ValueError(f"init must be one of {PLAN_INITS}, got {init!r}")
@@ -212,7 +207,7 @@ def generate_plans(model: PVRNN, window: AdaptiveWindow, past_target: Tensor,
     sigma2 = mad if use_mad else torch.ones((), dtype=model.dtype, device=device)
     extrinsic = extrinsic_scale * extrinsic_term(plan[..., goal], goal_pref, sigma2)
     positions = model.denormalise(plan)[..., pos]
-    epistemic = pooled_over_routes(epistemic_term(kl_future, w), positions, pool_bandwidth)
+    epistemic = epistemic_term(kl_future, w)
     efe = expected_free_energy(extrinsic, epistemic, epistemic_weight)
     return PlanResult(rollout=rollout, plan=plan, posterior_pred=posterior_pred,
                       positions=positions, goal_pred=plan[..., goal],

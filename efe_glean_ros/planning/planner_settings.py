@@ -75,8 +75,9 @@ PLANNER_SETTINGS: tuple[Setting, ...] = (
              "exceeds the best sample's by more than this is refuted by the past: selection "
              "passes it over (0: off)", unit="nats", low=0.0, high=1e6, inherits="variant"),
     _planner("epistemic_pool", float(UNSET), "average each candidate's epistemic term over "
-             "the candidates whose planned paths lie within this distance of its own (0: "
-             "off)", unit="m", low=0.0, high=1e3, inherits="variant"),
+             "the candidates whose plans the model predicts to make its decision (the same "
+             "cue, passed and ending at the same places: within this many of the plans' own "
+             "steps; 0: off)", unit="steps", low=0.0, high=1e3, inherits="variant"),
     _planner("extrinsic_scale", float(UNSET), "factor on the extrinsic term (g - g^)^2 / "
              "sigma^2 of G (0.5: eq. 7's 1/(2 sigma^2))", low=1e-9, high=1e6,
              inherits="variant"),

@@ -44,7 +44,7 @@ SETTINGS: dict[str, dict[str, dict[str, object]]] = {
     "evidence_margin": {"paper": _same(0.0), "reference": _same(0.0),
                         "extended": _efe_glean_only(3.0, 0.0)},
     "epistemic_pool": {"paper": _same(0.0), "reference": _same(0.0),
-                       "extended": _efe_glean_only(1.0, 0.0)},
+                       "extended": _efe_glean_only(2.0, 0.0)},
     "extrinsic_scale": {"paper": _same(0.5), "reference": _same(0.5), "extended": _same(1.0)},
     "exp1_score": {"paper": _same("sample"), "reference": _same("sample"),
                    "extended": _same("lookahead")},
