@@ -132,39 +132,41 @@ def _check_goal_side(goal_side: str) -> None:
         raise ValueError(f"goal_side must be one of {GOAL_SIDES}, got {goal_side!r}")
 
 
-def floor_colour(x: float, y: float, goal_side: str) -> str:
+def floor_colour(x: float, y: float, goal_side: str, cue_side: str | None = None) -> str:
     """Colour name of the floor under a disc centred at (x, y) in a trial with this goal.
 
     The goal end is red, the other end white, the bottom end blue (goal left) or green
-    (goal right), everything else white.
+    (goal right), everything else white. cue_side: the side the bottom end's colour names
+    (None: the goal's; `worlds.WorldVariant.cue_side`).
     """
     _check_goal_side(goal_side)
     where = region(x, y)
     if where == "bottom":
-        return CS_COLOURS[goal_side]
+        return CS_COLOURS[cue_side or goal_side]
     if where == goal_side:
         return "red"
     return "white"
 
 
-def sensed_colour(x: float, y: float, goal_side: str, reach: float = 0.0) -> str:
+def sensed_colour(x: float, y: float, goal_side: str, reach: float = 0.0,
+                  cue_side: str | None = None) -> str:
     """What the colour sensor of a disc centred at (x, y) reads: the colour of a coloured end
     within `reach` m of the centre, white elsewhere. reach = the disc's radius reads any end
     the disc overlaps (the authors' maze); reach 0 the floor under the centre, as
     `floor_colour`."""
-    for rect, colour in floor_regions(goal_side):
+    for rect, colour in floor_regions(goal_side, cue_side):
         if colour != "white" and rect.signed_distance(x, y) <= reach:
             return colour
     return "white"
 
 
-def floor_regions(goal_side: str) -> list[tuple[Rect, str]]:
-    """The three coloured ends with their colours for this goal (for drawing)."""
+def floor_regions(goal_side: str, cue_side: str | None = None) -> list[tuple[Rect, str]]:
+    """The three coloured ends with their colours for this goal (and cue, `floor_colour`)."""
     _check_goal_side(goal_side)
     other = "right" if goal_side == "left" else "left"
     ends = {"left": LEFT_END, "right": RIGHT_END}
     return [(ends[goal_side], "red"), (ends[other], "white"),
-            (BOTTOM_END, CS_COLOURS[goal_side])]
+            (BOTTOM_END, CS_COLOURS[cue_side or goal_side])]
 
 
 def wall_clearance(x: float, y: float, obstacle: Rect | None = None) -> float:
@@ -202,11 +204,12 @@ def obstacle_rect(x0: float) -> Rect:
     return Rect(x0, OBSTACLE_Y0, x0 + OBSTACLE_SIZE, OBSTACLE_Y0 + OBSTACLE_SIZE)
 
 
-def sample_obstacle(rng: np.random.Generator) -> Rect:
-    """A random obstacle: side uniform (left or right of the stem), then x0 uniform there.
+def sample_obstacle(rng: np.random.Generator,
+                    x0_ranges: tuple[tuple[float, float], ...] = OBSTACLE_X0_RANGES) -> Rect:
+    """A random obstacle: side uniform (one of `x0_ranges`), then x0 uniform there.
 
     Always two draws from `rng`, in this order, so streams stay aligned across calls.
     """
-    side = int(rng.integers(len(OBSTACLE_X0_RANGES)))
-    lo, hi = OBSTACLE_X0_RANGES[side]
+    side = int(rng.integers(len(x0_ranges)))
+    lo, hi = x0_ranges[side]
     return obstacle_rect(float(rng.uniform(lo, hi)))

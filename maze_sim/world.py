@@ -62,6 +62,7 @@ class TMazeWorld:
         self._rng = np.random.default_rng(0)  # replaced by reset(seed)
         self._command = (0.0, 0.0)  # m/s, read by the disc's velocity_func
         self._goal_side = "left"
+        self._cue_side = "left"  # the side the CS's colour names this trial
         self._obstacle: g.Rect | None = None
         self._build()
         self._step = 0
@@ -130,7 +131,8 @@ class TMazeWorld:
         rng = np.random.default_rng(seed)
         goal_draw = g.GOAL_SIDES[int(rng.integers(2))]
         obstacle_draw = bool(rng.integers(2))
-        placement = g.sample_obstacle(rng)
+        variant = self.params.variant
+        placement = g.sample_obstacle(rng, variant.obstacle_x0_ranges)
 
         goal = self.params.goal_side if goal_side is None else goal_side
         if goal not in GOAL_CHOICES:
@@ -152,6 +154,9 @@ class TMazeWorld:
 
         self._rng = rng
         self._goal_side = goal_draw if goal == "random" else goal
+        # drawn only where the cue may mislead, so the paper's trials keep their streams
+        agrees = variant.cue_reliability >= 1.0 or rng.random() < variant.cue_reliability
+        self._cue_side = variant.cue_side(self._goal_side, agrees)
         self._obstacle = placement if with_obstacle else None
         self._build()  # a fresh space: no contact cache survives from an earlier trial
         self._command = (0.0, 0.0)
@@ -193,7 +198,8 @@ class TMazeWorld:
         position = true + self._rng.normal(0.0, sigma, 2)
         ranges = self.true_ranges() + self._rng.normal(0.0, self.params.range_noise, 4)
         ranges = np.clip(ranges, 0.0, g.RANGE_MAX)
-        colour = g.sensed_colour(true[0], true[1], self._goal_side, self.params.colour_reach)
+        colour = g.sensed_colour(true[0], true[1], self._goal_side, self.params.colour_reach,
+                                 self._cue_side)
         self._cs_seen |= colour in ("blue", "green")
         self._red_streak = self._red_streak + 1 if colour == "red" else 0
         arrays = [position, np.array(g.COLOUR_RGB[colour]), ranges, true]
@@ -225,6 +231,11 @@ class TMazeWorld:
         return self._goal_side
 
     @property
+    def cue_side(self) -> str:
+        """The side the CS's colour names this trial (the goal's in the paper's world)."""
+        return self._cue_side
+
+    @property
     def obstacle_rect(self) -> g.Rect | None:
         """The obstacle of this trial, or None."""
         return self._obstacle
@@ -253,7 +264,7 @@ class TMazeWorld:
     def colour(self) -> str:
         """The colour the sensor reads now (`WorldParams.colour_sensing`)."""
         x, y = self.true_position
-        return g.sensed_colour(x, y, self._goal_side, self.params.colour_reach)
+        return g.sensed_colour(x, y, self._goal_side, self.params.colour_reach, self._cue_side)
 
     @property
     def cs_seen(self) -> bool:
@@ -293,4 +304,4 @@ class TMazeWorld:
 
     def floor_regions(self) -> list[tuple[g.Rect, str]]:
         """The coloured ends of this trial as (rectangle, colour name)."""
-        return g.floor_regions(self._goal_side)
+        return g.floor_regions(self._goal_side, self._cue_side)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from maze_sim import geometry as g
+from maze_sim.worlds import WORLD_NAMES, WORLDS, WorldVariant
 
 EXPERIMENTS = (2, 3)
 INTERVAL_S = {2: 0.5, 3: 0.2}  # s of sim time per step (paper, Section 4)
@@ -61,6 +62,7 @@ class WorldParams:
     # the disc slides along the wall
     colour_sensing: str = "overlap"  # 'overlap': the colour of any coloured end the disc
     # overlaps (the authors' maze); 'centre': the floor under the disc's centre
+    world: str = "paper"  # a named world (`worlds.WORLDS`): the paper's maze or a variant
 
     def __post_init__(self) -> None:
         self.validate()
@@ -97,6 +99,8 @@ class WorldParams:
         if self.colour_sensing not in COLOUR_SENSING_CHOICES:
             raise ValueError(f"colour_sensing must be one of {COLOUR_SENSING_CHOICES}, got "
                              f"{self.colour_sensing!r}")
+        if self.world not in WORLDS:
+            raise ValueError(f"world must be one of {WORLD_NAMES}, got {self.world!r}")
         if self.exp == 2 and self.obstacle_mode != "off":
             raise ValueError(f"Exp. 2 has no obstacle; obstacle must be 'off', got "
                              f"{self.obstacle!r}")
@@ -138,6 +142,11 @@ class WorldParams:
     def colour_reach(self) -> float:
         """m from the disc centre within which a coloured end is sensed."""
         return g.DISC_RADIUS if self.colour_sensing == "overlap" else 0.0
+
+    @property
+    def variant(self) -> WorldVariant:
+        """What the named world changes of the paper's maze."""
+        return WORLDS[self.world]
 
     @property
     def obstacle_mode(self) -> str:

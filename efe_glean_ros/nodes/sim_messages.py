@@ -32,7 +32,8 @@ def trial_event(world: TMazeWorld, event: str, trial: int, start_ns: int,
     settings and state, as every listener (agent, recorder, bag tools) reads them."""
     values = {
         "event": event, "trial": trial, "exp": world.params.exp,
-        "goal_side": world.goal_side, "step": world.step_index,
+        "goal_side": world.goal_side, "world": world.params.world,
+        "cue_side": world.cue_side, "step": world.step_index,
         "start_time_ns": start_ns, "interval": world.params.interval_s,
         "trial_steps": world.params.steps,
         "stop_after_red": world.params.stop_after_red, "cs_seen": world.cs_seen,

@@ -20,6 +20,7 @@ nothing.
 
 from __future__ import annotations
 
+import time
 import uuid
 
 import numpy as np
@@ -49,6 +50,7 @@ from maze_sim.world_params import (
     OBSTACLE_WORDS,
     WorldParams,
 )
+from maze_sim.worlds import WORLD_NAMES
 from msg_defs import contract as c
 from msg_defs import conversions as conv
 
@@ -74,6 +76,8 @@ PARAMS = (
     Setting("colour_sensing", WorldParams.colour_sensing, "overlap: the colour of any coloured "
             "end the disc overlaps (the authors' maze); centre: the floor under its centre",
             choices=COLOUR_SENSING_CHOICES),
+    Setting("world", WorldParams.world, "paper: the authors' maze; or a variant nobody tuned "
+            "on (maze_sim/worlds.py)", choices=WORLD_NAMES),
     Setting("wait_for_subscribers", 1, "matched subscriptions of each observation topic "
             "(position, colour, range) before a trial starts", low=0, high=100),
     Setting("resend_period", 1.0, "lockstep: re-send the current step after this many wall "
@@ -87,6 +91,7 @@ PARAMS = (
 )
 TICK_S = 0.02  # wall seconds between checks for a lockstep re-send or a realtime step
 GATE_LOG_S = 5.0  # wall seconds between the start gate's lines while it waits
+GATE_SETTLE_S = 0.25  # wall seconds without a new match before the gate opens
 
 
 class MazeSimNode(Node):
@@ -96,6 +101,7 @@ class MazeSimNode(Node):
         super().__init__("maze_sim")
         self.p = declare_params(self, PARAMS, self._on_params)
         self.counts: dict[str, int] = {t.name: 0 for t in c.TOPICS}
+        self.matched_at = -float("inf")  # when a subscription last matched (wall, monotonic)
         self.gate_dirty = True  # the start gate is checked only when this is set: at a trial's
         # start and when a subscription of a burst topic matches or leaves (matched events)
         self.pub_clock = self._publisher(Clock, c.CLOCK)
@@ -126,6 +132,7 @@ class MazeSimNode(Node):
 
     def _on_matched(self, _status) -> None:
         self.gate_dirty = True
+        self.matched_at = time.monotonic()
         self._on_tick()
 
     def _world(self) -> TMazeWorld:
@@ -141,6 +148,7 @@ class MazeSimNode(Node):
             obstacle=OBSTACLE_WORDS[p["obstacle"]],
             contact=p["contact"],
             colour_sensing=p["colour_sensing"],
+            world=p["world"],
         ))
 
     def _on_params(self, changes: dict) -> None:
@@ -185,8 +193,11 @@ class MazeSimNode(Node):
 
     # ----------------------------------------------------------------- inputs
     def _gate_open(self) -> bool:
-        """Whether the trial may start: checked after a match or a trial start only."""
-        if not self.gate_dirty:
+        """Whether the trial may start: checked after a match or a trial start only, and
+        not within GATE_SETTLE_S of a match: a node's subscriptions are discovered one by
+        one, so the graph can show a listener's position subscription while its /clock
+        subscription is still on its way."""
+        if not self.gate_dirty or time.monotonic() - self.matched_at < GATE_SETTLE_S:
             return False
         self.gate_dirty = False
         return self._subscribers_ready()

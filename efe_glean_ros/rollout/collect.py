@@ -115,6 +115,7 @@ class Dataset:
     channels: tuple[str, ...] = field(default=())
     contact: str = WorldParams.contact  # the world it was collected in (`WorldParams`)
     colour_sensing: str = WorldParams.colour_sensing
+    world: str = WorldParams.world  # the named world (`maze_sim.worlds`)
 
     def __post_init__(self) -> None:
         if not self.channels:
@@ -161,7 +162,7 @@ def run_teacher_trial(exp: int, pattern: str, goal_side: str, seed: int,
     """One teacher trial of full length: (T, D) observation rows and the obstacle's x0.
 
     The rows are the observations after moves 1..T; the goal block is filled in from the
-    final sensation's colour. `world`: WorldParams settings (contact, colour_sensing).
+    final sensation's colour. `world`: WorldParams settings (contact, colour_sensing, world).
     """
     params = WorldParams(exp=exp, stop_after_red=0, **world)  # full-length, as trained
     world = TMazeWorld(params)
@@ -182,11 +183,12 @@ def run_teacher_trial(exp: int, pattern: str, goal_side: str, seed: int,
 
 def collect(exp: int, seed: int, cs_hold: int = 0, mirror: bool = False,
             contact: str = WorldParams.contact,
-            colour_sensing: str = WorldParams.colour_sensing) -> Dataset:
+            colour_sensing: str = WorldParams.colour_sensing,
+            world: str = WorldParams.world) -> Dataset:
     """The training set of Exp. `exp` (paper Section 4), reproducible from `seed`; `cs_hold`
     steps of standing on the CS in the CS patterns (Exp. 2/3; 0: turn back at once);
     `mirror`: the goal-right half is the mirror image of the goal-left half (module
-    docstring); `contact`, `colour_sensing`: the world's (`WorldParams`).
+    docstring); `contact`, `colour_sensing`, `world`: the world's (`WorldParams`).
 
     Sequence i is run with world seed `trial_seed(seed, i)`; the order is pattern-major:
     for each teacher pattern, for each goal side, the repetitions (in Exp. 3 the first
@@ -210,7 +212,8 @@ def collect(exp: int, seed: int, cs_hold: int = 0, mirror: bool = False,
                 ts = trial_seed(seed, cell * reps + rep)  # sequence index, pattern-major
                 with_obstacle = exp == 3 and rep < OBSTACLE_REPETITIONS
                 seq, x0 = run_teacher_trial(exp, pattern, side, ts, with_obstacle, cs_hold,
-                                            contact=contact, colour_sensing=colour_sensing)
+                                            contact=contact, colour_sensing=colour_sensing,
+                                            world=world)
                 runs[pattern, side].append((seq, x0, ts))
         if mirror:
             for pattern in PATTERNS:
@@ -225,7 +228,7 @@ def collect(exp: int, seed: int, cs_hold: int = 0, mirror: bool = False,
         dataset = Dataset(exp=exp, seed=seed, data=data, patterns=list(patterns),
                           goal_sides=list(sides), obstacles=list(obstacles),
                           trial_seeds=list(seeds), cs_hold=cs_hold, mirror=mirror,
-                          contact=contact, colour_sensing=colour_sensing)
+                          contact=contact, colour_sensing=colour_sensing, world=world)
     if dataset.data.shape[2] != OBS_DIMS[exp]:
         raise AssertionError(f"collected {dataset.data.shape[2]} channels, want {OBS_DIMS[exp]}")
     dataset.git_revision = git_revision()
@@ -278,8 +281,8 @@ def describe(dataset: Dataset) -> str:
     left = sum(side == "left" for side in dataset.goal_sides)
     lines = [
         f"Exp. {dataset.exp} training set: {s} sequences x {t} steps x {d} channels "
-        f"(seed {dataset.seed}, git {dataset.git_revision[:12]}; world: contact "
-        f"{dataset.contact}, colour sensing {dataset.colour_sensing})",
+        f"(seed {dataset.seed}, git {dataset.git_revision[:12]}; world {dataset.world}: "
+        f"contact {dataset.contact}, colour sensing {dataset.colour_sensing})",
         "patterns: " + ", ".join(f"{k} {v}" for k, v in counts.items()),
         f"goal side: left {left}, right {s - left}",
         f"CS visited: {cs_visits(dataset.exp, dataset.data).mean():.3f}   "
@@ -327,7 +330,8 @@ def load_dataset(path: str | Path) -> Dataset:
                    mirror=bool(meta.get("mirror", False)),
                    # sets from before the setting were collected sliding, sensing at the centre
                    contact=str(meta.get("contact", "slide")),
-                   colour_sensing=str(meta.get("colour_sensing", "centre")))
+                   colour_sensing=str(meta.get("colour_sensing", "centre")),
+                   world=str(meta.get("world", "paper")))
 
 
 def collect_main(exp: int, seed: int, out: str | Path, cs_hold: int = 0,
