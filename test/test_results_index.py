@@ -60,3 +60,21 @@ def test_an_unfinished_row_says_of_how_many(tmp_path):
     summary["results"].update(trials=40, trials_planned=100, complete=False)
     path.write_text(json.dumps(summary))
     assert "| 40 of 100 (unfinished) |" in index_markdown(tmp_path)
+
+
+def test_a_generalisation_row_says_its_world_and_whether_its_seed_was_held_out(tmp_path):
+    for name, seed, world in (("held", 1000, "unreliable-cue"), ("tuned", 3, None)):
+        maze_row(tmp_path, "generalisation", name, variant="extended", agent="efe-glean",
+                 cs=80, success=70)
+        path = tmp_path / "generalisation" / name / "summary.json"
+        summary = json.loads(path.read_text())
+        summary["config"].update(seed=seed, exp=2, profile="paper",
+                                 **({"world": world} if world else {}))
+        summary["results"].update(steps_mean=21.5, steps_sd=2.0)
+        summary["run"]["trial_wall_s_total"] = 600.0
+        path.write_text(json.dumps(summary))
+    rows = {line.split(" | ")[0][2:]: line for line in index_markdown(tmp_path).splitlines()
+            if line.startswith("| ") and " | " in line}
+    assert "| unreliable-cue |" in rows["held"] and "| 1000 (held out) |" in rows["held"]
+    assert "| paper |" in rows["tuned"] and "| 3 (tuning) |" in rows["tuned"]
+    assert "| 21.5 ± 2.0 | 10 min |" in rows["held"]

@@ -22,7 +22,8 @@ PAPER_TABLE2 = {"preferred_selected": 1.00, "preferred_sample_share": 0.1009}
 PAPER_TABLE3 = {"efe-glean": (0.96, 0.94), "habituation": (0.55, 0.70), "t-glean": (0.00, 0.60)}
 PAPER_TABLE4 = {60: (0.96, 0.97), 30: (0.96, 0.74), 1: (1.00, 0.36)}  # τ_p: (CS, success)
 PAPER_A1 = {"0.1": (0.03, 0.21), "1.0": (0.18, 0.83), "10.0": (0.43, 1.0), "100.0": (0.74, 1.0)}
-TABLES = ("table2", "table3", "table4")
+TABLES = ("table2", "table3", "table4", "generalisation")
+TUNING_SEEDS = range(0, 10)  # run seeds settings may be chosen on; the rest are held out
 FAITHFUL = ("paper", "reference")
 HEADER = ["# Results", "",
           "Every row is one `efe-glean experiment` run (n trials of one run seed, N = 100 "
@@ -134,6 +135,28 @@ def maze_lines(title: str, rows: list[tuple[str, dict]], paper_of, key_name: str
     return out
 
 
+def generalisation_lines(rows: list[tuple[str, dict]]) -> list[str]:
+    """The worlds and agents nobody tuned on: per row its world, agent, variant, model,
+    profile, run seed (held out or tuning), CS rate, success and steps, and wall time."""
+    out = ["## Generalisation (held-out run seeds, named worlds)", "",
+           f"Run seeds {TUNING_SEEDS.start}–{TUNING_SEEDS.stop - 1} are the tuning range; a "
+           "row of any other seed is held out. World `paper` is the authors' maze "
+           "(`docs/world.md`).", "",
+           "| row | exp | world | agent | variant | profile | model | seed | n | CS rate | "
+           "success | steps | wall | command |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, s in rows:
+        c, r, run = s["config"], s["results"], s["run"]
+        seed = f"{c['seed']} ({'tuning' if c['seed'] in TUNING_SEEDS else 'held out'})"
+        steps = f"{r['steps_mean']:.1f} ± {r['steps_sd']:.1f}" if "steps_mean" in r else "–"
+        out.append(f"| {name} | {c['exp']} | {c.get('world', 'paper')} | {c['agent']} | "
+                   f"{c.get('variant', '?')} | {c.get('profile', '?')} | {model_cell(c)} | "
+                   f"{seed} | {n_cell(r)} | {with_interval(r['cs'], r['trials'])} | "
+                   f"{with_interval(r['success'], r['trials'])} | {steps} | "
+                   f"{run.get('trial_wall_s_total', 0) / 60:.0f} min | `{run['command']}` |")
+    return out
+
+
 def index_markdown(root: Path) -> str:
     """The whole results/README.md for the rows under `root`."""
     rows = load_rows(root)
@@ -146,6 +169,8 @@ def index_markdown(root: Path) -> str:
     if "table4" in rows:
         lines += maze_lines("## Table 4 (Exp. 3, the past window τ_p)", rows["table4"],
                             lambda c: c["past_window"] or 60, "τ_p") + [""]
+    if "generalisation" in rows:
+        lines += generalisation_lines(rows["generalisation"]) + [""]
     return "\n".join(lines).rstrip() + "\n"
 
 
