@@ -166,7 +166,7 @@ def test_the_planning_agent_shows_the_contract(stack, tmp_path: Path) -> None:
 
     assert f"efe-glean ({DEFAULT_VARIANT} variant)" in agent.log()
     assert (f"selection {variant_value(DEFAULT_VARIANT, 'selection')}, evidence margin 0 "
-            "nats, epistemic pool 0 m, risk sample") in agent.log()
+            "nats, epistemic pool 0 steps, risk sample") in agent.log()
     stack.spin_until(lambda: len(status) >= 4 and candidates, 30.0, "the agent's views")
 
     seen = dict(node.get_topic_names_and_types())
