@@ -162,7 +162,8 @@ def test_cmd_vel_as_twist_stamped_drives_a_trial_and_is_recorded_so(stack, tmp_p
     stack.start("recorder", bag_dir=str(tmp_path), bag_name="bag", **stamped)
     stack.start("maze_sim", exp=2, seed=4, wait_for_subscribers=2, max_trials=1, **stamped)
     stack.may_exit.add("maze_sim")
-    stack.start("controller", exp=2, **stamped)
+    # no command before the simulator, the recorder and this probe have all matched
+    stack.start("controller", exp=2, wait_for_subscribers=3, **stamped)
     stack.start("agent", exp=2, policy="teacher")
     stack.spin_until(lambda: any(e["event"] == "end" for e in events), 120.0, "the trial's end")
     assert next(e for e in events if e["event"] == "end")["success"] == "true", stack.logs()
