@@ -11,6 +11,7 @@ import fcntl
 import itertools
 import os
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -47,6 +48,13 @@ def new_domain_id() -> int:
         _held.append(lock)
         return domain
     raise RuntimeError(f"every test ROS domain in {DOMAINS} is in use")
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on now (for a server a test starts)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def ros_env(domain_id: int) -> dict[str, str]:

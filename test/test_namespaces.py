@@ -14,7 +14,7 @@ import subprocess
 import time
 from pathlib import Path
 
-from ros_harness import new_domain_id
+from ros_harness import new_domain_id, ros_env
 
 from efe_glean_ros.recording.bag_reader import read_bag
 from efe_glean_ros.recording.summary import trial_events
@@ -33,8 +33,7 @@ def start(tmp_path: Path, ns: str, goal: str, env: dict[str, str]) -> subprocess
 
 
 def test_two_stacks_in_two_namespaces_share_a_domain_without_crosstalk(tmp_path: Path) -> None:
-    env = {**os.environ, "ROS_DOMAIN_ID": str(new_domain_id()), "EFE_SKIP_SETUP": "1",
-           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    env = ros_env(new_domain_id()) | {"EFE_SKIP_SETUP": "1"}
     procs = {ns: start(tmp_path, ns, goal, env) for ns, goal in STACKS.items()}
     try:
         deadline = time.monotonic() + 180

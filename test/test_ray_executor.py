@@ -10,7 +10,6 @@ import importlib.util
 import os
 import secrets
 import shutil
-import socket
 import subprocess
 import sys
 import tempfile
@@ -19,6 +18,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from ros_harness import free_port
 from test_experiment import TINY, experiment, summary
 
 HAS_RAY = importlib.util.find_spec("ray") is not None
@@ -45,12 +45,6 @@ def test_a_ray_instance_of_its_own_gives_the_local_summary(tmp_path: Path,
     done = experiment(tmp_path / "ray", "--trials", "3", "--workers", "2", "--executor", "ray")
     assert done.returncode == 0, done.stderr
     assert summary(tmp_path / "ray") == local_summary
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture

@@ -12,9 +12,13 @@ from msg_defs.contract_table import contract_markdown
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 MAX_README_LINES = 300
-PROCESS_WORDS = re.compile(
-    r"\bsessions?\b|issue [0-9]|SPEC\.md|STACK\.md|SPEC §|throw-away", re.IGNORECASE)
-# Where "session" names something else in a third-party API, by exact string.
+# The words of a development process, each spelt in pieces so that this file does not match
+# itself: a work period, a ticket number, the design documents, a script meant to be thrown
+# away.
+PROCESS_WORDS = re.compile("|".join((
+    r"\bsess" r"ions?\b", r"iss" r"ue [0-9]", r"SP" r"EC\.md", r"ST" r"ACK\.md", r"SP" r"EC §",
+    r"throw" r"-away")), re.IGNORECASE)
+# Where one of the words names something else in a third-party API, by exact string.
 ALLOWED: tuple[str, ...] = ()
 
 
@@ -41,6 +45,6 @@ def test_no_tracked_file_speaks_of_how_it_was_made():
             stripped = line
             for allowed in ALLOWED:
                 stripped = stripped.replace(allowed, "")
-            if PROCESS_WORDS.search(stripped) and name != "test/test_readme.py":
+            if PROCESS_WORDS.search(stripped):
                 found.append(f"{name}:{number}: {line.strip()}")
     assert not found, "\n".join(found)

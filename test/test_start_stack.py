@@ -12,15 +12,14 @@ import time
 from pathlib import Path
 
 import pytest
-from ros_harness import new_domain_id
+from ros_harness import new_domain_id, ros_env
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def run_stack(tmp_path: Path, victim: str) -> tuple[str, int]:
     """Run two realtime teacher trials; SIGKILL `victim` a few seconds into the first."""
-    env = {**os.environ, "ROS_DOMAIN_ID": str(new_domain_id()), "EFE_SKIP_SETUP": "1",
-           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    env = ros_env(new_domain_id()) | {"EFE_SKIP_SETUP": "1"}
     log = tmp_path / "stack.log"
     with open(log, "wb") as out:
         proc = subprocess.Popen(

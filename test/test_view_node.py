@@ -17,7 +17,7 @@ import subprocess
 import time
 from pathlib import Path
 
-from ros_harness import new_domain_id
+from ros_harness import free_port, new_domain_id, ros_env
 
 from efe_glean_ros.nodes.view_node import VIEW_CHANNELS
 from msg_defs import contract as c
@@ -26,12 +26,6 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYOUT = ROOT / "config" / "foxglove-layout.json"
 SERVED = {*(t.name for t in c.TOPICS), c.DIAGNOSTICS.name, *VIEW_CHANNELS}
 TINY = {"samples": 4, "iterations": 3}  # the agent's planner: it only has to publish
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 async def receive_every_channel(port: int, timeout_s: float) -> tuple[dict, set[str]]:
@@ -66,8 +60,7 @@ async def receive_every_channel(port: int, timeout_s: float) -> tuple[dict, set[
 def test_view_true_serves_every_channel_to_a_websocket_client(tmp_path: Path) -> None:
     """`start_stack.sh view:=true`: the stack with the view node beside it."""
     port = free_port()
-    env = {**os.environ, "ROS_DOMAIN_ID": str(new_domain_id()), "EFE_SKIP_SETUP": "1",
-           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    env = ros_env(new_domain_id()) | {"EFE_SKIP_SETUP": "1"}
     log = tmp_path / "stack.log"
     proc = subprocess.Popen(
         [str(ROOT / "launch_scripts" / "start_stack.sh"), "exp:=2", "policy:=efe-glean",

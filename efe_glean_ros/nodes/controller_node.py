@@ -22,7 +22,6 @@ and in realtime the disc is stopped until a waypoint of the new trial arrives.
 
 from __future__ import annotations
 
-import sys
 import time
 
 import numpy as np
@@ -39,7 +38,7 @@ from efe_glean_ros.control.law import KP_REFERENCE, ControlLaw
 from efe_glean_ros.nodes.cmd_vel import CMD_VEL_STAMPED
 from efe_glean_ros.nodes.diagnostics import OK, Diagnostics
 from efe_glean_ros.nodes.node_params import declare_params
-from efe_glean_ros.nodes.ros_init import init_or_exit
+from efe_glean_ros.nodes.ros_init import build_or_exit, init_or_exit
 from maze_sim.geometry import distance_to_free_space
 from maze_sim.world_params import WorldParams
 from msg_defs import contract as c
@@ -212,12 +211,7 @@ def main(args: list[str] | None = None) -> None:
     """The standard Jazzy main: the controller holds nothing that a shutdown could lose (a
     command it had no time to send is void once its step is gone)."""
     init_or_exit("controller", args)
-    try:
-        node = ControllerNode()
-    except (ValueError, OSError) as exc:
-        print(f"controller: {exc}", file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
-        sys.exit(2)
+    node = build_or_exit("controller", ControllerNode)
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -6,11 +6,14 @@ from __future__ import annotations
 
 import re
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import rclpy
 import yaml
 
+T = TypeVar("T")
 _PARAMS_FILE = re.compile(r"Couldn't parse params file: '--params-file (?P<file>[^']*)'\. "
                           r"Error: (?P<why>[^,]*)")
 
@@ -28,6 +31,18 @@ def init_or_exit(name: str, args: list[str] | None, **options) -> None:
         rclpy.init(args=args, **options)
     except RuntimeError as exc:  # rclpy's RCLError
         print(f"{name}: {command_line_problem(str(exc))}", file=sys.stderr, flush=True)
+        sys.exit(2)
+
+
+def build_or_exit(name: str, factory: Callable[[], T]) -> T:
+    """factory(): the node, or, for a configuration it refuses (ValueError or OSError: a bad
+    parameter, a missing model file, an unwritable bag directory), one `<name>: <reason>`
+    line, rclpy shut down and exit status 2."""
+    try:
+        return factory()
+    except (ValueError, OSError) as exc:
+        print(f"{name}: {exc}", file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
         sys.exit(2)
 
 

@@ -33,7 +33,7 @@ from rclpy.executors import (
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from efe_glean_ros.nodes.ros_init import init_or_exit
+from efe_glean_ros.nodes.ros_init import build_or_exit, init_or_exit
 
 IDLE_S = 0.1  # a drain ends once no callback has run for this long
 ACK_TIMEOUT_S = 5.0  # at most this long, all publishers together, for acknowledgements
@@ -53,12 +53,7 @@ def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = No
     callback groups from that many threads (the agent plans on one while the other answers
     parameter services); `drain_s` > 0 runs the callbacks already waiting before it ends."""
     init_or_exit(name, args, signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        node = factory()
-    except (ValueError, OSError) as exc:
-        print(f"{name}: {exc}", file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
-        sys.exit(2)
+    node = build_or_exit(name, factory)
     stop: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, _frame: stop.append(signum))

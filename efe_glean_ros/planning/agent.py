@@ -134,6 +134,7 @@ class EfeGleanAgent:
         self.held_target: Tensor | None = None  # sticky: (F, D) the kept plan's predictions
         self.followed: tuple[int, float] | None = None  # follow: (index, G when chosen)
         self.terms = StepTerms()
+        self._branch_memo: tuple[object, dict] | None = None  # (plan, reach → branches)
 
     def resume_at(self, step: int) -> None:
         """Go on with the running trial from world step `step`, its earlier steps unseen
@@ -311,7 +312,16 @@ class EfeGleanAgent:
         """`contingent.observed_branches` of the candidates' predicted positions and
         colours. Its step is the agent's own scale of a move: the largest it has made so
         far, and at least the plans' median step (which shrinks to nothing once the plans
-        stand on the goal, and would split one place into many)."""
+        stand on the goal, and would split one place into many). Read once per plan and
+        reach: the extended variant's pool and contingent risk both ask at REACH_STEPS."""
+        memo = self._branch_memo
+        if memo is None or memo[0] is not plan:  # holding the plan keeps its id unique
+            memo = self._branch_memo = (plan, {})
+        if reach_steps not in memo[1]:
+            memo[1][reach_steps] = self._read_branches(plan, reach_steps)
+        return memo[1][reach_steps]
+
+    def _read_branches(self, plan, reach_steps: float) -> tuple[np.ndarray, np.ndarray]:
         model = self.model
         heads = model.config
         predicted = model.denormalise(plan.plan)[..., heads.head("colour").channels]
