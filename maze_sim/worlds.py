@@ -10,6 +10,8 @@ every result records it.
   walls stay where they are and the CS's meaning flips (blue: the goal is right).
 - `unreliable-cue`: the CS names the goal's side in 80 % of the trials and the other side
   in the rest (information theory: checking it is worth less, and it can mislead).
+- `decoy-cue`: the bottom end shows blue or green at random, whatever the goal: a coloured
+  patch that carries no information (checking it is worth nothing).
 - `obstacle-outside`: Exp. 3's obstacle stands outside the range it was trained on (its
   lower-left corner 0.3–0.5 m or 2.0–2.1 m instead of 0.6–0.9 or 1.6–1.9 m).
 """
@@ -42,6 +44,7 @@ WORLDS: dict[str, WorldVariant] = {w.name: w for w in (
     WorldVariant("paper"),
     WorldVariant("mirrored", cue_mirrored=True),
     WorldVariant("unreliable-cue", cue_reliability=0.8),
+    WorldVariant("decoy-cue", cue_reliability=0.5),
     WorldVariant("obstacle-outside", obstacle_x0_ranges=((0.3, 0.5), (2.0, 2.1))),
 )}
 WORLD_NAMES = tuple(WORLDS)

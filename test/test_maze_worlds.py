@@ -47,18 +47,20 @@ def test_the_mirrored_world_flips_the_cs_and_keeps_the_goal(goal: str) -> None:
     assert drawn[g.CS_COLOURS[other]] == g.BOTTOM_END
 
 
-def test_the_unreliable_cue_names_the_goal_in_80_percent_of_trials() -> None:
-    maze = TMazeWorld(WorldParams(exp=2, world="unreliable-cue"))
+@pytest.mark.parametrize(("world", "reliability"), [("unreliable-cue", 0.8), ("decoy-cue", 0.5)])
+def test_a_cue_names_the_goal_as_often_as_its_world_says(world: str, reliability: float) -> None:
+    maze = TMazeWorld(WorldParams(exp=2, world=world))
     trials = 400
     agree = 0
     for seed in range(trials):
         maze.reset(seed)
         agree += maze.cue_side == maze.goal_side
-    p = WORLDS["unreliable-cue"].cue_reliability
+    p = WORLDS[world].cue_reliability
+    assert p == reliability
     half = 3 * math.sqrt(p * (1 - p) / trials)  # three standard errors
     assert p - half < agree / trials < p + half, agree
     misled = next(s for s in range(trials) if maze.reset(s) and maze.cue_side != maze.goal_side)
-    assert cs_colour("unreliable-cue", misled, maze.goal_side) != g.CS_COLOURS[maze.goal_side]
+    assert cs_colour(world, misled, maze.goal_side) != g.CS_COLOURS[maze.goal_side]
 
 
 def test_the_obstacle_outside_its_trained_range_never_stands_inside_it() -> None:
