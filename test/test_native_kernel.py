@@ -28,10 +28,10 @@ def fresh_loader(monkeypatch, tmp_path):
     native_kernel._load.cache_clear()
 
 
-# the presets, and Exp. 3's shape as the authors' networks have it: tanh read-outs, a
-# learned h_0 and a first prior computed from d_0
+# the presets, and Exp. 3's shape as the authors' networks have it: tanh read-outs of
+# precision 2, a learned h_0 and a first prior computed from d_0
 CASES = {1: preset(1), 2: preset(2), 3: preset(3),
-         "authors": replace(preset(3), heads=tuple(replace(h, kind="tanh")
+         "authors": replace(preset(3), heads=tuple(replace(h, kind="tanh", precision=2.0)
                                                    for h in preset(3).heads),
                             initial_state="learned", first_prior="learned")}
 

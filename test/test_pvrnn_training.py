@@ -238,25 +238,25 @@ def test_a_reused_training_kernel_follows_the_weights():
         assert torch.equal(mine, fresh)
 
 
-def test_table1_meta_prior_in_the_library_units() -> None:
-    """The authors' library divides the reconstruction by the D channels and each layer's
-    KL by its z units; in our units its w is w · D / z (Exp. 1: 0.1 · 10 / 2)."""
+def test_table1_meta_prior_scaled_per_unit() -> None:
+    """The shipped Exp. 1 and 3 models train with Table 1's w scaled by D / z
+    (Exp. 1: 0.1 · 10 / 2)."""
     from efe_glean_ros.pvrnn.recommended_settings import (
-        in_library_units,
         recommended_adam_eps,
         recommended_config,
+        scaled_per_unit,
     )
 
-    assert [lay.w for lay in in_library_units(preset(1)).layers] == [0.5]
-    assert [lay.w for lay in in_library_units(preset(3)).layers] == [0.01, 0.04]
-    assert recommended_config(1) == in_library_units(preset(1))
+    assert [lay.w for lay in scaled_per_unit(preset(1)).layers] == [0.5]
+    assert [lay.w for lay in scaled_per_unit(preset(3)).layers] == [0.01, 0.04]
+    assert recommended_config(1) == scaled_per_unit(preset(1))
     assert recommended_config(2) == preset(2)
-    assert recommended_config(3) == in_library_units(preset(3), first_step=True)
+    assert recommended_config(3) == scaled_per_unit(preset(3), first_step=True)
     assert [recommended_adam_eps(e) for e in (1, 2, 3)] == [1e-8, 1e-8, pytest.approx(1.2e-3)]
-    # the first step's weight (the library's beta 1.0) converts the same way, per layer
-    assert in_library_units(preset(1)).first_step_weights() == (1.0,)
-    assert in_library_units(preset(1), first_step=True).first_step_weights() == (5.0,)
-    assert in_library_units(preset(3), first_step=True).first_step_weights() == (2.0, 4.0)
+    # the first step's weight (1.0) scales the same way, per layer
+    assert scaled_per_unit(preset(1)).first_step_weights() == (1.0,)
+    assert scaled_per_unit(preset(1), first_step=True).first_step_weights() == (5.0,)
+    assert scaled_per_unit(preset(3), first_step=True).first_step_weights() == (2.0, 4.0)
 
 
 def test_first_step_weight_and_adam_eps_options(tmp_path, capsys):
@@ -269,7 +269,7 @@ def test_first_step_weight_and_adam_eps_options(tmp_path, capsys):
     save_dataset(tmp_path / "exp1.npz", collect(1, 0))
     base = ["--exp", "1", "--epochs", "3", "--data", str(tmp_path / "exp1.npz"), "--quiet"]
     assert train_main(base + ["--out", str(tmp_path / "a.pt"), "--first-step-weight",
-                              "library", "--adam-eps", "library"]) == 0
+                              "per-unit", "--adam-eps", "per-unit"]) == 0
     blob = load_checkpoint(tmp_path / "a.pt")
     assert blob["config"]["layers"][0]["w_first"] == 5.0
     assert blob["train_settings"]["adam_eps"] == pytest.approx(1e-3)

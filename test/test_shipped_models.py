@@ -1,6 +1,6 @@
 """The trained models that ship with the package (`efe_glean_ros/models/exp{1,2,3}.pt`) meet
 these bars: they load as weights-only checkpoints of the paper's architecture (Exp. 1
-and 3 in the authors' library's units, `recommended_settings.LIBRARY_UNITS`), they were
+and 3 with the meta-prior scaled per unit, `recommended_settings.PER_UNIT_SCALED`), they were
 trained on exactly the data that `collect` makes from their recorded seed, and
 - Exp. 2 / 3: driven by their training posterior they reconstruct position within 0.05 m
   (MAE) and colour on >= 95 % of steps; free-running from the prior they generate every

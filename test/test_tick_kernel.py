@@ -32,7 +32,11 @@ CONFIGS = {"exp1": preset(1), "exp2": preset(2), "exp3": preset(3), "three": thr
            # the authors' networks: a learned h_0 and a first prior computed from d_0
            "learned-start": replace(preset(2), initial_state="learned", first_prior="learned"),
            "tanh-heads": replace(preset(3), heads=tuple(replace(h, kind="tanh")
-                                                       for h in preset(3).heads))}
+                                                       for h in preset(3).heads)),
+           # Gaussian heads of other precisions (LibPvrnn's "fc" layers: 2), both kinds
+           "precisions": replace(preset(3), heads=tuple(
+               replace(h, kind="tanh" if i % 2 else "linear", precision=(2.0, 0.5, 1.0, 3.0)[i])
+               for i, h in enumerate(preset(3).heads)))}
 
 
 def random_case(config: ModelConfig, batch: int, steps: int, first: bool, seed: int = 0):

@@ -51,6 +51,10 @@ class HeadConfig:
     size: int  # number of channels
     kind: str  # 'linear': Gaussian, σ² = 1, normalised units; 'tanh': the same on a tanh
     # read-out (LibPvrnn's "fc" output layer, bounded to (−1, 1)); 'softmax': categorical
+    # a continuous head's Gaussian precision 1/σ²: −log p = ½ · precision · Σ (x − x̂)². 1 for
+    # this project's heads; 2 for LibPvrnn's "fc" layers, which train on the plain squared
+    # error (docs/authors-models.md). Categorical heads take 1.
+    precision: float = 1.0
 
     def __post_init__(self) -> None:
         if self.kind not in HEAD_KINDS:
@@ -61,6 +65,10 @@ class HeadConfig:
                              f"size={self.size}")
         if self.kind == "softmax" and self.size < 2:
             raise ValueError(f"head {self.name!r}: a softmax needs >= 2 channels")
+        if not (math.isfinite(self.precision) and self.precision > 0.0) or \
+                (self.kind == "softmax" and self.precision != 1.0):
+            raise ValueError(f"head {self.name!r}: precision must be finite and > 0 (1 for a "
+                             f"softmax), got {self.precision!r}")
 
     @property
     def channels(self) -> slice:
@@ -153,7 +161,9 @@ class ModelConfig:
         # a layer's w_first only when set: older checkpoints, and their digests, stay as is
         out["layers"] = [{k: v for k, v in asdict(layer).items()
                           if not (k == "w_first" and v is None)} for layer in self.layers]
-        out["heads"] = [asdict(head) for head in self.heads]
+        # a head's precision only where it is not 1: older checkpoints keep their digests
+        out["heads"] = [{k: v for k, v in asdict(head).items()
+                         if not (k == "precision" and v == 1.0)} for head in self.heads]
         # the same for the start state and first prior: only where they are not the default
         for key, default in (("initial_state", "zero"), ("first_prior", "unit")):
             if out[key] == default:
@@ -170,7 +180,8 @@ class ModelConfig:
                                        else float(x["w_first"]))
                            for x in raw["layers"])
             heads = tuple(HeadConfig(name=str(x["name"]), start=int(x["start"]),
-                                     size=int(x["size"]), kind=str(x["kind"]))
+                                     size=int(x["size"]), kind=str(x["kind"]),
+                                     precision=float(x.get("precision", 1.0)))
                           for x in raw["heads"])
             extra = {k: raw[k] for k in ("w_first", "sigma_min", "sigma_max", "norm_range",
                                           "name", "initial_state", "first_prior")

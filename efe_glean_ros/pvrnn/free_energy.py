@@ -4,8 +4,9 @@ r"""The evidence free energy of eq. 6, as small named terms.
           \_______________ complexity _______________/   \____ accuracy ____/
 
 Sign convention: every term here is a cost (lower is better). The likelihood is a
-fixed-variance Gaussian (σ² = 1) for continuous heads, so −log p is ½ (x − x̂)² up to a constant
-that is dropped (it moves nothing); softmax heads use the categorical cross-entropy
+fixed-variance Gaussian for continuous heads (σ² = 1 unless the head says otherwise,
+`HeadConfig.precision`), so −log p is ½ (x − x̂)² / σ² up to a constant that is dropped (it
+moves nothing); softmax heads use the categorical cross-entropy
 −Σ x log softmax(x̂). Both are in the model's own (normalised) units. w_l,t is the layer's
 meta-prior, replaced by `w_first` at a trial's first step (Table 1 caption).
 
@@ -49,7 +50,7 @@ def reconstruction_nll(raw: Tensor, target: Tensor, heads: Sequence[HeadConfig],
     for head in heads:
         out, want = raw[..., head.channels], target[..., head.channels]
         if head.continuous:
-            parts.append(0.5 * ((out - want) ** 2).sum(-1))
+            parts.append((0.5 * head.precision) * ((out - want) ** 2).sum(-1))
         else:
             parts.append(-(want * torch.log_softmax(out, dim=-1)).sum(-1))
     stacked = torch.stack(parts, dim=0)  # (H, B, T)

@@ -49,6 +49,13 @@ def format_report(r: dict) -> str:
                      f"median {r['er_position_mae_seq_median']:.4f}, max "
                      f"{r['er_position_mae_seq_max']:.3f}), colour "
                      f"{100 * r['er_colour_accuracy']:.1f} %")
+    for i, lay in enumerate(r.get("balance", {}).get("layers", [])):
+        lines.append(
+            f"meta-prior the stored A imply, layer {i + 1}: w {lay['fitted_w']:.3g} (R² "
+            f"{lay['r2_w']:.2f}), first step {lay['fitted_w_first']:.3g} (R² "
+            f"{lay['r2_w_first']:.2f}); configured {lay['configured_w']:.3g} (R² "
+            f"{lay['r2_configured_w']:.2f}) / {lay['configured_w_first']:.3g} (R² "
+            f"{lay['r2_configured_w_first']:.2f})")
     top = list(r["pattern_counts"].items())[:10]
     lines.append("most frequent: " + ", ".join(f"{k} {v}" for k, v in top))
     return "\n".join(lines)
@@ -67,6 +74,9 @@ def inspect_main(argv: Sequence[str] | None = None) -> int:
                    "posterior to and reconstruct (e.g. collected with another seed)")
     p.add_argument("--er", action="store_true", help="also run online error regression on "
                    "the --heldout sequences (slow)")
+    p.add_argument("--balance", type=int, default=0, metavar="SAMPLES",
+                   help="also measure the meta-prior the stored A imply (their stationarity "
+                   "under eq. 6), averaging the gradients over SAMPLES noise draws (e.g. 256)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
     from efe_glean_ros.pvrnn.training import load_training_array
@@ -78,7 +88,7 @@ def inspect_main(argv: Sequence[str] | None = None) -> int:
         data, _ = load_training_array(args.data)
         heldout = load_training_array(args.heldout)[0] if args.heldout else None
         result = inspect_checkpoint(path, data, samples=args.samples, seed=args.seed,
-                                    heldout=heldout, er=args.er)
+                                    heldout=heldout, er=args.er, balance=args.balance)
     except ValueError as exc:
         print(f"efe-glean inspect-model: {exc}", file=sys.stderr)
         return 2

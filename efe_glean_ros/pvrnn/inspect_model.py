@@ -31,6 +31,7 @@ import torch
 from efe_glean_ros.pvrnn.checkpoint import UNKNOWN_DATA, data_sha256, load_model
 from efe_glean_ros.pvrnn.fused import fused_free_energy
 from efe_glean_ros.pvrnn.model import PVRNN
+from efe_glean_ros.pvrnn.posterior_balance import implied_meta_prior
 from efe_glean_ros.pvrnn.trajectory_patterns import (
     classify,
     cs_consistency,
@@ -226,14 +227,15 @@ def prior_generation(model: PVRNN, exp: int, samples: int, steps: int, seed: int
 
 def inspect_checkpoint(path: str | Path, data: np.ndarray, samples: int = 1000,
                        seed: int = 0, heldout: np.ndarray | None = None,
-                       er: bool = False) -> dict:
+                       er: bool = False, balance: int = 0) -> dict:
     """The model check of one checkpoint against its own training set (S, T, D data units).
 
     heldout: optionally new teacher sequences (same layout) to reconstruct through a
     freshly fitted posterior (`posterior_fit`) and, with `er`, through online error
     regression (`error_regression_check`, slower: ~10 s Exp. 2, ~30 s Exp. 3). ValueError
     if `data` are not the ones the checkpoint was trained on (its A would belong to other
-    sequences), or `er` without `heldout`.
+    sequences), or `er` without `heldout`. balance: > 0 also measures the meta-prior the
+    stored A imply, with that many noise samples (`posterior_balance`, ~10 s per 64).
     """
     model, meta = load_model(path)
     data = np.ascontiguousarray(data, dtype=np.float32)
@@ -260,4 +262,9 @@ def inspect_checkpoint(path: str | Path, data: np.ndarray, samples: int = 1000,
         result.update(posterior_fit(model, heldout, exp, seed=seed))
     if er:
         result.update(error_regression_check(model, heldout, exp, seed=seed))
+    if balance:
+        target = model.normalise(torch.from_numpy(data))
+        result["balance"] = implied_meta_prior(model, meta["adaptive"]["mu"],
+                                               meta["adaptive"]["sigma"], target,
+                                               samples=balance, seed=seed)
     return result

@@ -15,8 +15,10 @@ reconstructing the authors' own training sets from their stored adaptive vectors
   (`learning/metadata.toml`: rawMin/rawMax of the whole slice → normMin/normMax); "sm_out"
   layers are softmax heads over raw one-hot targets.
 
-The meta-priors are converted to this project's free-energy units (`in_library_units`: the
-library averages the reconstruction over the D channels and each KL over its z units).
+The meta-priors w and beta are taken as the configs state them, and an "fc" head's
+accuracy is the plain squared error (precision 2 in this project's ½ · precision · err²):
+the balance under which the stored A of all three networks are stationary
+(`posterior_balance`; `docs/authors-models.md` gives the measurement).
 Anything that does not fit these rules is refused with one line naming the file and what
 was expected.
 """
@@ -34,9 +36,11 @@ import torch
 
 from efe_glean_ros.pvrnn.config import HeadConfig, LayerConfig, ModelConfig, preset
 from efe_glean_ros.pvrnn.model import PVRNN
-from efe_glean_ros.pvrnn.recommended_settings import in_library_units
 
 LIBPVRNN_HEADS = {"fc": "tanh", "sm_out": "softmax"}  # LibPvrnn output layer → head kind
+# An "fc" head's Gaussian precision in this project's units: LibPvrnn trains on (x − x̂)²,
+# twice this project's ½ (x − x̂)² (measured: `posterior_balance`, docs/authors-models.md)
+FC_PRECISION = 2.0
 # Heads whose channels the authors ordered otherwise, per experiment: our channel k of the
 # head is their channel order[k]. Their Exp. 3 range beams are NE, NW, SE, SW (read off
 # their training set: at the start, slightly right of the stem's axis, the third beam is the
@@ -197,7 +201,8 @@ def import_libpvrnn(folder: str | Path, config_path: str | Path, epoch: int | No
         if int(norm.get("rawDim", size)) != size:
             raise _fail(meta_path, f"slice {name!r} has rawDim {norm.get('rawDim')}, the "
                         f"config's slice is {size}")
-        heads.append(HeadConfig(name, at, size, kind))
+        heads.append(HeadConfig(name, at, size, kind,
+                                precision=1.0 if kind == "softmax" else FC_PRECISION))
         at += size
         if kind != "softmax" and norm.get("enableNorm"):
             lo, hi = float(norm["rawMin"]), float(norm["rawMax"])
@@ -225,7 +230,6 @@ def import_libpvrnn(folder: str | Path, config_path: str | Path, epoch: int | No
                          sigma_max=float(net.get("sigma_max", 5.0)), norm_range=norm_range,
                          name=f"exp{exp}", initial_state="zero" if fixed_h0 else "learned",
                          first_prior="unit" if fixed_zp0 else "learned")
-    config = in_library_units(config, first_step=True)
     model = PVRNN(config)
     perm = list(range(at))
     for head in heads:

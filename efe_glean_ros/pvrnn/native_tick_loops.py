@@ -49,6 +49,8 @@ class NativeTickLoops:
         self._heads = torch.tensor([v for head in kernel.config.heads for v in (
             head.channels.start, head.size, HEAD_CODES[head.kind])],
             dtype=torch.int32)
+        self._precision = torch.tensor([head.precision for head in kernel.config.heads],
+                                       dtype=torch.float32)
         self._inputs, self._outputs, self._grads, self._back = \
             b.inputs, b.outputs, b.grads, b.back
         self.use_weights(kernel.weights)
@@ -121,7 +123,8 @@ class NativeTickLoops:
         self._lib.likelihood(y.data_ptr() + offset, y.stride(0), lik.target.data_ptr(),
                              None if weight is None else weight.data_ptr(),
                              g.data_ptr() + offset, g.stride(0), self._rec.data_ptr(),
-                             self._heads.data_ptr(), self._heads.shape[0] // 3, steps,
+                             self._heads.data_ptr(), self._precision.data_ptr(),
+                             self._heads.shape[0] // 3, steps,
                              lik.target.shape[1], b)
         return self._rec
 

@@ -18,11 +18,11 @@ from collections.abc import Sequence
 
 from efe_glean_ros.pvrnn.config import preset
 from efe_glean_ros.pvrnn.recommended_settings import (
-    LIBRARY_ADAM_EPS,
+    PER_UNIT_ADAM_EPS,
     RECOMMENDED,
-    in_library_units,
     recommended_adam_eps,
     recommended_config,
+    scaled_per_unit,
 )
 from efe_glean_ros.pvrnn.training import load_training_array, train
 
@@ -41,16 +41,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--weight-decay", type=float, default=5e-4)
     p.add_argument("--meta-prior", default=None, metavar="W1,W2",
                    help="meta-prior w per layer, bottom-up (default: Table 1 of the paper, "
-                   "as the shipped models; Exp. 1's and 3's in the authors' library's "
-                   "units, 0.5 and 0.01,0.04)")
+                   "as the shipped models; Exp. 1's and 3's scaled per unit, × D / z: "
+                   "0.5 and 0.01,0.04)")
     p.add_argument("--first-step-weight", default=None, metavar="W1,W2",
                    help="meta-prior per layer at a trial's first step (default: the shipped "
-                   "model's, Table 1's caption's 1.0 each, in the library's units for "
-                   "Exp. 3; 'library' converts 1.0 to the library's units)")
+                   "model's, Table 1's caption's 1.0 each, scaled per unit for Exp. 3; "
+                   "'per-unit' scales 1.0 by D / z)")
     p.add_argument("--adam-eps", default=None, metavar="EPS",
                    help="Adam ε of training (default: the shipped model's, 1e-8 for Exp. 1 "
-                   "and 2, 'library' for Exp. 3; 'library': the authors' 1e-4 in our "
-                   "gradient units, 1e-4 · D)")
+                   "and 2, 'per-unit' for Exp. 3; 'per-unit': 1e-4 on gradients D times "
+                   "smaller, 1e-4 · D)")
     p.add_argument("--tau", default=None, metavar="T1,T2",
                    help="time constant τ per layer, bottom-up (default: Table 1 of the paper)")
     p.add_argument("--checkpoint-every", type=int, default=5000)
@@ -102,16 +102,16 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         if meta.get("exp", args.exp) != args.exp:
             raise ValueError(f"{args.data} holds Exp. {meta['exp']} data, not Exp. {args.exp}")
         config = recommended_config(args.exp)
-        if args.first_step_weight == "library":
+        if args.first_step_weight == "per-unit":
             config = config.with_layer_values(
-                "w_first", in_library_units(preset(args.exp), True).first_step_weights())
+                "w_first", scaled_per_unit(preset(args.exp), True).first_step_weights())
         for field, text in (("w", args.meta_prior), ("w_first", args.first_step_weight),
                             ("tau", args.tau)):
-            if text and text != "library":
+            if text and text != "per-unit":
                 config = config.with_layer_values(
                     field, _layer_values(field, text, config.n_layers))
         adam_eps = (recommended_adam_eps(args.exp) if args.adam_eps is None
-                    else LIBRARY_ADAM_EPS * config.obs_dim if args.adam_eps == "library"
+                    else PER_UNIT_ADAM_EPS * config.obs_dim if args.adam_eps == "per-unit"
                     else _number("--adam-eps", args.adam_eps))
         result = train(data, config, epochs, args.seed, args.out, lr=lr,
                        weight_decay=args.weight_decay, adam_eps=adam_eps,

@@ -372,14 +372,16 @@ void latent_grad_a(float scale, const float *restrict kl_w, const float *restric
 }
 
 /* −log p(x_t | d_t) of the read-outs against the targets, and its gradient, for
- * T steps: linear heads Gaussian with σ² = 1 (½ err², gradient err), softmax heads
- * categorical (−Σ want log p, gradient p Σ want − want), each step's and sample's value
- * times weight[t, b] if weight is not NULL. heads: n_heads triples (first channel, size,
- * kind: 0 linear, 1 softmax). The read-outs of step t sit at out + t · out_stride, their
+ * T steps: linear heads Gaussian with precision k = precision[h] (½ k err², gradient
+ * k err), tanh heads the same on tanh of the read-out, softmax heads categorical
+ * (−Σ want log p, gradient p Σ want − want), each step's and sample's value times
+ * weight[t, b] if weight is not NULL. heads: n_heads triples (first channel, size,
+ * kind: 0 linear, 1 softmax, 2 tanh); precision: one per head. The read-outs of step t sit at out + t · out_stride, their
  * gradients at g + t · g_stride, both (O, B) row-major; target (T, O, B); rec (T, B). */
 void likelihood(const float *restrict out, int64_t out_stride, const float *restrict target,
                 const float *restrict weight, float *restrict g, int64_t g_stride,
-                float *restrict rec, const int32_t *restrict heads, int64_t n_heads,
+                float *restrict rec, const int32_t *restrict heads,
+                const float *restrict precision, int64_t n_heads,
                 int64_t steps, int64_t obs, int64_t batch) {
     for (int64_t t = 0; t < steps; ++t) {
         const float *raw = out + t * out_stride, *want = target + t * obs * batch;
@@ -387,12 +389,13 @@ void likelihood(const float *restrict out, int64_t out_stride, const float *rest
         for (int64_t b = 0; b < batch; ++b) r[b] = 0.0f;
         for (int64_t h = 0; h < n_heads; ++h) {
             const int64_t c0 = heads[3 * h], size = heads[3 * h + 1];
+            const float k = precision[h];
             if (heads[3 * h + 2] == 0) {  /* linear: Gaussian on the read-out */
                 for (int64_t c = c0; c < c0 + size; ++c)
                     for (int64_t b = 0; b < batch; ++b) {
                         const float e = raw[c * batch + b] - want[c * batch + b];
-                        grad[c * batch + b] = e;
-                        r[b] += 0.5f * e * e;
+                        grad[c * batch + b] = k * e;
+                        r[b] += 0.5f * k * e * e;
                     }
                 continue;
             }
@@ -401,8 +404,8 @@ void likelihood(const float *restrict out, int64_t out_stride, const float *rest
                     for (int64_t b = 0; b < batch; ++b) {
                         const float y = tanhf(raw[c * batch + b]);
                         const float e = y - want[c * batch + b];
-                        grad[c * batch + b] = e * (1.0f - y * y);
-                        r[b] += 0.5f * e * e;
+                        grad[c * batch + b] = k * e * (1.0f - y * y);
+                        r[b] += 0.5f * k * e * e;
                     }
                 continue;
             }
