@@ -38,7 +38,9 @@ HEADER = ["# Results", "",
           "sliding, centre-sensing world (`--variant extended --contact slide "
           "--colour-sensing centre`). Checked for Table 2: `efe-glean experiment --exp 1 "
           "--trials 100 --variant extended --out DIR` gives `table2/archive/table2/"
-          "summary.json`'s results key for key.", ""]
+          "summary.json`'s results key for key. The rows named `…-per-unit-import` ran the "
+          "authors' networks imported with their meta-priors scaled by D / z, which their "
+          "stored posteriors reject (`docs/authors-models.md`).", ""]
 
 
 def load_rows(root: Path) -> dict[str, list[tuple[str, dict]]]:
