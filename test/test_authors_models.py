@@ -40,6 +40,12 @@ def test_imported_model_reconstructs_the_authors_training_set(exp, tmp_path, cap
     model, meta = load_model(out)
     assert meta["data_meta"]["exp"] == exp and meta["data_meta"]["source"] == "LibPvrnn"
     assert (model.config.initial_state, model.config.first_prior) == ("learned", "learned")
+    # the configs' w and beta as stated; "fc" heads on the plain squared error
+    settings = meta["train_settings"]["libpvrnn"]["network"]["layers"]
+    stated = [(float(e["w"]), float(e.get("beta", 1.0))) for e in settings if e["type"] == "pvrnn"]
+    assert [(lay.w, lay.w_first) for lay in model.config.layers] == stated
+    assert all(h.precision == (1.0 if h.kind == "softmax" else 2.0)
+               for h in model.config.heads)
     data = np.load(DATA / AUTHORS[exp][2]).astype(np.float32)
     r = inspect_checkpoint(out, data, samples=500, seed=0)
     if exp == 1:

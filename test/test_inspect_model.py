@@ -64,5 +64,10 @@ def test_inspect_a_briefly_trained_model(tmp_path, capsys):
                        "--samples", "50"])
     assert rc == 0
     assert json.loads(capsys.readouterr().out)["prior_samples"] == 50
+    rc = inspect_main([str(tmp_path / "m.pt"), "--data", str(tmp_path / "exp1.npz"),
+                       "--samples", "20", "--balance", "4"])
+    report = capsys.readouterr().out
+    assert rc == 0 and "meta-prior the stored A imply, layer 1: w " in report
+    assert "configured 0.1 (R² " in report  # Table 1's w, trained with here
     assert inspect_main([str(tmp_path / "none.pt"), "--data", str(tmp_path / "exp1.npz")]) == 2
     assert "no such checkpoint" in capsys.readouterr().err
