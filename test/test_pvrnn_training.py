@@ -306,3 +306,18 @@ def test_a_layer_without_its_own_first_step_weight_keeps_the_old_config_dict():
     assert ModelConfig.from_dict(config.to_dict()) == config
     set_one = config.with_layer_values("w_first", (2.0, 4.0))
     assert ModelConfig.from_dict(set_one.to_dict()) == set_one
+
+
+def test_a_network_records_the_world_its_set_was_collected_in(tmp_path):
+    """A set from a named world makes a network whose checkpoint, and every result's model
+    description, name that world (the paper's maze adds nothing)."""
+    from efe_glean_ros.experiments.run import model_origin
+    from efe_glean_ros.rollout.collect import collect, save_dataset
+
+    for world, said in (("decoy-cue", " in world decoy-cue"), ("paper", "")):
+        save_dataset(tmp_path / f"{world}.npz", collect(2, 0, world=world))
+        out = tmp_path / f"{world}.pt"
+        assert train_main(["--exp", "2", "--epochs", "2", "--data", str(tmp_path / f"{world}.npz"),
+                           "--out", str(out), "--quiet"]) == 0
+        assert load_checkpoint(out)["data_meta"]["world"] == world
+        assert model_origin(out) == "ours: Exp. 2 trained on seed 0" + said

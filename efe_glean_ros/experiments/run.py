@@ -168,13 +168,16 @@ def shown_path(path: Path) -> str:
 
 def model_origin(path: Path) -> str:
     """Where a checkpoint's network comes from: 'authors: FOLDER' for an imported LibPvrnn
-    network, else 'ours: exp N trained on seed S'."""
+    network, else 'ours: Exp. N trained on seed S' (and 'in world W' where W is not the
+    paper's maze)."""
     from efe_glean_ros.pvrnn.checkpoint import load_checkpoint
 
     made = load_checkpoint(path)["data_meta"]
     if made.get("source") == "LibPvrnn":
         return f"authors: {made.get('folder')}"
-    return f"ours: Exp. {made.get('exp')} trained on seed {made.get('seed')}"
+    world = made.get("world", "paper")
+    return (f"ours: Exp. {made.get('exp')} trained on seed {made.get('seed')}"
+            + ("" if world == "paper" else f" in world {world}"))
 
 
 def open_run(out: Path, config: dict) -> dict:

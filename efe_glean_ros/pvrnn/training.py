@@ -92,7 +92,7 @@ def load_training_array(path: str | Path) -> tuple[np.ndarray, dict]:
     if data.ndim != 3:
         raise ValueError(f"{path}: training data must be (S, T, D), got shape {data.shape}")
     keys = ("exp", "seed", "format", "git_revision", "cs_hold", "mirror", "contact",
-            "colour_sensing")  # what made the set: enough to collect it again
+            "colour_sensing", "world")  # what made the set: enough to collect it again
     return data, {k: meta[k] for k in keys if k in meta}
 
 
