@@ -55,6 +55,13 @@ def test_imported_model_reconstructs_the_authors_training_set(exp, tmp_path, cap
     assert r["colour_accuracy"] >= 0.98
     assert r["rec_pattern_accuracy"] >= 0.98
     assert r["pattern_share_gap"] <= 0.1, r["pattern_counts"]
+    per_unit = tmp_path / "per-unit" / out.name  # the rejected reading, kept for comparison
+    assert import_authors(exp, per_unit, "--reading", "per-unit") == 0
+    scaled = load_model(per_unit)[0].config
+    assert [lay.w for lay in scaled.layers] == pytest.approx(
+        [w * model.config.obs_dim / lay.z for (w, _), lay in zip(stated, scaled.layers,
+                                                                 strict=True)])
+    assert all(h.precision == 1.0 for h in scaled.heads)
     again = tmp_path / "again" / out.name  # the same folder gives the same bytes
     assert import_authors(exp, again) == 0
     assert again.read_bytes() == out.read_bytes()

@@ -19,7 +19,7 @@ import numpy as np
 
 from efe_glean_ros.pvrnn.checkpoint import UNKNOWN_DATA, data_sha256, save_checkpoint
 from efe_glean_ros.pvrnn.inspect_model import reconstruction
-from efe_glean_ros.pvrnn.libpvrnn_import import import_libpvrnn
+from efe_glean_ros.pvrnn.libpvrnn_import import READINGS, import_libpvrnn
 
 IMPORT_REVISION = "none: imported from LibPvrnn"  # the file is a function of the authors'
 # folder alone, so that the same folder gives the same bytes and sha256 at every revision of
@@ -49,9 +49,14 @@ def import_main(argv: Sequence[str] | None = None) -> int:
                    "dataset_path, if it resolves)")
     p.add_argument("--exp", type=int, choices=(1, 2, 3), default=None,
                    help="experiment whose head names to use (default: from the slices)")
+    p.add_argument("--reading", choices=READINGS, default="stated",
+                   help="how the configs' meta-priors are read: as stated on the plain squared "
+                   "error (default; what the stored posteriors imply, docs/authors-models.md) "
+                   "or per-unit (scaled by D / z, against ½ err²)")
     args = p.parse_args(argv)
     try:
-        got = import_libpvrnn(args.folder, args.config, epoch=args.epoch, exp=args.exp)
+        got = import_libpvrnn(args.folder, args.config, epoch=args.epoch, exp=args.exp,
+                              reading=args.reading)
         data_path = _training_set(args, got.settings)
         data = None
         if data_path is not None:

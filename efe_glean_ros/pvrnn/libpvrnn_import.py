@@ -36,11 +36,16 @@ import torch
 
 from efe_glean_ros.pvrnn.config import HeadConfig, LayerConfig, ModelConfig, preset
 from efe_glean_ros.pvrnn.model import PVRNN
+from efe_glean_ros.pvrnn.recommended_settings import scaled_per_unit
 
 LIBPVRNN_HEADS = {"fc": "tanh", "sm_out": "softmax"}  # LibPvrnn output layer → head kind
 # An "fc" head's Gaussian precision in this project's units: LibPvrnn trains on (x − x̂)²,
 # twice this project's ½ (x − x̂)² (measured: `posterior_balance`, docs/authors-models.md)
 FC_PRECISION = 2.0
+# How the configs' w and beta are read: "stated" (the default, as measured), or "per-unit":
+# both scaled by D / z against ½ err² on every head, the reading the stored posteriors
+# reject, kept so that the comparison can be rerun
+READINGS = ("stated", "per-unit")
 # Heads whose channels the authors ordered otherwise, per experiment: our channel k of the
 # head is their channel order[k]. Their Exp. 3 range beams are NE, NW, SE, SW (read off
 # their training set: at the start, slightly right of the stem's axis, the third beam is the
@@ -173,9 +178,12 @@ def _head_names(exp: int | None, sizes: list[int], kinds: list[str],
 
 
 def import_libpvrnn(folder: str | Path, config_path: str | Path, epoch: int | None = None,
-                    exp: int | None = None) -> Imported:
+                    exp: int | None = None, reading: str = "stated") -> Imported:
     """Read a LibPvrnn result folder and its training config into a PVRNN (see the module
-    docstring for the mapping); LibPvrnnError (a ValueError) naming the file otherwise."""
+    docstring for the mapping); LibPvrnnError (a ValueError) naming the file otherwise.
+    reading: how the meta-priors are read (`READINGS`)."""
+    if reading not in READINGS:
+        raise ValueError(f"reading must be one of {READINGS}, got {reading!r}")
     folder, config_path = Path(folder), Path(config_path)
     toml = read_toml(config_path)
     outputs, rnn = _layers(config_path, toml)
@@ -202,7 +210,8 @@ def import_libpvrnn(folder: str | Path, config_path: str | Path, epoch: int | No
             raise _fail(meta_path, f"slice {name!r} has rawDim {norm.get('rawDim')}, the "
                         f"config's slice is {size}")
         heads.append(HeadConfig(name, at, size, kind,
-                                precision=1.0 if kind == "softmax" else FC_PRECISION))
+                                precision=1.0 if kind == "softmax" or reading == "per-unit"
+                                else FC_PRECISION))
         at += size
         if kind != "softmax" and norm.get("enableNorm"):
             lo, hi = float(norm["rawMin"]), float(norm["rawMax"])
@@ -230,6 +239,8 @@ def import_libpvrnn(folder: str | Path, config_path: str | Path, epoch: int | No
                          sigma_max=float(net.get("sigma_max", 5.0)), norm_range=norm_range,
                          name=f"exp{exp}", initial_state="zero" if fixed_h0 else "learned",
                          first_prior="unit" if fixed_zp0 else "learned")
+    if reading == "per-unit":
+        config = scaled_per_unit(config, first_step=True)
     model = PVRNN(config)
     perm = list(range(at))
     for head in heads:
