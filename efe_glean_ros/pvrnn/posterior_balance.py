@@ -23,6 +23,7 @@ figures on a network trained here with known w and on the authors' three.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 
 import numpy as np
@@ -73,7 +74,7 @@ def implied_meta_prior(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[T
     "samples", "seed"}."""
     if samples < 1:
         raise ValueError(f"samples must be >= 1, got {samples}")
-    model = model.double()
+    model = copy.deepcopy(model).double()  # the caller's model keeps its dtype
     mu = [a.detach().double().clone().requires_grad_() for a in a_mu]
     sigma = [a.detach().double().clone().requires_grad_() for a in a_sigma]
     target = target.double()
@@ -84,7 +85,6 @@ def implied_meta_prior(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[T
         g = _gradients(model, mu, sigma, target, eps)
         total = g if total is None else [[a + b for a, b in zip(ta, tb, strict=True)]
                                          for ta, tb in zip(total, g, strict=True)]
-    model.float()
     mean = [[(v / samples).numpy() for v in term] for term in total]
     layers = []
     for i, lay in enumerate(model.config.layers):
