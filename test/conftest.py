@@ -45,6 +45,14 @@ class Stack:
 
         self.probe.spin_until(check, timeout, what, self.logs)
 
+    def await_publisher(self, subscription, what: str, timeout: float = 30.0) -> None:
+        """Spin until the probe's `subscription` has matched a publisher. Why: a simulator run
+        with max_trials 1 exits once the readers it has matched acknowledged its trial end, and
+        its start gate waits only for the listeners its graph already shows; a probe that its
+        discovery has not reached yet would never hear the end. Call before starting the node
+        that opens the gate (the agent)."""
+        self.spin_until(lambda: subscription.get_publisher_count() >= 1, timeout, what)
+
     def call_idempotent(self, client, request, what: str, timeout: float = 30.0,
                         resend_s: float = 3.0):
         """The answer of a service call that may be repeated (set_parameters): re-sent every

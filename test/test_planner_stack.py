@@ -148,7 +148,7 @@ def test_the_planning_agent_shows_the_contract(stack, tmp_path: Path) -> None:
         c.WAYPOINT.qos.profile())
     node.create_subscription(MarkerArray, c.CANDIDATES.name, candidates.append,
                              c.CANDIDATES.qos.profile())
-    node.create_subscription(
+    trial = node.create_subscription(
         DiagnosticStatus, c.TRIAL.name,
         lambda m: ended.append(True) if status_values(m)["event"] == "end" else None,
         c.TRIAL.qos.profile())
@@ -158,6 +158,7 @@ def test_the_planning_agent_shows_the_contract(stack, tmp_path: Path) -> None:
     stack.start("maze_sim", exp=2, seed=5, trial_steps=4, max_trials=1,
                 wait_for_subscribers=1)
     stack.start("controller", exp=2, wait_for_subscribers=1)
+    stack.await_publisher(trial, "the simulator's trial events")
     agent = stack.start("agent", exp=2, policy="efe-glean", samples=5, iterations=3, seed=1,
                         wait_for_subscribers=2)
     stack.spin_until(lambda: ended, 120.0, "the end of the planner's trial")

@@ -19,7 +19,9 @@ def test_teacher_trial_in_realtime_mode(stack) -> None:
     stack.probe.node.create_subscription(
         DiagnosticStatus, c.TRIAL.name, lambda m: events.append(status_values(m)),
         c.TRIAL.qos.profile())
-    stack.start("maze_sim", exp=2, step_mode="realtime", realtime_factor=5.0, seed=3,
+    # factor 1 (0.5 s a step): a process starved for a second or two on a loaded machine
+    # costs the teacher a few of its spare steps, not the trial (16 steps of catch-up)
+    stack.start("maze_sim", exp=2, step_mode="realtime", realtime_factor=1.0, seed=3,
                 goal_side="right", wait_for_subscribers=1)
     stack.start("controller", exp=2, step_mode="realtime")
     stack.start("agent", exp=2, policy="teacher", pattern="goal", wait_for_subscribers=1)

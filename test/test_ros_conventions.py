@@ -106,7 +106,7 @@ def test_a_trial_runs_with_use_sim_time_on_every_node(stack) -> None:
     from diagnostic_msgs.msg import DiagnosticStatus
 
     events: list[dict] = []
-    stack.probe.node.create_subscription(
+    trial = stack.probe.node.create_subscription(
         DiagnosticStatus, c.TRIAL.name, lambda m: events.append(conv.status_values(m)),
         c.TRIAL.qos.profile())
     sim_time = {"use_sim_time": True}
@@ -115,6 +115,7 @@ def test_a_trial_runs_with_use_sim_time_on_every_node(stack) -> None:
                 realtime_factor=4.0, **realtime)
     stack.may_exit.add("maze_sim")
     stack.start("controller", exp=2, wait_for_subscribers=1, **realtime)
+    stack.await_publisher(trial, "the simulator's trial events")
     stack.start("agent", exp=2, policy="teacher", wait_for_subscribers=1, **sim_time)
     stack.spin_until(lambda: any(e["event"] == "end" for e in events), 120.0, "the trial's end")
     end = next(e for e in events if e["event"] == "end")
@@ -154,8 +155,9 @@ def test_cmd_vel_as_twist_stamped_drives_a_trial_and_is_recorded_so(stack, tmp_p
     events: list[dict] = []
     commands: list[TwistStamped] = []
     node = stack.probe.node
-    node.create_subscription(DiagnosticStatus, c.TRIAL.name,
-                             lambda m: events.append(conv.status_values(m)), c.TRIAL.qos.profile())
+    trial = node.create_subscription(DiagnosticStatus, c.TRIAL.name,
+                                     lambda m: events.append(conv.status_values(m)),
+                                     c.TRIAL.qos.profile())
     node.create_subscription(TwistStamped, c.CMD_VEL.name, commands.append,
                              c.CMD_VEL_STAMPED.qos.profile())
     stamped = {"cmd_vel_stamped": True}
@@ -164,6 +166,7 @@ def test_cmd_vel_as_twist_stamped_drives_a_trial_and_is_recorded_so(stack, tmp_p
     stack.may_exit.add("maze_sim")
     # no command before the simulator, the recorder and this probe have all matched
     stack.start("controller", exp=2, wait_for_subscribers=3, **stamped)
+    stack.await_publisher(trial, "the simulator's trial events")
     stack.start("agent", exp=2, policy="teacher")
     stack.spin_until(lambda: any(e["event"] == "end" for e in events), 120.0, "the trial's end")
     assert next(e for e in events if e["event"] == "end")["success"] == "true", stack.logs()
