@@ -14,13 +14,14 @@ import subprocess
 import time
 from pathlib import Path
 
+from repo_paths import REPO
 from ros_harness import new_domain_id, ros_env
 
 from efe_glean_ros.recording.bag_reader import read_bag
 from efe_glean_ros.recording.summary import trial_events
 from msg_defs import contract as c
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 STACKS = {"robot1": "left", "robot2": "right"}  # namespace: goal side
 
 

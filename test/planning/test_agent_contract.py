@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from planning_agent_helpers import percepts, tiny_model
+from repo_paths import REPO
 
 from efe_glean_ros.control.decision import Percept
 from efe_glean_ros.planning import agent_config, observation_rows
@@ -19,7 +20,7 @@ from efe_glean_ros.planning.agent import EfeGleanAgent
 from efe_glean_ros.planning.agent_config import AgentConfig
 from efe_glean_ros.planning.observation_rows import observation_row
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 
 
 def test_observation_rows_and_constants_match_the_simulator_side():

@@ -14,14 +14,13 @@ from pathlib import Path
 
 import pytest
 from ament_index_python.packages import get_package_share_directory
+from repo_paths import REPO
 
 from efe_glean_ros.recording.msg_definitions import (
     SEPARATOR,
     full_definition,
     type_description_hash,
 )
-
-REPO = Path(__file__).resolve().parents[1]
 
 
 def _msg(package: str, name: str) -> str:

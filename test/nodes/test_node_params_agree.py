@@ -6,9 +6,9 @@ a parameter it does not declare."""
 from __future__ import annotations
 
 import ast
-from pathlib import Path
 
 import pytest
+from repo_paths import REPO
 
 from efe_glean_ros.common.settings import Setting
 from efe_glean_ros.experiments.run import build_parser as experiment_parser
@@ -18,7 +18,7 @@ from efe_glean_ros.planning.planner_settings import PLANNER_SETTINGS, agent_conf
 from efe_glean_ros.rollout.trial_command import build_parser as trial_parser
 from msg_defs import contract as c
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 
 
 def _option(parser, setting: Setting):

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 from ros_harness import free_port
-from test_experiment import TINY, experiment, summary
+from test_run import TINY, experiment, summary
 
 HAS_RAY = importlib.util.find_spec("ray") is not None
 

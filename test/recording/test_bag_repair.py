@@ -16,13 +16,11 @@ import pytest
 import yaml
 from bag_samples import TOPICS, _schedule
 from mcap.reader import make_reader
+from repo_paths import REPO
 from rosbags.highlevel import AnyReader
 
 from efe_glean_ros.recording.bag_reader import BagError, read_bag
 from efe_glean_ros.recording.bag_repair import repair_bag
-
-REPO = Path(__file__).resolve().parents[1]
-
 
 CHILD = """
 import os, pickle, signal, sys

@@ -9,10 +9,11 @@ import json
 from pathlib import Path
 
 import pytest
+from repo_paths import TEST_DATA
 
 from efe_glean_ros.experiments.run import experiment_main
 
-DATA = Path(__file__).resolve().parent / "data" / "seeded_runs"
+DATA = TEST_DATA / "seeded_runs"
 COMMANDS = {
     "exp1": ["--exp", "1", "--trials", "3", "--samples", "8", "--iterations", "5"],
     "exp2": ["--exp", "2", "--trials", "2", "--samples", "6", "--iterations", "4"],

@@ -8,11 +8,11 @@ import math
 import subprocess
 import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from repo_paths import REPO
 
 from efe_glean_ros.pvrnn.config import HeadConfig, LayerConfig, ModelConfig, preset
 from efe_glean_ros.pvrnn.free_energy import evidence_free_energy, gaussian_kl
@@ -294,5 +294,5 @@ def test_core_imports_neither_rclpy_nor_maze_sim():
             "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'maze_sim')]; "
             "print(bad); sys.exit(1 if bad else 0)")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=120, cwd=Path(__file__).resolve().parents[1])
+                          timeout=120, cwd=REPO)
     assert done.returncode == 0, done.stdout + done.stderr

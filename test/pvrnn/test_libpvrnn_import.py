@@ -10,12 +10,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from repo_paths import SHARED
 
 from efe_glean_ros.pvrnn.checkpoint import load_model
 from efe_glean_ros.pvrnn.import_command import import_main
 from efe_glean_ros.pvrnn.inspect_model import inspect_checkpoint
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
+SHARED = SHARED
 MODELS, DATA = SHARED / "reference-models", SHARED / "reference-data"
 AUTHORS = {  # exp: (result folder, training config, training set)
     1: ("2d_pftagentdsg", "2d_pftdsg.toml", "pftmazeds_20_3_10.npy"),

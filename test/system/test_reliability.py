@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, Twist
+from repo_paths import REPO
 from ros_harness import NodeProcess, Probe, new_domain_id
 
 from efe_glean_ros.recording.bag_reader import read_bag
@@ -297,7 +298,7 @@ def test_two_stacks_on_two_domains_do_not_hear_each_other(stack, tmp_path: Path)
 
 
 def test_the_scripts_keep_discovery_on_this_host_by_default() -> None:
-    env_sh = Path(__file__).resolve().parents[1] / "launch_scripts" / "env.sh"
+    env_sh = REPO / "launch_scripts" / "env.sh"
     out = subprocess.run(
         ["bash", "-c", f'EFE_SKIP_SETUP=1 source "{env_sh}"; '
                        'echo "$ROS_AUTOMATIC_DISCOVERY_RANGE $ROS_DOMAIN_ID"'],

@@ -6,9 +6,10 @@ from __future__ import annotations
 import subprocess
 from pathlib import Path
 
+from repo_paths import REPO
 from ros_harness import new_domain_id, ros_env
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 
 
 def test_run_demo_ends_with_a_success_line_a_bag_and_a_figure(tmp_path: Path) -> None:

@@ -5,10 +5,10 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
+from repo_paths import SHARED
 
 from efe_glean_ros.pvrnn.config import preset
 from efe_glean_ros.pvrnn.inspect_command import inspect_main
@@ -17,7 +17,7 @@ from efe_glean_ros.pvrnn.training import train
 from efe_glean_ros.pvrnn.trajectory_patterns import classify, cs_consistency, expected_patterns
 from efe_glean_ros.rollout.collect import collect, save_dataset
 
-REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference-data"
+REFERENCE = SHARED / "reference-data"
 REF_FILES = {2: "pftmazemsgs_80_25_10.npy", 3: "pftmazeobsv3s_64_60_12.npy"}
 
 

@@ -6,17 +6,17 @@ from __future__ import annotations
 import math
 import subprocess
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from repo_paths import REPO
 from ros_harness import VENV_BIN, NodeProcess, ros_env
 
 from msg_defs import contract as c
 from msg_defs import conversions as conv
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 CONFIGS = sorted((ROOT / "config").glob("*.yaml"))
 
 

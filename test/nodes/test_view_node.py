@@ -17,12 +17,13 @@ import subprocess
 import time
 from pathlib import Path
 
+from repo_paths import REPO
 from ros_harness import free_port, new_domain_id, ros_env
 
 from efe_glean_ros.nodes.view_node import VIEW_CHANNELS
 from msg_defs import contract as c
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 LAYOUT = ROOT / "config" / "foxglove-layout.json"
 SERVED = {*(t.name for t in c.TOPICS), c.DIAGNOSTICS.name, *VIEW_CHANNELS}
 TINY = {"samples": 4, "iterations": 3}  # the agent's planner: it only has to publish

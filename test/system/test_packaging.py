@@ -10,8 +10,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from repo_paths import REPO
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 VENV_BIN = Path(sys.executable).parent
 EXECUTABLES = ("maze_sim", "controller", "agent", "recorder", "replay", "view", "efe-glean")
 CORES = ("maze_sim.geometry", "maze_sim.world", "maze_sim.teacher", "maze_sim.discrete_env",

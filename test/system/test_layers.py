@@ -1,6 +1,6 @@
 """The package's shape, as a contract CI checks: layers import only downwards, no module
 imports itself back through others, no source file outgrows a reading, and the top level
-holds only folders and the entry module.
+holds only folders and the entry module; and the test tree mirrors the layers.
 
 The layer order, lowest first (a layer may import its own modules and any lower layer's):
 
@@ -21,7 +21,9 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from repo_paths import REPO
+
+ROOT = REPO
 PACKAGES = ("efe_glean_ros", "maze_sim", "msg_defs")
 LAYERS = (
     ("maze_sim",),
@@ -36,6 +38,12 @@ LAYERS = (
     ("efe_glean_ros.cli",),
 )
 MAX_LINES = 400
+# test/<layer>/test_<module>[_<aspect>].py tests that layer's module; test/system/ holds the
+# tests of the whole stack and the repository, test/models/ those of the shipped networks
+TEST_LAYERS = {"maze_sim": ROOT / "maze_sim", "msg_defs": ROOT / "msg_defs",
+               **{p.name: p for p in (ROOT / "efe_glean_ros").iterdir()
+                  if p.is_dir() and (p / "__init__.py").exists()}}
+WHOLE = ("system", "models")
 
 
 def _modules() -> dict[str, Path]:
@@ -125,3 +133,23 @@ def test_the_package_top_level_holds_only_folders_and_the_entry_module():
         if p.is_file() and p.suffix == ".py" and p.name not in ("__init__.py", "cli.py")
     )
     assert not loose, f"modules outside a layer folder: {loose}"
+
+
+def test_the_test_tree_mirrors_the_layers():
+    """Each test file sits in its layer's folder and is named after the module it tests, so
+    a module's tests are found from its name (the shared helpers stay at test/'s top)."""
+    tests = ROOT / "test"
+    misplaced = [p.name for p in tests.glob("test_*.py")]
+    for folder in sorted(p for p in tests.iterdir() if p.is_dir() and p.name != "data"):
+        if folder.name in WHOLE:
+            continue
+        if folder.name not in TEST_LAYERS:
+            misplaced.append(f"{folder.name}/ (no such layer)")
+            continue
+        modules = {m.stem for m in TEST_LAYERS[folder.name].glob("*.py")} - {"__init__"}
+        misplaced += [
+            f"{folder.name}/{path.name}" for path in sorted(folder.glob("test_*.py"))
+            if not any(path.stem == f"test_{m}" or path.stem.startswith(f"test_{m}_")
+                       for m in modules)
+        ]
+    assert not misplaced, f"test files that name no module of their layer: {misplaced}"

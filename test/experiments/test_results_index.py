@@ -6,9 +6,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from repo_paths import REPO
+
 from efe_glean_ros.experiments.results_index import index_markdown, inside, results_main
 
-RESULTS = Path(__file__).resolve().parents[1] / "results"
+RESULTS = REPO / "results"
 
 
 def test_the_committed_index_is_what_the_committed_summaries_give():

@@ -12,9 +12,10 @@ import time
 from pathlib import Path
 
 import pytest
+from repo_paths import REPO
 from ros_harness import new_domain_id, ros_env
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 
 
 def run_stack(tmp_path: Path, victim: str) -> tuple[str, int]:

@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import re
 import subprocess
-from pathlib import Path
+
+from repo_paths import REPO
 
 from msg_defs.contract_table import contract_markdown
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 README = ROOT / "README.md"
 MAX_README_LINES = 300
 # The words of a development process, each spelt in pieces so that this file does not match

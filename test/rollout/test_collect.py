@@ -14,10 +14,10 @@ Tolerances (ours vs theirs) and why:
 from __future__ import annotations
 
 from collections import Counter
-from pathlib import Path
 
 import numpy as np
 import pytest
+from repo_paths import SHARED
 
 from efe_glean_ros.rollout.collect import (
     Dataset,
@@ -32,7 +32,7 @@ from efe_glean_ros.rollout.collect import (
     save_dataset,
 )
 
-REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference-data"
+REFERENCE = SHARED / "reference-data"
 REF_FILES = {1: "pftmazeds_20_3_10.npy", 2: "pftmazemsgs_80_25_10.npy",
              3: "pftmazeobsv3s_64_60_12.npy"}
 SHAPES = {1: (20, 3, 10), 2: (80, 25, 10), 3: (64, 60, 12)}
