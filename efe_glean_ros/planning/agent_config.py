@@ -107,8 +107,8 @@ class AgentConfig:
     # step to step. 'all': one window for both, averaged (every sample then
     # starts the next error regression from the same A)
     er_kl: str = "sum"  # how the window's KL enters error regression and plan generation:
-    # 'sum' eq. 6 as in training; 'window-mean' divided by the window's width, as the
-    # authors' library does (`error_regression.kl_scale_of`)
+    # 'sum' eq. 6 as in training; 'window-mean' divided by the window's width, an
+    # alternative reading (`error_regression.kl_scale_of`)
     plan_init: str = "zero"  # where plan generation starts the future A: 'zero' the paper's
     # (A = 0 at the first plan, then the synced A), 'prior' at every step each sample's own
     # prior rollout (`plan_generation.start_at_prior`, docs/agent.md)

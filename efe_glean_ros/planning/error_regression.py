@@ -267,10 +267,11 @@ def past_free_energy(model: PVRNN, window: AdaptiveWindow, target: Tensor,
 def kl_scale_of(kl_norm: str, width: int) -> float:
     """The factor on the meta-prior when a window of `width` steps is fitted.
 
-    'sum': 1, eq. 6 as in training. 'window-mean': 1 / width, as the authors' library
-    does in error regression and plan generation (its KL gradient there is divided by the
-    window's current size, the reconstruction's is not), so a long window fits its
-    observations with a KL term a window-length weaker than training's.
+    'sum': 1, eq. 6 as in training. 'window-mean': 1 / width, a KL divided by the window's
+    current size while the reconstruction is not, so that a long window fits its
+    observations with a KL term a window-length weaker than training's. The authors'
+    scripts leave the weighting of a window to their closed library and show neither
+    (docs/agent.md); 'window-mean' is kept as the alternative to measure.
     """
     if kl_norm not in KL_NORMS:
         raise ValueError(f"kl_norm must be one of {KL_NORMS}, got {kl_norm!r}")

@@ -64,7 +64,7 @@ PLANNER_SETTINGS: tuple[Setting, ...] = (
              "(all: every sample restarts from the same belief)", choices=SYNC_MODES),
     _planner("er_kl", "sum", "how the window's KL enters error regression and plan "
              "generation: sum (eq. 6 as in training) or window-mean (divided by the window's "
-             "width, as the authors' library does)", choices=KL_NORMS),
+             "width, an alternative the authors' scripts do not rule out)", choices=KL_NORMS),
     _planner("plan_init", "zero", "where plan generation starts the future steps: zero (the "
              "paper's: A = 0 at a trial's first plan, then the A synced over the candidates) "
              "or prior (at every step each sample's own prior rollout)", choices=PLAN_INITS),

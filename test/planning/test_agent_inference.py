@@ -196,8 +196,8 @@ def test_the_sync_averages_the_plan_a_and_leaves_each_belief_its_own():
 
 
 def test_er_kl_window_mean_weakens_the_kl_of_the_fit():
-    """er_kl 'window-mean' (the authors' library) divides the window's KL by its width in
-    error regression and plan generation: the belief then sits further from the prior
+    """er_kl 'window-mean' divides the window's KL by its width in error regression and
+    plan generation: the belief then sits further from the prior
     (more KL in the past) than under 'sum'; an unknown mode is refused."""
     kls = {}
     for mode in ("sum", "window-mean"):

@@ -127,8 +127,7 @@ def test_packed_adam_is_torch_adam():
 def test_kl_scale_is_a_scaled_meta_prior_on_both_paths():
     """kl_scale multiplies every meta-prior of the window: the packed and the autograd
     optimisers agree under it, and it is the same fit as a model whose w (and first-step
-    weight) are scaled; 'window-mean' is 1 / width (the authors' library's error
-    regression)."""
+    weight) are scaled; 'window-mean' is 1 / width."""
     from efe_glean_ros.planning.error_regression import kl_scale_of
 
     model, a_mu, a_sigma, _, state, target = random_case(preset(3), 3, 5, first=True)
