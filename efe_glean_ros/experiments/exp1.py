@@ -33,6 +33,10 @@ What the extrinsic term scores (`GOAL_STEPS`): 'all' the goal channels at both f
 steps, σ² the MAD (eq. 7 as the paper writes it); 'final' the goal channels where the policy
 ends, σ² the MAD; 'masked' the colour (against red) and goal channels where the policy ends,
 σ² = 1 (the authors' Exp. 1 script masks its target so and uses no MAD precision).
+How a predicted block is compared with its target (`TARGET_ERRORS`, score 'sample' only):
+'squared' (ḡ − ĝ)², eq. 7; 'nll' the cross-entropy −Σ ĝ log ḡ of the softmax heads, in
+nats: the paper's Table 2 reports G ≈ 10 for the samples that miss the goal, which a squared
+error of probabilities (at most 2 per head) cannot reach (docs/agent.md).
 
 The past target is the observation as sensed: in Exp. 1 the goal channels are an
 observation, "standing on red", not a standing goal (the final sensation) as in Exp. 2
@@ -52,6 +56,7 @@ import numpy as np
 import torch
 
 from efe_glean_ros.common.stats import mean_sd, wilson
+from efe_glean_ros.planning.efe_terms import TARGET_ERRORS
 from maze_sim.geometry import COLOUR_NAMES
 
 BETAS = (0.1, 1.0, 10.0, 100.0)  # Table A1
@@ -62,17 +67,23 @@ SCORES = ("lookahead", "contingent", "sample")  # how a sample is scored (module
 def first_step(model, seed: int, index: int, samples: int, iterations: int,
                lr: float = 0.1, goal_steps: str = "final", er_kl: str = "sum",
                plan_init: str = "zero", score: str = "sample",
-               extrinsic_scale: float = 0.5) -> dict:
+               extrinsic_scale: float = 0.5, target_error: str = "squared") -> dict:
     """One seeded Exp. 1 trial's first decision; a JSON-able dict (see the module doc).
     er_kl: how the window's KL enters both fits (`error_regression.kl_scale_of`);
     plan_init: where plan generation starts the future A (`generate_plans`' init);
     score: 'lookahead' G = eq. 7 + `contingent_risk` with the samples' tree pooled with
     `exp1_lookahead.imagined_risks`; 'contingent' the samples alone; 'sample' eq. 7.
-    extrinsic_scale: the factor on the extrinsic term (0.5: eq. 7's 1/(2σ²))."""
+    extrinsic_scale: the factor on the extrinsic term (0.5: eq. 7's 1/(2σ²)).
+    target_error: 'squared' or 'nll' (`TARGET_ERRORS`; 'nll' with score 'sample' only)."""
     if goal_steps not in GOAL_STEPS:
         raise ValueError(f"goal_steps must be one of {GOAL_STEPS}, got {goal_steps!r}")
     if score not in SCORES:
         raise ValueError(f"score must be one of {SCORES}, got {score!r}")
+    if target_error not in TARGET_ERRORS:
+        raise ValueError(f"target_error must be one of {TARGET_ERRORS}, got {target_error!r}")
+    if target_error != "squared" and score != "sample":
+        raise ValueError(f"score {score!r} compares the model's answers by the squared error; "
+                         f"target_error {target_error!r} goes with score 'sample'")
     from efe_glean_ros.control.decision import agent_seed
     from efe_glean_ros.experiments.exp1_lookahead import imagined_risks, predicted_moves
     from efe_glean_ros.planning.contingent import contingent_risk, leaf_paths
@@ -99,16 +110,18 @@ def first_step(model, seed: int, index: int, samples: int, iterations: int,
     seen = plans.plan[..., config.head("colour").channels].argmax(-1)  # (N, F)
     colours = [COLOUR_NAMES[int(k)] for k in seen[:, -1]]
     if goal_steps == "all":
-        extrinsic = plans.extrinsic
+        extrinsic = extrinsic_scale * extrinsic_term(plans.goal_pred, goal_pref, plans.sigma2,
+                                                     target_error)
     elif goal_steps == "final":
         extrinsic = extrinsic_scale * extrinsic_term(plans.goal_pred[:, -1:], goal_pref,
-                                                     plans.sigma2)
+                                                     plans.sigma2, target_error)
     else:  # the authors' script: last step's colour (red) and goal channels, σ² = 1
         red = torch.zeros(config.head("colour").size, dtype=model.dtype)
         red[COLOUR_NAMES.index("red")] = 1.0
         colour = plans.plan[:, -1:, config.head("colour").channels]
-        extrinsic = extrinsic_scale * (extrinsic_term(colour, red, 1.0)
-                                       + extrinsic_term(plans.goal_pred[:, -1:], goal_pref, 1.0))
+        extrinsic = extrinsic_scale * (
+            extrinsic_term(colour, red, 1.0, target_error)
+            + extrinsic_term(plans.goal_pred[:, -1:], goal_pref, 1.0, target_error))
     efe = expected_free_energy(extrinsic, plans.epistemic).numpy().astype(float)
     moves = predicted_moves(places.tolist())
     paths = (leaf_paths(places.tolist(), seen.tolist(), lambda p: moves.get(p[-2], ()))
@@ -121,7 +134,7 @@ def first_step(model, seed: int, index: int, samples: int, iterations: int,
                   if score != "sample" else np.zeros(len(efe)))
     efe = (efe + contingent).tolist()
     return {"trial_index": index, "goal_side": env.goal_side, "goal_steps": goal_steps,
-            "score": score, "contingent_risk": contingent.tolist(),
+            "score": score, "target_error": target_error, "contingent_risk": contingent.tolist(),
             "imagined_risks": [[*path, float(np.mean(r))] for path, r in imagined.items()],
             "policies": [list(p) for p in policies], "final_colours": colours,
             "seen": seen.tolist(),  # (N, F) colour index per future step

@@ -40,7 +40,10 @@ HEADER = ["# Results", "",
           "--trials 100 --variant extended --out DIR` gives `table2/archive/table2/"
           "summary.json`'s results key for key. The rows named `…-per-unit-import` ran the "
           "authors' networks imported with their meta-priors scaled by D / z, which their "
-          "stored posteriors reject (`docs/authors-models.md`).", ""]
+          "stored posteriors reject (`docs/authors-models.md`). The Table 2 rows named "
+          "`…-squared-error` ran the `reference` variant when it compared Exp. 1's softmax "
+          "heads with their targets by the squared error (`--exp1-target-error squared` "
+          "runs it so).", ""]
 
 
 def load_rows(root: Path) -> dict[str, list[tuple[str, dict]]]:

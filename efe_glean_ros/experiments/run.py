@@ -87,6 +87,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "later move chosen after the colour seen, from the samples alone "
                          "(contingent) or pooled with the model's answer for every path "
                          "(lookahead: extended)")
+    planner.add_argument("--exp1-target-error", choices=("squared", "nll"), default=None,
+                         help="Exp. 1: compare the predicted colour and goal with their "
+                         "targets by the squared error (squared: eq. 7, the paper and "
+                         "extended variants') or by the softmax heads' cross-entropy in nats "
+                         "(nll: the reference variant's; with --exp1-score sample)")
     add_world_options(p.add_argument_group("world (Exp. 2 and 3)"))
     return p
 
@@ -100,6 +105,11 @@ def check_args(args: argparse.Namespace) -> None:
     check_planner_values(planner_values(args), args.agent)
     if args.exp == 1 and args.agent != "efe-glean":
         raise ValueError("Exp. 1 (Table 2) is an EFE-GLean analysis: --agent efe-glean")
+    if args.exp == 1:
+        force = settings_in_force(args)
+        if force["exp1_target_error"] != "squared" and force["exp1_score"] != "sample":
+            raise ValueError(f"--exp1-target-error {force['exp1_target_error']} goes with "
+                             f"--exp1-score sample, not {force['exp1_score']}")
     if args.executor == "ray" and importlib.util.find_spec("ray") is None:
         raise ValueError("--executor ray needs Ray installed (the pinned extra: "
                          "EFE_WITH_RAY=1 launch_scripts/setup.sh)")
@@ -113,7 +123,8 @@ def model_path(args: argparse.Namespace) -> Path:
     return Path(args.model).resolve() if args.model else default_model_path(args.exp)
 
 
-EXP1_SETTINGS = ("exp1_score", "exp1_goal_steps", "extrinsic_scale")  # what Exp. 1 uses
+EXP1_SETTINGS = ("exp1_score", "exp1_goal_steps", "exp1_target_error",
+                 "extrinsic_scale")  # what Exp. 1 uses
 MAZE_SETTINGS = ("selection", "risk", "evidence_margin", "epistemic_pool", "extrinsic_scale")
 
 
@@ -233,6 +244,7 @@ def run_trials(config: dict, model_file: Path, todo: Sequence[int], workers: int
     if config["exp"] == 1:
         overrides["goal_steps"] = config["exp1_goal_steps"]
         overrides["score"] = config["exp1_score"]
+        overrides["target_error"] = config["exp1_target_error"]
     world = {k: config[k] for k in WORLD_DEFAULTS if k in config}
     init = (config["exp"], config["agent"], str(model_file), overrides, world)
     if executor == "ray":

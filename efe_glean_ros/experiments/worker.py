@@ -44,7 +44,8 @@ def run_trial_here(seed: int, index: int) -> dict:
         out = first_step(_WORKER["model"], seed, index, o["samples"], o["er_iterations"],
                          goal_steps=o["goal_steps"], er_kl=o["er_kl"],
                          plan_init=o["plan_init"], score=o["score"],
-                         extrinsic_scale=o["extrinsic_scale"])
+                         extrinsic_scale=o["extrinsic_scale"],
+                         target_error=o["target_error"])
         out["wall_s"] = time.perf_counter() - started
     else:
         from maze_sim.world_params import WorldParams

@@ -43,10 +43,19 @@ from efe_glean_ros.planning.profiles import SELECTION_RULES
 MAD_FLOOR = 1e-3  # σ² floor in model (normalised) position units ≈ 1.7 mm in Exp. 2: when
 # every candidate predicts the same path the MAD is 0 and the precision 1/σ² would be
 # infinite; 1e-3 caps the precision at 1000, far above the values seen in trials (1–100).
+PROBABILITY_FLOOR = 1e-30  # a softmax probability that underflowed to 0 costs 69 nats, not ∞
 
 
-def extrinsic_term(goal_pred: Tensor, goal_pref: Tensor, sigma2: Tensor | float) -> Tensor:
+TARGET_ERRORS = ("squared", "nll")  # how a predicted goal block is compared with ĝ
+
+
+def extrinsic_term(goal_pred: Tensor, goal_pref: Tensor, sigma2: Tensor | float,
+                   error: str = "squared") -> Tensor:
     """(1/σ²) · mean over future steps of Σ_k (ḡ_k − ĝ_k)²: the prior-preference cost.
+
+    error 'nll' puts −Σ_k ĝ_k log ḡ_k (the cross-entropy of a probability head, in nats)
+    in place of the squared error: a softmax head's error as a PV-RNN's likelihood of
+    categorical data counts it (docs/agent.md, "The target error of Exp. 1").
 
     goal_pred (N, F, G): each candidate's predicted goal block at its F future steps (model
     units: probabilities for a softmax goal head, normalised values for a linear one).
@@ -55,9 +64,15 @@ def extrinsic_term(goal_pred: Tensor, goal_pref: Tensor, sigma2: Tensor | float)
     """
     if goal_pred.dim() != 3:
         raise ValueError(f"goal_pred must be (N, F, G), got {tuple(goal_pred.shape)}")
-    sq = ((goal_pred - goal_pref.to(goal_pred)) ** 2).sum(-1)  # (N, F) summed over G
+    if error not in TARGET_ERRORS:
+        raise ValueError(f"error must be one of {TARGET_ERRORS}, got {error!r}")
+    pref = goal_pref.to(goal_pred)
+    if error == "nll":
+        err = -(pref * goal_pred.clamp_min(PROBABILITY_FLOOR).log()).sum(-1)  # (N, F)
+    else:
+        err = ((goal_pred - pref) ** 2).sum(-1)  # (N, F) summed over G
     sigma2 = torch.as_tensor(sigma2, dtype=goal_pred.dtype, device=goal_pred.device)
-    return sq.mean(-1) / sigma2  # (N,)
+    return err.mean(-1) / sigma2  # (N,)
 
 
 def epistemic_term(kl_future: Sequence[Tensor] | Tensor, weights: Tensor) -> Tensor:

@@ -6,7 +6,8 @@ published scripts and this project's additions decide differently, in one table.
   candidate scored by its own G; Exp. 1 scores eq. 7 over both future steps.
 - `reference`: where the authors' scripts differ from the text: they keep executing the
   plan they chose until a candidate beats the G recorded when it was chosen ('follow'), and
-  Exp. 1 scores the colour and goal where the policy ends, with σ² = 1 ('masked').
+  Exp. 1 scores the colour and goal where the policy ends, with σ² = 1 ('masked'), each
+  softmax head by its cross-entropy ('nll': the magnitudes of the paper's Table 2).
 - `extended`: this project's additions, each also switchable on its own: the contingent
   risk, the evidence margin, the epistemic term pooled over routes and Exp. 1's look-ahead
   (`docs/agent.md`), with eq. 7's extrinsic term without the ½.
@@ -50,6 +51,8 @@ SETTINGS: dict[str, dict[str, dict[str, object]]] = {
                    "extended": _same("lookahead")},
     "exp1_goal_steps": {"paper": _same("all"), "reference": _same("masked"),
                         "extended": _same("final")},
+    "exp1_target_error": {"paper": _same("squared"), "reference": _same("nll"),
+                          "extended": _same("squared")},
 }
 
 

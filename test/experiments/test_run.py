@@ -241,8 +241,9 @@ def test_a_run_records_its_variant_every_setting_in_force_and_the_overrides() ->
     assert (baseline["selection"], baseline["risk"], baseline["evidence_margin"]) == (
         "argmin", "sample", 0.0)
     exp1 = ex.run_config(parse(["--exp", "1", "--variant", "paper", "--out", "x"]))
-    assert (exp1["exp1_score"], exp1["exp1_goal_steps"], exp1["extrinsic_scale"]) == (
-        "sample", "all", 0.5)
+    assert (exp1["exp1_score"], exp1["exp1_goal_steps"], exp1["exp1_target_error"],
+            exp1["extrinsic_scale"]) == ("sample", "all", "squared", 0.5)
+    assert ex.run_config(parse(["--exp", "1", "--out", "x"]))["exp1_target_error"] == "nll"
     assert "selection" not in exp1 and "contact" not in exp1
     assert ex.run_config(parse(["--exp", "1", "--variant", "extended", "--out", "x"]))[
         "exp1_score"] == "lookahead"
@@ -265,6 +266,36 @@ def test_obstacle_contacts_count_the_steps_that_end_touching_the_obstacle():
     rect = obstacle_rect(0.6)  # x 0.6–1.1, y 2.5–3.0
     path = [(1.5, 2.0), (0.85, 2.4), (0.85, 2.3999), (0.85, 2.35), (1.2, 2.6)]
     assert obstacle_contacts(path, rect) == 3 and obstacle_contacts(path, None) == 0
+
+
+def test_exp1_target_error_nll_is_the_softmax_heads_cross_entropy() -> None:
+    """'nll' scores the same plans by −log p(red) − log p(reached) where they end (masked,
+    σ² = 1, eq. 7's ½): a plan that ends elsewhere costs nats, far above the squared
+    error's bound of 2 per head; the look-ahead's squared comparisons refuse it."""
+    import numpy as np
+    import torch
+
+    from efe_glean_ros.experiments.exp1 import first_step
+    from efe_glean_ros.planning.efe_terms import extrinsic_term
+    from efe_glean_ros.planning.loading import MODELS_DIR
+    from efe_glean_ros.pvrnn.checkpoint import load_model
+
+    model = load_model(MODELS_DIR / "exp1.pt")[0].requires_grad_(False)
+    squared = first_step(model, 0, 1, samples=8, iterations=5, goal_steps="masked")
+    nll = first_step(model, 0, 1, samples=8, iterations=5, goal_steps="masked",
+                     target_error="nll")
+    assert nll["target_error"] == "nll" and nll["policies"] == squared["policies"]
+    np.testing.assert_allclose(nll["epistemic"], squared["epistemic"])
+    assert max(squared["extrinsic"]) <= 0.5 * (2 + 2) + 1e-9
+    missed = [e for e, good in zip(nll["extrinsic"], nll["preferred"], strict=True) if not good]
+    assert missed and min(missed) > 2.0
+    probs = torch.tensor([[[0.25, 0.75]]])
+    assert float(extrinsic_term(probs, torch.tensor([0.0, 1.0]), 1.0, "nll")) == \
+        pytest.approx(-np.log(0.75))
+    with pytest.raises(ValueError, match="target_error"):
+        first_step(model, 0, 1, samples=2, iterations=1, target_error="l1")
+    with pytest.raises(ValueError, match="score 'sample'"):
+        first_step(model, 0, 1, samples=2, iterations=1, target_error="nll", score="lookahead")
 
 
 def test_exp1_offers_every_score_of_the_analysis():
