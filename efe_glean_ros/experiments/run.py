@@ -152,6 +152,7 @@ def run_config(args: argparse.Namespace) -> dict:
             "past_window": args.past_window, "beta": args.beta, "sync": args.sync,
             **settings_in_force(args),
             # only when set: they are not variant settings
+            **({"lr": args.lr} if args.lr != SETTING["lr"].default else {}),
             **({"er_kl": args.er_kl} if args.er_kl != "sum" else {}),
             **({"plan_init": args.plan_init} if args.plan_init != "zero" else {}),
             **({"past_window_scope": args.past_window_scope}

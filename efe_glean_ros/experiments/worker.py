@@ -42,7 +42,7 @@ def run_trial_here(seed: int, index: int) -> dict:
         started = time.perf_counter()
         o = _WORKER["overrides"]
         out = first_step(_WORKER["model"], seed, index, o["samples"], o["er_iterations"],
-                         goal_steps=o["goal_steps"], er_kl=o["er_kl"],
+                         lr=o["lr"], goal_steps=o["goal_steps"], er_kl=o["er_kl"],
                          plan_init=o["plan_init"], score=o["score"],
                          extrinsic_scale=o["extrinsic_scale"],
                          target_error=o["target_error"])

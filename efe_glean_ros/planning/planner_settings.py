@@ -62,6 +62,8 @@ PLANNER_SETTINGS: tuple[Setting, ...] = (
     _planner("sync", "plan", "after selection average the plan-generation A only (plan: the "
              "paper's; each error-regression sample keeps its own belief) or the belief too "
              "(all: every sample restarts from the same belief)", choices=SYNC_MODES),
+    _planner("lr", 0.1, "Adam step size on A in error regression and plan generation (the "
+             "paper's and the authors' configs: 0.1)", low=1e-6, high=10.0),
     _planner("er_kl", "sum", "how the window's KL enters error regression and plan "
              "generation: sum (eq. 6 as in training) or window-mean (divided by the window's "
              "width, an alternative the authors' scripts do not rule out)", choices=KL_NORMS),
@@ -107,7 +109,8 @@ def agent_config_fields(values: Mapping[str, object], exp: int) -> dict:
             "past_window_scope": str(v["past_window_scope"]),
             "horizon": int(v["horizon"]) or None, "variant": str(v["variant"]),
             "selection": str(v["selection"] or AUTO), "beta": float(v["beta"]),
-            "sync": str(v["sync"]), "er_kl": str(v["er_kl"]), "plan_init": str(v["plan_init"]),
+            "sync": str(v["sync"]), "lr": float(v["lr"]), "er_kl": str(v["er_kl"]),
+            "plan_init": str(v["plan_init"]),
             "risk": str(v["risk"] or AUTO), "device": str(v["device"]),
             **{name: None if v[name] is None else float(v[name])
                for name in ("evidence_margin", "epistemic_pool", "extrinsic_scale")}}
