@@ -155,9 +155,10 @@ class EfeGleanAgent:
         the same object when config.sync is 'all', and for T-GLean's one posterior)."""
         single = self.config.agent == "t-glean"
         samples = 1 if single else self.config.samples
-        self.window = AdaptiveWindow.empty(self.model, samples, self.device)
+        carried = self.config.adam_state == "carried"
+        self.window = AdaptiveWindow.empty(self.model, samples, self.device, carried)
         self.plan_window = self.window if self.config.sync == "all" or single else \
-            AdaptiveWindow.empty(self.model, samples, self.device)
+            AdaptiveWindow.empty(self.model, samples, self.device, carried)
 
     def snapshot(self) -> AgentSnapshot:
         """Everything the next `step` depends on besides the model and config: restoring it

@@ -47,6 +47,7 @@ import torch
 from efe_glean_ros.planning import variants
 from efe_glean_ros.planning.efe_terms import MAD_FLOOR
 from efe_glean_ros.planning.profiles import (
+    ADAM_STATES,
     KL_NORMS,
     PAST_WINDOW_SCOPES,
     PLAN_INITS,
@@ -109,6 +110,8 @@ class AgentConfig:
     er_kl: str = "sum"  # how the window's KL enters error regression and plan generation:
     # 'sum' eq. 6 as in training; 'window-mean' divided by the window's width, an
     # alternative reading (`error_regression.kl_scale_of`)
+    adam_state: str = "fresh"  # where each step's Adam on A starts: 'fresh' (zero moments)
+    # or 'carried' (the moments the window's last optimisation left, `adam_state`)
     plan_init: str = "zero"  # where plan generation starts the future A: 'zero' the paper's
     # (A = 0 at the first plan, then the synced A), 'prior' at every step each sample's own
     # prior rollout (`plan_generation.start_at_prior`, docs/agent.md)
@@ -164,6 +167,9 @@ class AgentConfig:
             raise ValueError(f"sync must be one of {SYNC_MODES}, got {self.sync!r}")
         if self.er_kl not in KL_NORMS:
             raise ValueError(f"er_kl must be one of {KL_NORMS}, got {self.er_kl!r}")
+        if self.adam_state not in ADAM_STATES:
+            raise ValueError(f"adam_state must be one of {ADAM_STATES}, got "
+                             f"{self.adam_state!r}")
         if self.past_window_scope not in PAST_WINDOW_SCOPES:
             raise ValueError(f"past_window_scope must be one of {PAST_WINDOW_SCOPES}, got "
                              f"{self.past_window_scope!r}")

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from efe_glean_ros.planning.adam_state import AdamState, PackedAdam
 from efe_glean_ros.planning.profiles import KL_NORMS
 from efe_glean_ros.pvrnn.free_energy import evidence_free_energy
 from efe_glean_ros.pvrnn.model import PVRNN, LayerState
@@ -69,7 +70,7 @@ def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Te
                       n_itr: int, lr: float, generator: torch.Generator,
                       eps: Sequence[Tensor] | None = None, resample: bool = True,
                       fused: bool = True, tol: float = 0.0, kl_scale: float = 1.0,
-                      head_weights: Tensor | None = None
+                      head_weights: Tensor | None = None, adam: AdamState | None = None
                       ) -> tuple[list[Tensor], list[Tensor], Tensor]:
     """`n_itr` Adam steps on A minimising Σ_n F_e,n over a window; returns (A^μ, A^σ, losses).
 
@@ -82,7 +83,8 @@ def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Te
     runs the tick kernel (`_optimise_packed`), False plain autograd (the reference).
     kl_scale: a factor on every meta-prior of the window (`kl_scale_of`). head_weights
     (H, T): a factor per head and step on the accuracy term (`reconstruction_nll`); the
-    tick kernel has none, so a fit with them runs on autograd.
+    tick kernel has none, so a fit with them runs on autograd. adam: where Adam's moments
+    start (None: a fresh Adam); updated in place to where they end (`adam_state`).
 
     tol > 0 stops early once converged: when the mean F_e of the last `CONVERGENCE_WINDOW`
     iterations differs from that of the window before by at most tol × its size (means over
@@ -102,9 +104,14 @@ def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Te
 
     if fused and head_weights is None:
         return _optimise_packed(model, a_mu, a_sigma, target, state, first_step, n_itr, lr,
-                                noise, tol, losses, kl_scale)
+                                noise, tol, losses, kl_scale, adam)
     params = [a.detach().clone().requires_grad_(True) for a in (*a_mu, *a_sigma)]
     optimiser = torch.optim.Adam(params, lr=lr)
+    if adam is not None:
+        for p, m, v in zip(params, adam.m_mu + adam.m_sigma, adam.v_mu + adam.v_sigma,
+                           strict=True):
+            optimiser.state[p] = {"step": torch.tensor(float(adam.steps)),
+                                  "exp_avg": m.clone(), "exp_avg_sq": v.clone()}
     for it in range(n_itr):
         optimiser.zero_grad(set_to_none=True)
         out = model(params[:n], params[n:], noise(), state=state, first_step=first_step)
@@ -116,13 +123,21 @@ def optimise_adaptive(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Te
         if tol > 0 and converged(losses[:it + 1], tol):
             losses = losses[:it + 1]
             break
+    if adam is not None:
+        moments = [optimiser.state[p] for p in params]
+        adam.m_mu, adam.m_sigma = ([s["exp_avg"] for s in moments[:n]],
+                                   [s["exp_avg"] for s in moments[n:]])
+        adam.v_mu, adam.v_sigma = ([s["exp_avg_sq"] for s in moments[:n]],
+                                   [s["exp_avg_sq"] for s in moments[n:]])
+        adam.steps += len(losses)
     return [p.detach() for p in params[:n]], [p.detach() for p in params[n:]], losses
 
 
 def _optimise_packed(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Tensor],
                      target: Tensor, state: Sequence[LayerState], first_step: bool,
                      n_itr: int, lr: float, noise, tol: float, losses: Tensor,
-                     kl_scale: float = 1.0) -> tuple[list[Tensor], list[Tensor], Tensor]:
+                     kl_scale: float = 1.0, adam: AdamState | None = None
+                     ) -> tuple[list[Tensor], list[Tensor], Tensor]:
     """`optimise_adaptive` on the packed tick layout of `pvrnn.tick_kernel`: A, ε and the
     Adam moments are each one tensor, the gradient comes from the kernel's own backward
     (no autograd graph), and Adam is one fused update of that tensor (`PackedAdam`): the
@@ -134,32 +149,22 @@ def _optimise_packed(model: PVRNN, a_mu: Sequence[Tensor], a_sigma: Sequence[Ten
     p = layout.pack_adaptive(a_mu, a_sigma)
     eps = p.new_zeros((layout.ticks, layout.z, batch))
     h0, d0 = layout.pack_state(state)
-    adam = PackedAdam(p, lr)
+    optimiser = (PackedAdam(p, lr) if adam is None else
+                 PackedAdam(p, lr, layout.pack_adaptive(adam.m_mu, adam.m_sigma),
+                            layout.pack_adaptive(adam.v_mu, adam.v_sigma), adam.steps))
     for it in range(n_itr):
         f = kernel.forward(p, layout.pack(noise(), eps), h0, d0)
-        adam.step(kernel.backward(f, 1.0)[0])
+        optimiser.step(kernel.backward(f, 1.0)[0])
         losses[it] = float(f.per_seq.sum()) / batch
         if tol > 0 and converged(losses[:it + 1], tol):
             losses = losses[:it + 1]
             break
+    if adam is not None:
+        m, v = optimiser.exp_avg, optimiser.exp_avg_sq
+        adam.m_mu, adam.m_sigma = layout.unpack(m[0]), layout.unpack(m[1])
+        adam.v_mu, adam.v_sigma = layout.unpack(v[0]), layout.unpack(v[1])
+        adam.steps += len(losses)
     return layout.unpack(p[0]), layout.unpack(p[1]), losses
-
-
-class PackedAdam:
-    """Adam (β 0.9 / 0.999, ε 1e-8, no weight decay) on one tensor, in place: the update of
-    `torch.optim.Adam(fused=True)` called directly. Why not the optimiser object: its
-    Python wrapper costs ~30 µs a step, more than the update itself at small windows."""
-
-    def __init__(self, param: Tensor, lr: float) -> None:
-        self.param, self.lr = param, lr
-        self.exp_avg, self.exp_avg_sq = torch.zeros_like(param), torch.zeros_like(param)
-        self.steps = torch.zeros((), dtype=torch.float32, device=param.device)
-
-    def step(self, grad: Tensor) -> None:
-        self.steps += 1
-        torch._fused_adam_([self.param], [grad], [self.exp_avg], [self.exp_avg_sq], [],
-                           [self.steps], amsgrad=False, lr=self.lr, beta1=0.9, beta2=0.999,
-                           weight_decay=0.0, eps=1e-8, maximize=False)
 
 
 CONVERGENCE_WINDOW = 10  # iterations per mean in `converged`
@@ -180,22 +185,27 @@ class AdaptiveWindow:
 
     a_mu, a_sigma: per layer (N, width, z). held: per layer (N, d), the state after model
     step start − 1 (zeros when start = 0: the trial start). Columns [0, c − start) are the
-    past window, the rest the future window the planner uses.
+    past window, the rest the future window the planner uses. adam: the Adam moments of
+    every column, kept between steps ('carried' `adam_state`), or None (a fresh Adam at
+    every optimisation).
     """
 
     start: int
     a_mu: list[Tensor]
     a_sigma: list[Tensor]
     held: list[LayerState]
+    adam: AdamState | None = None
 
     @classmethod
-    def empty(cls, model: PVRNN, samples: int,
-              device: torch.device | str = "cpu") -> AdaptiveWindow:
-        """No columns yet, held state zero: the belief at a trial start."""
+    def empty(cls, model: PVRNN, samples: int, device: torch.device | str = "cpu",
+              carried: bool = False) -> AdaptiveWindow:
+        """No columns yet, held state zero: the belief at a trial start; `carried`: keep
+        Adam's moments from step to step."""
         a_mu = [torch.zeros((samples, 0, lay.z), dtype=model.dtype, device=device)
                 for lay in model.config.layers]
-        return cls(start=0, a_mu=a_mu, a_sigma=[a.clone() for a in a_mu],
-                   held=zero_state(model, samples, device))
+        a_sigma = [a.clone() for a in a_mu]
+        return cls(start=0, a_mu=a_mu, a_sigma=a_sigma, held=zero_state(model, samples, device),
+                   adam=AdamState.zeros_like(a_mu, a_sigma) if carried else None)
 
     @property
     def width(self) -> int:
@@ -214,6 +224,9 @@ class AdaptiveWindow:
                      for a in self.a_mu]
         self.a_sigma = [torch.cat([a, a.new_zeros((a.shape[0], extra, a.shape[2]))], 1)
                         for a in self.a_sigma]
+        if self.adam is not None:
+            self.adam.map_columns(
+                lambda t: torch.cat([t, t.new_zeros((t.shape[0], extra, t.shape[2]))], 1))
 
     def slide_to(self, model: PVRNN, new_start: int) -> None:
         """Drop the columns before `new_start`, advancing the held state through them with
@@ -230,7 +243,26 @@ class AdaptiveWindow:
         self.held = list(out.state)
         self.a_mu = [a[:, drop:].contiguous() for a in self.a_mu]
         self.a_sigma = [a[:, drop:].contiguous() for a in self.a_sigma]
+        if self.adam is not None:
+            self.adam.map_columns(lambda t: t[:, drop:].contiguous())
         self.start = new_start
+
+
+def fit_columns(model: PVRNN, window: AdaptiveWindow, width: int, target: Tensor,
+                **options) -> tuple[list[Tensor], list[Tensor], Tensor]:
+    """Optimise columns [0, width) of `window` against target (N, width, D) from its held
+    state, write them back (with the window's Adam moments when it keeps them) and return
+    (A^μ, A^σ of those columns, losses). options: those of `optimise_adaptive`."""
+    adam = None if window.adam is None else window.adam.first(width)
+    a_mu, a_sigma, losses = optimise_adaptive(
+        model, [a[:, :width] for a in window.a_mu], [a[:, :width] for a in window.a_sigma],
+        target, window.held, window.start == 0, adam=adam, **options)
+    for i in range(model.config.n_layers):
+        window.a_mu[i] = torch.cat([a_mu[i], window.a_mu[i][:, width:]], 1)
+        window.a_sigma[i] = torch.cat([a_sigma[i], window.a_sigma[i][:, width:]], 1)
+    if adam is not None:
+        window.adam.put_first(adam)
+    return a_mu, a_sigma, losses
 
 
 @dataclass
@@ -299,15 +331,9 @@ def error_regression(model: PVRNN, window: AdaptiveWindow, target: Tensor, *, n_
                                      state=list(window.held), eps=zeros_eps(model, n, 0, device))
     window.ensure_width(steps)
     target = target.expand(n, steps, target.shape[-1])
-    first = window.start == 0
-    a_mu, a_sigma, losses = optimise_adaptive(
-        model, [a[:, :steps] for a in window.a_mu], [a[:, :steps] for a in window.a_sigma],
-        target, window.held, first, n_itr=n_itr, lr=lr, generator=generator,
-        resample=resample, fused=fused, tol=tol, kl_scale=kl_scale_of(kl_norm, steps),
-        head_weights=head_weights)
-    for i in range(model.config.n_layers):
-        window.a_mu[i] = torch.cat([a_mu[i], window.a_mu[i][:, steps:]], 1)
-        window.a_sigma[i] = torch.cat([a_sigma[i], window.a_sigma[i][:, steps:]], 1)
+    _, _, losses = fit_columns(model, window, steps, target, n_itr=n_itr, lr=lr,
+                               generator=generator, resample=resample, fused=fused, tol=tol,
+                               kl_scale=kl_scale_of(kl_norm, steps), head_weights=head_weights)
     eps = draw_eps(model, n, steps, generator, device)
     fe, state = past_free_energy(model, window, target, eps, head_weights)
     return ErrorRegressionResult(losses=losses, fe=fe, state=state, eps=eps)

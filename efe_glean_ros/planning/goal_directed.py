@@ -23,8 +23,8 @@ from torch import Tensor
 
 from efe_glean_ros.planning.error_regression import (
     AdaptiveWindow,
+    fit_columns,
     kl_scale_of,
-    optimise_adaptive,
     zeros_eps,
 )
 from efe_glean_ros.pvrnn.config import ModelConfig
@@ -74,13 +74,10 @@ def goal_directed_plan(model: PVRNN, window: AdaptiveWindow, past_target: Tensor
         if head.name != "goal":
             weights[i, steps:] = 0.0  # the future is given its goal only
     first = window.start == 0
-    a_mu, a_sigma, losses = optimise_adaptive(
-        model, [a[:, :width] for a in window.a_mu], [a[:, :width] for a in window.a_sigma],
-        target, window.held, first, n_itr=n_itr, lr=lr, generator=generator,
-        resample=resample, kl_scale=kl_scale_of(kl_norm, width), head_weights=weights)
-    for i in range(config.n_layers):
-        window.a_mu[i] = torch.cat([a_mu[i], window.a_mu[i][:, width:]], 1)
-        window.a_sigma[i] = torch.cat([a_sigma[i], window.a_sigma[i][:, width:]], 1)
+    a_mu, a_sigma, losses = fit_columns(model, window, width, target, n_itr=n_itr, lr=lr,
+                                        generator=generator, resample=resample,
+                                        kl_scale=kl_scale_of(kl_norm, width),
+                                        head_weights=weights)
     with torch.no_grad():
         out = model(a_mu, a_sigma, zeros_eps(model, n, width, device), state=window.held,
                     first_step=first)

@@ -54,9 +54,9 @@ from efe_glean_ros.planning.error_regression import (
     ErrorRegressionResult,
     atanh_clipped,
     draw_eps,
+    fit_columns,
     kl_scale_of,
     log_sigma_clipped,
-    optimise_adaptive,
     zeros_eps,
 )
 from efe_glean_ros.planning.profiles import PLAN_INITS
@@ -186,14 +186,10 @@ def generate_plans(model: PVRNN, window: AdaptiveWindow, past_target: Tensor,
         target[0, steps:steps + kept] = held_target[:kept]
     fixed_eps = [torch.cat([e, f], 1) for e, f in zip(er.eps, eps_future, strict=True)] \
         if steps > 0 else eps_future
-    a_mu, a_sigma, losses = optimise_adaptive(
-        model, [a[:, :width] for a in window.a_mu], [a[:, :width] for a in window.a_sigma],
-        target, window.held, first, n_itr=n_itr, lr=lr, generator=generator,
+    a_mu, a_sigma, losses = fit_columns(
+        model, window, width, target, n_itr=n_itr, lr=lr, generator=generator,
         eps=fixed_eps, resample=resample, fused=fused, tol=tol,
         kl_scale=kl_scale_of(kl_norm, width))
-    for i in range(config.n_layers):
-        window.a_mu[i] = torch.cat([a_mu[i], window.a_mu[i][:, width:]], 1)
-        window.a_sigma[i] = torch.cat([a_sigma[i], window.a_sigma[i][:, width:]], 1)
 
     # 3. scores of the optimised candidates
     eval_eps = zeros_eps(model, n, width, device) if resample else fixed_eps
@@ -240,3 +236,5 @@ def average_adaptive(window: AdaptiveWindow, keep: int | None = None) -> None:
 
     window.a_mu = [synced(a) for a in window.a_mu]
     window.a_sigma = [synced(a) for a in window.a_sigma]
+    if window.adam is not None:  # the authors' scripts average the moments with A
+        window.adam.map_columns(synced)

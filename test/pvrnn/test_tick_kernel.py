@@ -11,7 +11,8 @@ from dataclasses import replace
 import pytest
 import torch
 
-from efe_glean_ros.planning.error_regression import PackedAdam, optimise_adaptive
+from efe_glean_ros.planning.adam_state import PackedAdam
+from efe_glean_ros.planning.error_regression import optimise_adaptive
 from efe_glean_ros.pvrnn.config import HeadConfig, LayerConfig, ModelConfig, preset
 from efe_glean_ros.pvrnn.free_energy import evidence_free_energy
 from efe_glean_ros.pvrnn.fused import _flat_params
