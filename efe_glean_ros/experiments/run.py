@@ -154,6 +154,8 @@ def run_config(args: argparse.Namespace) -> dict:
             # only when set: they are not variant settings
             **({"lr": args.lr} if args.lr != SETTING["lr"].default else {}),
             **({"er_kl": args.er_kl} if args.er_kl != "sum" else {}),
+            **({"resample_eps": args.resample_eps}
+               if args.resample_eps != SETTING["resample_eps"].default else {}),
             **({"adam_state": args.adam_state}
                if args.adam_state != SETTING["adam_state"].default else {}),
             **({"plan_init": args.plan_init} if args.plan_init != "zero" else {}),

@@ -65,6 +65,9 @@ PLANNER_SETTINGS: tuple[Setting, ...] = (
              "(all: every sample restarts from the same belief)", choices=SYNC_MODES),
     _planner("lr", 0.1, "Adam step size on A in error regression and plan generation (the "
              "paper's and the authors' configs: 0.1)", low=1e-6, high=10.0),
+    _planner("resample_eps", True, "draw the noise eps afresh at every Adam iteration (true: "
+             "stochastic variational inference) or keep one per sample for the step (false: "
+             "each plan fitted and scored under its own rollout's noise)"),
     _planner("adam_state", "fresh", "where each step's Adam on A starts: fresh (zero moments) "
              "or carried (the moments the last step left, as the authors' scripts keep "
              "them; docs/agent.md)", choices=ADAM_STATES),
@@ -114,7 +117,7 @@ def agent_config_fields(values: Mapping[str, object], exp: int) -> dict:
             "horizon": int(v["horizon"]) or None, "variant": str(v["variant"]),
             "selection": str(v["selection"] or AUTO), "beta": float(v["beta"]),
             "sync": str(v["sync"]), "lr": float(v["lr"]), "er_kl": str(v["er_kl"]),
-            "adam_state": str(v["adam_state"]),
+            "adam_state": str(v["adam_state"]), "resample_eps": bool(v["resample_eps"]),
             "plan_init": str(v["plan_init"]),
             "risk": str(v["risk"] or AUTO), "device": str(v["device"]),
             **{name: None if v[name] is None else float(v[name])
