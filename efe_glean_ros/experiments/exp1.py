@@ -56,7 +56,7 @@ import numpy as np
 import torch
 
 from efe_glean_ros.common.stats import mean_sd, wilson
-from efe_glean_ros.planning.efe_terms import TARGET_ERRORS
+from efe_glean_ros.planning.profiles import TARGET_ERRORS
 from maze_sim.geometry import COLOUR_NAMES
 
 BETAS = (0.1, 1.0, 10.0, 100.0)  # Table A1

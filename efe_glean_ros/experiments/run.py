@@ -47,7 +47,7 @@ from efe_glean_ros.planning.planner_settings import (
     check_planner_values,
     planner_values,
 )
-from efe_glean_ros.planning.profiles import resolve_profile
+from efe_glean_ros.planning.profiles import TARGET_ERRORS, resolve_profile
 from efe_glean_ros.pvrnn import native_kernel
 from efe_glean_ros.rollout.world_options import WORLD_DEFAULTS, add_world_options, world_settings
 
@@ -87,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "later move chosen after the colour seen, from the samples alone "
                          "(contingent) or pooled with the model's answer for every path "
                          "(lookahead: extended)")
-    planner.add_argument("--exp1-target-error", choices=("squared", "nll"), default=None,
+    planner.add_argument("--exp1-target-error", choices=TARGET_ERRORS, default=None,
                          help="Exp. 1: compare the predicted colour and goal with their "
                          "targets by the squared error (squared: eq. 7, the paper and "
                          "extended variants') or by the softmax heads' cross-entropy in nats "
@@ -126,6 +126,9 @@ def model_path(args: argparse.Namespace) -> Path:
 EXP1_SETTINGS = ("exp1_score", "exp1_goal_steps", "exp1_target_error",
                  "extrinsic_scale")  # what Exp. 1 uses
 MAZE_SETTINGS = ("selection", "risk", "evidence_margin", "epistemic_pool", "extrinsic_scale")
+RECORDED_WHEN_SET = ("lr", "er_kl", "resample_eps", "adam_state", "plan_init",
+                     "past_window_scope", "horizon", "device")  # not variant settings: a
+# run records them only where they differ from their defaults
 
 
 def settings_in_force(args: argparse.Namespace) -> dict[str, object]:
@@ -151,18 +154,8 @@ def run_config(args: argparse.Namespace) -> dict:
     return {"exp": args.exp, "agent": args.agent, "seed": args.seed, **settings,
             "past_window": args.past_window, "beta": args.beta, "sync": args.sync,
             **settings_in_force(args),
-            # only when set: they are not variant settings
-            **({"lr": args.lr} if args.lr != SETTING["lr"].default else {}),
-            **({"er_kl": args.er_kl} if args.er_kl != "sum" else {}),
-            **({"resample_eps": args.resample_eps}
-               if args.resample_eps != SETTING["resample_eps"].default else {}),
-            **({"adam_state": args.adam_state}
-               if args.adam_state != SETTING["adam_state"].default else {}),
-            **({"plan_init": args.plan_init} if args.plan_init != "zero" else {}),
-            **({"past_window_scope": args.past_window_scope}
-               if args.past_window_scope != "both" else {}),
-            **({"horizon": args.horizon} if args.horizon else {}),
-            **({"device": args.device} if args.device != "cpu" else {}),
+            **{name: getattr(args, name) for name in RECORDED_WHEN_SET
+               if getattr(args, name) != SETTING[name].default},
             **(world_settings(args) if args.exp != 1 else {}),
             "model": shown_path(path) if args.model else f"shipped models/exp{args.exp}.pt",
             "model_origin": model_origin(path),

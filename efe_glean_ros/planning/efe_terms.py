@@ -38,15 +38,13 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from efe_glean_ros.planning.profiles import SELECTION_RULES
+from efe_glean_ros.planning.profiles import SELECTION_RULES, TARGET_ERRORS
 
 MAD_FLOOR = 1e-3  # σ² floor in model (normalised) position units ≈ 1.7 mm in Exp. 2: when
 # every candidate predicts the same path the MAD is 0 and the precision 1/σ² would be
 # infinite; 1e-3 caps the precision at 1000, far above the values seen in trials (1–100).
 PROBABILITY_FLOOR = 1e-30  # a softmax probability that underflowed to 0 costs 69 nats, not ∞
 
-
-TARGET_ERRORS = ("squared", "nll")  # how a predicted goal block is compared with ĝ
 
 
 def extrinsic_term(goal_pred: Tensor, goal_pref: Tensor, sigma2: Tensor | float,

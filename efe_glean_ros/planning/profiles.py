@@ -34,6 +34,8 @@ SYNC_MODES = ("plan", "all")  # AgentConfig.sync (here, with the other planner c
 # command lines offer without importing torch)
 KL_NORMS = ("sum", "window-mean")  # AgentConfig.er_kl, `error_regression.kl_scale_of`
 ADAM_STATES = ("fresh", "carried")  # AgentConfig.adam_state, `adam_state`
+TARGET_ERRORS = ("squared", "nll")  # how a predicted goal block is compared with ĝ
+# (`efe_terms.extrinsic_term`; Exp. 1's --exp1-target-error)
 PLAN_INITS = ("zero", "prior")  # AgentConfig.plan_init, `plan_generation.generate_plans`
 PAST_WINDOW_SCOPES = ("both", "er")  # AgentConfig.past_window_scope
 RISK_CHOICES = ("auto", "sample", "contingent")  # AgentConfig.risk: 'auto' = the agent's
