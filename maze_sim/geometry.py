@@ -1,6 +1,8 @@
 """The T-maze's shape, floor colours and obstacle placement, as pure geometry (no physics).
 
-Frame: x to the right, y up, metres, origin at the lower-left corner of the 3 × 3 bounds.
+Frame: x to the right, y up, metres, origin at the lower-left corner of the bounds. The
+paper's maze (`PAPER_MAZE`, drawn below; its values are the module's constants) is 3 × 3 m;
+a `Maze` may lengthen the stem or move the start, all else stays (`maze_sim.worlds`).
 
     y=3 +-------------------------------+
         | LEFT_END |      bar      | RIGHT_END |     top bar  x ∈ [0, 3], y ∈ [2, 3]
@@ -11,8 +13,9 @@ Frame: x to the right, y up, metres, origin at the lower-left corner of the 3 ×
     y=0                +-------+
                       x=1     x=2
 
-Everything here is a function of coordinates only, so the simulator, the teacher, the
-controller (waypoint sanity checks) and the tests share one definition of the maze.
+Everything here is a function of coordinates (and of the `Maze`) only, so the simulator,
+the teacher, the controller (waypoint sanity checks) and the tests share one definition of
+the maze.
 """
 
 from __future__ import annotations
@@ -23,19 +26,12 @@ from dataclasses import dataclass
 import numpy as np
 
 # ---------------------------------------------------------------------------- the maze
-MAZE_SIZE = 3.0  # m, side of the square outer bounds
+MAZE_WIDTH = 3.0  # m, width of the outer bounds (the top bar's length)
 CORRIDOR_WIDTH = 1.0  # m, width of the stem and of the top bar
 STEM_X0, STEM_X1 = 1.0, 2.0  # m, the stem's side walls
-BAR_Y0, BAR_Y1 = 2.0, 3.0  # m, the top bar's floor (the blocks' tops) and ceiling (top wall)
 END_DEPTH = 0.5  # m, depth of each coloured end measured from its end wall
 STEM_X = 1.5  # m, the stem's centre line
-BAR_Y = 2.5  # m, the top bar's centre line
-
 DISC_RADIUS = 0.1  # m, the agent
-START = (1.5, 1.5)  # m, where every trial starts
-JUNCTION = (STEM_X, BAR_Y)  # m, where the two centre lines cross
-LEFT_GOAL = (0.25, BAR_Y)  # m, middle of the left end
-RIGHT_GOAL = (MAZE_SIZE - 0.25, BAR_Y)  # m, middle of the right end
 CS_POINT = (STEM_X, 0.25)  # m, middle of the bottom end (the conditioning stimulus)
 
 GOAL_SIDES = ("left", "right")
@@ -52,7 +48,6 @@ CS_COLOURS = {"left": "blue", "right": "green"}  # the CS colour announces the g
 
 # ---------------------------------------------------------------------------- obstacle
 OBSTACLE_SIZE = 0.5  # m, side of the square obstacle (Exp. 3)
-OBSTACLE_Y0 = BAR_Y1 - OBSTACLE_SIZE  # m, its lower edge: it hangs from the top wall
 OBSTACLE_X0_RANGES = ((0.6, 0.9), (1.6, 1.9))  # m, where its lower-left corner may be
 
 # ---------------------------------------------------------------------------- sensors
@@ -103,36 +98,115 @@ class Rect:
         return math.hypot(max(dx, 0.0), max(dy, 0.0))
 
 
-BOUNDS = Rect(0.0, 0.0, MAZE_SIZE, MAZE_SIZE)
-STEM = Rect(STEM_X0, 0.0, STEM_X1, BAR_Y0)
-BAR = Rect(0.0, BAR_Y0, MAZE_SIZE, BAR_Y1)
-LEFT_BLOCK = Rect(0.0, 0.0, STEM_X0, BAR_Y0)  # solid: the wall left of the stem
-RIGHT_BLOCK = Rect(STEM_X1, 0.0, MAZE_SIZE, BAR_Y0)  # solid: the wall right of the stem
-LEFT_END = Rect(0.0, BAR_Y0, END_DEPTH, BAR_Y1)
-RIGHT_END = Rect(MAZE_SIZE - END_DEPTH, BAR_Y0, MAZE_SIZE, BAR_Y1)
-BOTTOM_END = Rect(STEM_X0, 0.0, STEM_X1, END_DEPTH)
+def _check_goal_side(goal_side: str) -> None:
+    if goal_side not in GOAL_SIDES:
+        raise ValueError(f"goal_side must be one of {GOAL_SIDES}, got {goal_side!r}")
 
 
-def region(x: float, y: float) -> str | None:
+@dataclass(frozen=True)
+class Maze:
+    """The T's shape along its stem: the rest (widths, the ends, the CS) is the paper's.
+
+    Why a declaration rather than constants: the named worlds (`maze_sim.worlds`) lengthen
+    the stem or move the start, and everything that reads the maze (physics, sensing, the
+    teacher, the controller's waypoint check) must see the same shape. The paper's maze is
+    `PAPER_MAZE`; its values are also the module's constants below.
+    """
+
+    stem_length: float = 2.0  # m, from the bottom wall to the top bar's floor
+    start_y: float = 1.5  # m, where every trial starts, on the stem's centre line
+
+    def __post_init__(self) -> None:
+        if not (CS_POINT[1] + DISC_RADIUS < self.start_y < self.stem_length):
+            raise ValueError(f"the start must lie in the stem above the CS end, got y "
+                             f"{self.start_y} in a {self.stem_length} m stem")
+
+    @property
+    def height(self) -> float:
+        """m, height of the outer bounds: the stem and the top bar above it."""
+        return self.stem_length + CORRIDOR_WIDTH
+
+    @property
+    def bar_y0(self) -> float:
+        return self.stem_length  # m, the top bar's floor (the blocks' tops)
+
+    @property
+    def bar_y1(self) -> float:
+        return self.height  # m, the top bar's ceiling (the top wall)
+
+    @property
+    def bar_y(self) -> float:
+        return self.bar_y0 + CORRIDOR_WIDTH / 2  # m, the top bar's centre line
+
+    @property
+    def start(self) -> tuple[float, float]:
+        return (STEM_X, self.start_y)
+
+    @property
+    def junction(self) -> tuple[float, float]:
+        return (STEM_X, self.bar_y)  # where the two centre lines cross
+
+    def goal_point(self, side: str) -> tuple[float, float]:
+        """m, the middle of the left or right end."""
+        _check_goal_side(side)
+        return (END_DEPTH / 2 if side == "left" else MAZE_WIDTH - END_DEPTH / 2, self.bar_y)
+
+    @property
+    def bounds(self) -> Rect:
+        return Rect(0.0, 0.0, MAZE_WIDTH, self.height)
+
+    @property
+    def stem(self) -> Rect:
+        return Rect(STEM_X0, 0.0, STEM_X1, self.bar_y0)
+
+    @property
+    def bar(self) -> Rect:
+        return Rect(0.0, self.bar_y0, MAZE_WIDTH, self.bar_y1)
+
+    @property
+    def blocks(self) -> tuple[Rect, Rect]:
+        """The solid walls left and right of the stem."""
+        return (Rect(0.0, 0.0, STEM_X0, self.bar_y0), Rect(STEM_X1, 0.0, MAZE_WIDTH, self.bar_y0))
+
+    @property
+    def ends(self) -> dict[str, Rect]:
+        """The coloured ends of the top bar, by side."""
+        return {"left": Rect(0.0, self.bar_y0, END_DEPTH, self.bar_y1),
+                "right": Rect(MAZE_WIDTH - END_DEPTH, self.bar_y0, MAZE_WIDTH, self.bar_y1)}
+
+    @property
+    def obstacle_y0(self) -> float:
+        return self.bar_y1 - OBSTACLE_SIZE  # m, the obstacle's lower edge: it hangs from the top
+
+
+PAPER_MAZE = Maze()
+BAR_Y0, BAR_Y1, BAR_Y = PAPER_MAZE.bar_y0, PAPER_MAZE.bar_y1, PAPER_MAZE.bar_y
+START, JUNCTION = PAPER_MAZE.start, PAPER_MAZE.junction  # m
+LEFT_GOAL, RIGHT_GOAL = PAPER_MAZE.goal_point("left"), PAPER_MAZE.goal_point("right")  # m
+OBSTACLE_Y0 = PAPER_MAZE.obstacle_y0
+BOUNDS, STEM, BAR = PAPER_MAZE.bounds, PAPER_MAZE.stem, PAPER_MAZE.bar
+LEFT_BLOCK, RIGHT_BLOCK = PAPER_MAZE.blocks
+LEFT_END, RIGHT_END = PAPER_MAZE.ends["left"], PAPER_MAZE.ends["right"]
+BOTTOM_END = Rect(STEM_X0, 0.0, STEM_X1, END_DEPTH)  # the CS end, the same in every maze
+
+
+def region(x: float, y: float, maze: Maze = PAPER_MAZE) -> str | None:
     """Which coloured end holds the point: 'left', 'right', 'bottom', or None.
 
     Judged by the disc centre, with closed boundaries (x ≤ 0.5 counts as the left end).
     """
-    if y >= BAR_Y0 and x <= LEFT_END.x1:
+    ends = maze.ends
+    if y >= maze.bar_y0 and x <= ends["left"].x1:
         return "left"
-    if y >= BAR_Y0 and x >= RIGHT_END.x0:
+    if y >= maze.bar_y0 and x >= ends["right"].x0:
         return "right"
     if y <= BOTTOM_END.y1:
         return "bottom"
     return None
 
 
-def _check_goal_side(goal_side: str) -> None:
-    if goal_side not in GOAL_SIDES:
-        raise ValueError(f"goal_side must be one of {GOAL_SIDES}, got {goal_side!r}")
-
-
-def floor_colour(x: float, y: float, goal_side: str, cue_side: str | None = None) -> str:
+def floor_colour(x: float, y: float, goal_side: str, cue_side: str | None = None,
+                 maze: Maze = PAPER_MAZE) -> str:
     """Colour name of the floor under a disc centred at (x, y) in a trial with this goal.
 
     The goal end is red, the other end white, the bottom end blue (goal left) or green
@@ -140,7 +214,7 @@ def floor_colour(x: float, y: float, goal_side: str, cue_side: str | None = None
     (None: the goal's; `worlds.WorldVariant.cue_side`).
     """
     _check_goal_side(goal_side)
-    where = region(x, y)
+    where = region(x, y, maze)
     if where == "bottom":
         return CS_COLOURS[cue_side or goal_side]
     if where == goal_side:
@@ -149,67 +223,73 @@ def floor_colour(x: float, y: float, goal_side: str, cue_side: str | None = None
 
 
 def sensed_colour(x: float, y: float, goal_side: str, reach: float = 0.0,
-                  cue_side: str | None = None) -> str:
+                  cue_side: str | None = None, maze: Maze = PAPER_MAZE) -> str:
     """What the colour sensor of a disc centred at (x, y) reads: the colour of a coloured end
     within `reach` m of the centre, white elsewhere. reach = the disc's radius reads any end
     the disc overlaps (the authors' maze); reach 0 the floor under the centre, as
     `floor_colour`."""
-    for rect, colour in floor_regions(goal_side, cue_side):
+    for rect, colour in floor_regions(goal_side, cue_side, maze):
         if colour != "white" and rect.signed_distance(x, y) <= reach:
             return colour
     return "white"
 
 
-def floor_regions(goal_side: str, cue_side: str | None = None) -> list[tuple[Rect, str]]:
+def floor_regions(goal_side: str, cue_side: str | None = None,
+                  maze: Maze = PAPER_MAZE) -> list[tuple[Rect, str]]:
     """The three coloured ends with their colours for this goal (and cue, `floor_colour`)."""
     _check_goal_side(goal_side)
     other = "right" if goal_side == "left" else "left"
-    ends = {"left": LEFT_END, "right": RIGHT_END}
+    ends = maze.ends
     return [(ends[goal_side], "red"), (ends[other], "white"),
             (BOTTOM_END, CS_COLOURS[cue_side or goal_side])]
 
 
-def wall_clearance(x: float, y: float, obstacle: Rect | None = None) -> float:
+def wall_clearance(x: float, y: float, obstacle: Rect | None = None,
+                   maze: Maze = PAPER_MAZE) -> float:
     """Distance from the point to the nearest wall (or obstacle); negative inside one.
 
-    The walls are the two solid blocks beside the stem, the outside of the 3 × 3 bounds and,
+    The walls are the two solid blocks beside the stem, the outside of the bounds and,
     when given, the obstacle. A disc of radius r centred here touches nothing iff the
     clearance is ≥ r.
     """
-    clearance = min(x, MAZE_SIZE - x, y, MAZE_SIZE - y,
-                    LEFT_BLOCK.signed_distance(x, y), RIGHT_BLOCK.signed_distance(x, y))
+    left, right = maze.blocks
+    clearance = min(x, MAZE_WIDTH - x, y, maze.height - y,
+                    left.signed_distance(x, y), right.signed_distance(x, y))
     if obstacle is not None:
         clearance = min(clearance, obstacle.signed_distance(x, y))
     return clearance
 
 
 def in_free_space(x: float, y: float, margin: float = 0.0,
-                  obstacle: Rect | None = None) -> bool:
+                  obstacle: Rect | None = None, maze: Maze = PAPER_MAZE) -> bool:
     """True if (x, y) lies in the T shrunk by `margin` and outside `obstacle` grown by it.
 
     Shrinking the union (not each corridor) matters at the junction: a point just above the
     stem's mouth is free although it is outside the stem rectangle shrunk by the margin.
     With margin = DISC_RADIUS this says whether the disc fits there without overlap.
     """
-    return wall_clearance(x, y, obstacle) >= margin
+    return wall_clearance(x, y, obstacle, maze) >= margin
 
 
-def distance_to_free_space(x: float, y: float) -> float:
+def distance_to_free_space(x: float, y: float, maze: Maze = PAPER_MAZE) -> float:
     """Distance in metres from the point to the T (0 inside it), ignoring the obstacle."""
-    return max(0.0, min(STEM.signed_distance(x, y), BAR.signed_distance(x, y)))
+    return max(0.0, min(maze.stem.signed_distance(x, y), maze.bar.signed_distance(x, y)))
 
 
-def obstacle_rect(x0: float) -> Rect:
-    """The obstacle whose lower-left corner is at (x0, OBSTACLE_Y0), against the top wall."""
-    return Rect(x0, OBSTACLE_Y0, x0 + OBSTACLE_SIZE, OBSTACLE_Y0 + OBSTACLE_SIZE)
+def obstacle_rect(x0: float, maze: Maze = PAPER_MAZE) -> Rect:
+    """The obstacle whose lower-left corner is at (x0, the maze's obstacle_y0), against the
+    top wall."""
+    y0 = maze.obstacle_y0
+    return Rect(x0, y0, x0 + OBSTACLE_SIZE, y0 + OBSTACLE_SIZE)
 
 
 def sample_obstacle(rng: np.random.Generator,
-                    x0_ranges: tuple[tuple[float, float], ...] = OBSTACLE_X0_RANGES) -> Rect:
+                    x0_ranges: tuple[tuple[float, float], ...] = OBSTACLE_X0_RANGES,
+                    maze: Maze = PAPER_MAZE) -> Rect:
     """A random obstacle: side uniform (one of `x0_ranges`), then x0 uniform there.
 
     Always two draws from `rng`, in this order, so streams stay aligned across calls.
     """
     side = int(rng.integers(len(x0_ranges)))
     lo, hi = x0_ranges[side]
-    return obstacle_rect(float(rng.uniform(lo, hi)))
+    return obstacle_rect(float(rng.uniform(lo, hi)), maze)

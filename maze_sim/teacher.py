@@ -11,13 +11,13 @@ the disc 85 % of each stride per interval.
 Exp. 3 adds the obstacle hanging from the top wall, which the teacher does not know in
 advance. In the top bar it reads the vertical clearance above and below from the diagonal
 range beams (a 45° beam of length r rises r / √2), keeps centred between what it sees, and
-so dips to the free lower half (y ≈ 2.25) when the obstacle comes into range, at half
-stride while the obstacle is in sight. Straight overhead the two up beams can straddle the
-obstacle and miss it, so on the horizontal legs the teacher climbs back toward the centre
-line by at most `CLIMB_STEP` per step: a hidden obstacle comes back into sight (the beams
-close in as the clearance shrinks) long before the disc could touch it. The teacher is a
-pure function of its inputs and of its vertex index: the same positions and ranges always
-give the same waypoints.
+so dips to the free lower half (y ≈ 2.25 in the paper's maze) when the obstacle comes into
+range, at half stride while the obstacle is in sight. Straight overhead the two up beams
+can straddle the obstacle and miss it, so on the horizontal legs the teacher climbs back
+toward the centre line by at most `CLIMB_STEP` per step: a hidden obstacle comes back into
+sight (the beams close in as the clearance shrinks) long before the disc could touch it.
+The teacher is a pure function of its inputs and of its vertex index: the same positions
+and ranges always give the same waypoints.
 """
 
 from __future__ import annotations
@@ -42,38 +42,39 @@ _ROOT2 = math.sqrt(2.0)
 _CLEAR_REACH = g.RANGE_MAX / _ROOT2  # m, the vertical reach of an unobstructed diagonal beam
 
 
-def pattern_vertices(pattern: str) -> tuple[np.ndarray, ...]:
-    """Centre-line vertices after START: (2,) points in metres, in the order visited."""
+def pattern_vertices(pattern: str, maze: g.Maze = g.PAPER_MAZE) -> tuple[np.ndarray, ...]:
+    """Centre-line vertices after the start: (2,) points in metres, in the order visited."""
     if pattern not in PATTERNS:
         raise ValueError(f"unknown teacher pattern {pattern!r}; one of {PATTERNS}")
-    end = g.LEFT_GOAL if pattern.endswith("left") else g.RIGHT_GOAL
+    end = maze.goal_point("left" if pattern.endswith("left") else "right")
     points = [g.CS_POINT] if pattern.startswith("cs-") else []
-    points += [g.JUNCTION, end]
+    points += [maze.junction, end]
     return tuple(np.array(p, dtype=float) for p in points)
 
 
-def obstacle_in_sight(position: np.ndarray, ranges: np.ndarray) -> bool:
+def obstacle_in_sight(position: np.ndarray, ranges: np.ndarray,
+                      maze: g.Maze = g.PAPER_MAZE) -> bool:
     """True when an up beam is cut short by something other than the top wall.
 
     Only inside the top bar and outside the coloured ends (the obstacle never reaches
     them, while their end walls cut the up beams too).
     """
     x, y = float(position[0]), float(position[1])
-    if y < g.BAR_Y0 or g.region(x, y) in ("left", "right"):
+    if y < maze.bar_y0 or g.region(x, y, maze) in ("left", "right"):
         return False
     up = min(ranges[g.NE], ranges[g.NW]) / _ROOT2
-    return up < min(g.BAR_Y1 - y, _CLEAR_REACH) - OBSTACLE_MARGIN
+    return up < min(maze.bar_y1 - y, _CLEAR_REACH) - OBSTACLE_MARGIN
 
 
-def centred_y(position: np.ndarray, ranges: np.ndarray) -> float:
+def centred_y(position: np.ndarray, ranges: np.ndarray, maze: g.Maze = g.PAPER_MAZE) -> float:
     """The height in m midway between what the beams see above and below, inside the bar.
 
     A beam that reaches beyond the bar (into the stem's mouth, or clipped at RANGE_MAX)
-    counts as seeing the bar's own floor or ceiling, so the result stays in [2, 3].
+    counts as seeing the bar's own floor or ceiling, so the result stays inside the bar.
     """
     y = float(position[1])
-    up = min(min(ranges[g.NE], ranges[g.NW]) / _ROOT2, g.BAR_Y1 - y)
-    down = min(min(ranges[g.SW], ranges[g.SE]) / _ROOT2, y - g.BAR_Y0)
+    up = min(min(ranges[g.NE], ranges[g.NW]) / _ROOT2, maze.bar_y1 - y)
+    down = min(min(ranges[g.SW], ranges[g.SE]) / _ROOT2, y - maze.bar_y0)
     return y + (up - down) / 2.0
 
 
@@ -81,12 +82,14 @@ class Teacher:
     """Waypoints of one pattern for one experiment; `reset()` before each trial."""
 
     def __init__(self, pattern: str, exp: int, max_step: float | None = None,
-                 tolerance: float = TOLERANCE, cs_hold: int = 0) -> None:
+                 tolerance: float = TOLERANCE, cs_hold: int = 0,
+                 maze: g.Maze = g.PAPER_MAZE) -> None:
         if exp not in STRIDE:
             raise ValueError(f"the teacher drives Exp. 2 or 3, got exp={exp!r}")
         self.pattern = pattern
         self.exp = exp
-        self.vertices = pattern_vertices(pattern)
+        self.maze = maze
+        self.vertices = pattern_vertices(pattern, maze)
         self.max_step = STRIDE[exp] if max_step is None else float(max_step)
         if not (math.isfinite(self.max_step) and self.max_step > 0):
             raise ValueError(f"max_step must be a positive length in m, got {max_step}")
@@ -104,12 +107,12 @@ class Teacher:
         self.held = 0
 
     def rejoin(self, position: np.ndarray) -> None:
-        """Approach the end of the pattern's leg (from START on) nearest to `position`: a
+        """Approach the end of the pattern's leg (from the start on) nearest to `position`: a
         teacher started mid-trial goes on along its path instead of walking back to the
         first corner. Where legs overlap (the stem, walked down to the CS and back up) the
         earlier leg wins, so a CS not yet visited is never skipped."""
         p = np.asarray(position, dtype=float)
-        points = (np.array(g.START, dtype=float), *self.vertices)
+        points = (np.array(self.maze.start, dtype=float), *self.vertices)
         best, best_distance = 0, math.inf
         for i in range(len(self.vertices)):  # leg i ends at vertex i
             a, leg = points[i], points[i + 1] - points[i]
@@ -154,13 +157,13 @@ class Teacher:
 
     def _on_bar_leg(self, p: np.ndarray) -> bool:
         """Heading for an end, inside the top bar, where the obstacle may hang overhead."""
-        return (self.at_last_vertex and p[1] >= g.BAR_Y0
-                and g.region(float(p[0]), float(p[1])) not in ("left", "right"))
+        return (self.at_last_vertex and p[1] >= self.maze.bar_y0
+                and g.region(float(p[0]), float(p[1]), self.maze) not in ("left", "right"))
 
     def _target(self, p: np.ndarray, r: np.ndarray | None) -> tuple[np.ndarray, float]:
         """The current vertex, lowered under a sensed obstacle, and the stride to use."""
         vertex = self.vertices[self.index].copy()
-        if r is None or vertex[1] != g.BAR_Y or not obstacle_in_sight(p, r):
+        if r is None or vertex[1] != self.maze.bar_y or not obstacle_in_sight(p, r, self.maze):
             return vertex, self.max_step
-        vertex[1] = min(vertex[1], centred_y(p, r))
+        vertex[1] = min(vertex[1], centred_y(p, r, self.maze))
         return vertex, self.max_step * BESIDE_OBSTACLE_STRIDE

@@ -73,7 +73,7 @@ class TMazeWorld:
 
     # ----------------------------------------------------------------- physics
     def _build(self) -> None:
-        self.space, self.body, self.disc = build_space(self._obstacle)
+        self.space, self.body, self.disc = build_space(self._obstacle, self.maze)
         self.body.velocity_func = self._apply_command
         self._walls_only = pymunk.ShapeFilter(mask=WALL_CATEGORY)  # beams and the disc's
         # sweep see walls and the obstacle, not the disc itself
@@ -132,15 +132,15 @@ class TMazeWorld:
         goal_draw = g.GOAL_SIDES[int(rng.integers(2))]
         obstacle_draw = bool(rng.integers(2))
         variant = self.params.variant
-        placement = g.sample_obstacle(rng, variant.obstacle_x0_ranges)
+        placement = g.sample_obstacle(rng, variant.obstacle_x0_ranges, variant.maze)
 
         goal = self.params.goal_side if goal_side is None else goal_side
         if goal not in GOAL_CHOICES:
             raise ValueError(f"goal_side must be one of {GOAL_CHOICES}, got {goal!r}")
         choice = self.params.obstacle_mode if obstacle is None else obstacle
         if isinstance(choice, g.Rect):
-            if not g.in_free_space(*g.START, g.DISC_RADIUS, choice):
-                raise ValueError(f"obstacle {choice.as_tuple()} overlaps the disc at START")
+            if not g.in_free_space(*self.maze.start, g.DISC_RADIUS, choice, self.maze):
+                raise ValueError(f"obstacle {choice.as_tuple()} overlaps the disc at the start")
             placement, with_obstacle = choice, True
         elif isinstance(choice, bool):
             with_obstacle = choice
@@ -199,7 +199,7 @@ class TMazeWorld:
         ranges = self.true_ranges() + self._rng.normal(0.0, self.params.range_noise, 4)
         ranges = np.clip(ranges, 0.0, g.RANGE_MAX)
         colour = g.sensed_colour(true[0], true[1], self._goal_side, self.params.colour_reach,
-                                 self._cue_side)
+                                 self._cue_side, self.maze)
         self._cs_seen |= colour in ("blue", "green")
         self._red_streak = self._red_streak + 1 if colour == "red" else 0
         arrays = [position, np.array(g.COLOUR_RGB[colour]), ranges, true]
@@ -225,6 +225,11 @@ class TMazeWorld:
         return out
 
     # ----------------------------------------------------------------- state
+    @property
+    def maze(self) -> g.Maze:
+        """The shape of this world's T (`worlds.WorldVariant.maze`)."""
+        return self.params.variant.maze
+
     @property
     def goal_side(self) -> str:
         """'left' or 'right': where the red end is this trial."""
@@ -264,7 +269,8 @@ class TMazeWorld:
     def colour(self) -> str:
         """The colour the sensor reads now (`WorldParams.colour_sensing`)."""
         x, y = self.true_position
-        return g.sensed_colour(x, y, self._goal_side, self.params.colour_reach, self._cue_side)
+        return g.sensed_colour(x, y, self._goal_side, self.params.colour_reach, self._cue_side,
+                               self.maze)
 
     @property
     def cs_seen(self) -> bool:
@@ -296,12 +302,12 @@ class TMazeWorld:
     # ----------------------------------------------------------------- drawing
     def wall_rects(self) -> tuple[g.Rect, ...]:
         """The static wall boxes (not the obstacle), as the physics uses them."""
-        return wall_rects()
+        return wall_rects(self.maze)
 
     def static_rects(self) -> tuple[g.Rect, ...]:
         """Every static box: walls, then the obstacle if there is one."""
-        return wall_rects() + (() if self._obstacle is None else (self._obstacle,))
+        return wall_rects(self.maze) + (() if self._obstacle is None else (self._obstacle,))
 
     def floor_regions(self) -> list[tuple[g.Rect, str]]:
         """The coloured ends of this trial as (rectangle, colour name)."""
-        return g.floor_regions(self._goal_side, self._cue_side)
+        return g.floor_regions(self._goal_side, self._cue_side, self.maze)

@@ -48,7 +48,7 @@ class WorldParams:
 
     exp: int = 2  # 2: one-hot colour; 3: RGB, range sensors, obstacle
     interval: float | None = None  # s per step override; None → 0.5 (Exp. 2) / 0.2 (Exp. 3)
-    trial_steps: int | None = None  # steps per trial override; None → 25 / 60
+    trial_steps: int | None = None  # steps per trial override; None → 25 / 60 (or the world's)
     noise_moving: float = 0.01  # m, position-noise sigma while moving (paper)
     noise_still: float = 0.005  # m, position-noise sigma while stationary (paper)
     range_noise: float = 0.0  # m, range-sensor noise sigma (the paper's beams are exact)
@@ -119,7 +119,9 @@ class WorldParams:
     @property
     def steps(self) -> int:
         """Steps per trial (the observation of step `steps` is the trial's last)."""
-        return TRIAL_STEPS[self.exp] if self.trial_steps is None else self.trial_steps
+        if self.trial_steps is not None:
+            return self.trial_steps
+        return self.variant.trial_steps.get(self.exp, TRIAL_STEPS[self.exp])
 
     @property
     def max_step(self) -> float:

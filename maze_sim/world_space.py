@@ -1,7 +1,7 @@
 """The physical world of the continuous T-maze: the pymunk space with its walls and disc.
 
 `build_space` lays the static boxes (the blocks beside the stem, a frame around the bounds,
-the obstacle if any) and the disc at START, with the contact tuning (slop, bias, no
+the obstacle if any) and the disc at the maze's start, with the contact tuning (slop, bias, no
 friction, no elasticity) that keeps the disc out of the walls; `wall_rects` lists the wall
 boxes. The trial logic that moves the disc through this space is `maze_sim.world`.
 """
@@ -22,8 +22,9 @@ WALL_CATEGORY = 0b01  # pymunk shape-filter bit of the walls and the obstacle
 DISC_CATEGORY = 0b10  # ... and of the disc, which the range beams must not see
 
 
-def build_space(obstacle: g.Rect | None = None) -> tuple[pymunk.Space, pymunk.Body, pymunk.Circle]:
-    """The whole physical world: walls (+ obstacle) as static boxes and the disc at START.
+def build_space(obstacle: g.Rect | None = None, maze: g.Maze = g.PAPER_MAZE
+                ) -> tuple[pymunk.Space, pymunk.Body, pymunk.Circle]:
+    """The whole physical world: walls (+ obstacle) as static boxes and the disc at the start.
 
     Walls are thick solid boxes rather than segments so that no substep can carry the disc
     through one. The disc has infinite moment (it never spins), no friction (it slides along
@@ -33,7 +34,7 @@ def build_space(obstacle: g.Rect | None = None) -> tuple[pymunk.Space, pymunk.Bo
     space.gravity = (0.0, 0.0)
     space.collision_slop = COLLISION_SLOP
     space.collision_bias = COLLISION_BIAS
-    rects = wall_rects() + (() if obstacle is None else (obstacle,))
+    rects = wall_rects(maze) + (() if obstacle is None else (obstacle,))
     for rect in rects:
         box = pymunk.Poly.create_box_bb(space.static_body, pymunk.BB(*rect.as_tuple()))
         box.friction = 0.0
@@ -41,7 +42,7 @@ def build_space(obstacle: g.Rect | None = None) -> tuple[pymunk.Space, pymunk.Bo
         box.filter = pymunk.ShapeFilter(categories=WALL_CATEGORY)
         space.add(box)
     body = pymunk.Body(DISC_MASS, math.inf)
-    body.position = g.START
+    body.position = maze.start
     disc = pymunk.Circle(body, g.DISC_RADIUS)
     disc.friction = 0.0
     disc.elasticity = 0.0
@@ -50,14 +51,13 @@ def build_space(obstacle: g.Rect | None = None) -> tuple[pymunk.Space, pymunk.Bo
     return space, body, disc
 
 
-def wall_rects() -> tuple[g.Rect, ...]:
-    """The static walls: the blocks beside the stem, then a frame around the 3 × 3 bounds."""
-    t, s = WALL_THICKNESS, g.MAZE_SIZE
+def wall_rects(maze: g.Maze = g.PAPER_MAZE) -> tuple[g.Rect, ...]:
+    """The static walls: the blocks beside the stem, then a frame around the bounds."""
+    t, w, h = WALL_THICKNESS, g.MAZE_WIDTH, maze.height
     return (
-        g.LEFT_BLOCK,
-        g.RIGHT_BLOCK,
-        g.Rect(-t, -t, s + t, 0.0),  # bottom
-        g.Rect(-t, s, s + t, s + t),  # top
-        g.Rect(-t, 0.0, 0.0, s),  # left
-        g.Rect(s, 0.0, s + t, s),  # right
+        *maze.blocks,
+        g.Rect(-t, -t, w + t, 0.0),  # bottom
+        g.Rect(-t, h, w + t, h + t),  # top
+        g.Rect(-t, 0.0, 0.0, h),  # left
+        g.Rect(w, 0.0, w + t, h),  # right
     )

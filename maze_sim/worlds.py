@@ -14,11 +14,22 @@ every result records it.
   patch that carries no information (checking it is worth nothing).
 - `obstacle-outside`: Exp. 3's obstacle stands outside the range it was trained on (its
   lower-left corner 0.3–0.5 m or 2.0–2.1 m instead of 0.6–0.9 or 1.6–1.9 m).
+- `longer-stem`: the stem is 3 m instead of 2, the start where it was: the junction, and
+  with it the choice, lies 2 m ahead instead of 1 (a longer horizon before the choice;
+  checking the CS still costs the same 2.5 m detour).
+- `cue-moved`: the same 3 m stem with the start 1 m higher (y 2.5): the CS lies 2.25 m
+  behind the start instead of 1.25, so checking it costs a 4.5 m detour instead of 2.5
+  (information at a higher price; the route straight to an end is the paper's).
+
+The two stem worlds run longer trials, so that the teacher's longest route (via the CS)
+ends as many steps before the trial's end as in the paper's maze (7 in Exp. 2, 14 in
+Exp. 3): `longer-stem` 30 / 70 steps and `cue-moved` 35 / 80 instead of 25 / 60 (that
+route grows by 1 m and 2 m).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from maze_sim import geometry as g
 
@@ -31,6 +42,9 @@ class WorldVariant:
     cue_mirrored: bool = False  # the CS announces the other side
     cue_reliability: float = 1.0  # P(the CS names the side it means)
     obstacle_x0_ranges: tuple[tuple[float, float], ...] = g.OBSTACLE_X0_RANGES
+    maze: g.Maze = g.PAPER_MAZE  # the T's shape along its stem
+    trial_steps: dict[int, int] = field(default_factory=dict)  # per experiment, where the
+    # world's routes need more steps than the paper's 25 / 60 (`world_params.TRIAL_STEPS`)
 
     def cue_side(self, goal_side: str, agrees: bool) -> str:
         """The side whose CS colour the trial shows: its goal's, unless mirrored, and the
@@ -46,5 +60,8 @@ WORLDS: dict[str, WorldVariant] = {w.name: w for w in (
     WorldVariant("unreliable-cue", cue_reliability=0.8),
     WorldVariant("decoy-cue", cue_reliability=0.5),
     WorldVariant("obstacle-outside", obstacle_x0_ranges=((0.3, 0.5), (2.0, 2.1))),
+    WorldVariant("longer-stem", maze=g.Maze(stem_length=3.0), trial_steps={2: 30, 3: 70}),
+    WorldVariant("cue-moved", maze=g.Maze(stem_length=3.0, start_y=2.5),
+                 trial_steps={2: 35, 3: 80}),
 )}
 WORLD_NAMES = tuple(WORLDS)

@@ -54,6 +54,7 @@ class TrialInfo:
     step_mode: str = "lockstep"  # realtime: the simulator steps on the wall clock
     wall_period_s: float = 0.0  # realtime: wall seconds per step (the control period)
     run: str = ""  # the simulator process's run id: a restarted simulator has a new one
+    world: str = "paper"  # the named world (`maze_sim.worlds`): only a teacher may read it
 
     def step_of(self, stamp_ns: int) -> int:
         """Step index of an observation stamped `stamp_ns` (sim time)."""

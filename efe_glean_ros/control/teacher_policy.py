@@ -14,6 +14,7 @@ import numpy as np
 
 from efe_glean_ros.control.decision import Decision, Percept
 from maze_sim.teacher import PATTERNS, Teacher
+from maze_sim.worlds import WORLD_NAMES, WORLDS
 
 TEACHER_PATTERNS = (*PATTERNS, "goal", "cs-goal")
 
@@ -39,8 +40,13 @@ class TeacherPolicy:
         self.teacher: Teacher | None = None
         self.rejoin = False
 
-    def reset(self, goal_side: str) -> None:
-        self.teacher = Teacher(resolve_pattern(self.pattern, goal_side), self.exp)
+    def reset(self, goal_side: str, world: str = "paper") -> None:
+        """A new trial with this goal in this named world (whose T the teacher walks)."""
+        if world not in WORLDS:
+            raise ValueError(f"the trial runs in world {world!r}, which this teacher does not "
+                             f"know; one of {WORLD_NAMES}")
+        self.teacher = Teacher(resolve_pattern(self.pattern, goal_side), self.exp,
+                               maze=WORLDS[world].maze)
         self.rejoin = False
 
     def resume_at(self, step: int) -> None:

@@ -72,8 +72,10 @@ class TrialFollower:
             note = (f"the simulator restarted (run {info.run}); dropping the old run's "
                     f"observations; {note}")
         self.trial = info
-        self.policy.reset(info.goal_side if self.teacher else agent_seed(self.run_seed,
-                                                                         info.trial))
+        if self.teacher:
+            self.policy.reset(info.goal_side, info.world)
+        else:
+            self.policy.reset(agent_seed(self.run_seed, info.trial))
         self.red_streak = 0
         self.cached = None
         self.steps_seen = 0

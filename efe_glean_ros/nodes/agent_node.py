@@ -105,7 +105,7 @@ class AgentNode(Node):
         if "pattern" in changes and self.p["policy"] == "teacher":
             self.follower.policy = TeacherPolicy(self.p["exp"], self.p["pattern"])
             if self.trial is not None:
-                self.follower.policy.reset(self.trial.goal_side)
+                self.follower.policy.reset(self.trial.goal_side, self.trial.world)
 
     def _report(self) -> tuple[int, str, dict]:
         """The agent's /diagnostics: its last step's time against the control period."""
@@ -129,7 +129,7 @@ class AgentNode(Node):
             stop_after_red=int(values.get("stop_after_red", 3)),
             step_mode=values.get("step_mode", "lockstep"),
             wall_period_s=float(values.get("wall_period", values["interval"])),
-            run=values.get("run", ""),
+            run=values.get("run", ""), world=values.get("world", "paper"),
         )
         if info.exp != self.p["exp"]:
             self.get_logger().error(f"simulator runs Exp. {info.exp}, this agent plays Exp. "

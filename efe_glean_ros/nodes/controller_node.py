@@ -41,6 +41,7 @@ from efe_glean_ros.nodes.node_params import declare_params
 from efe_glean_ros.nodes.ros_init import build_or_exit, init_or_exit
 from maze_sim.geometry import distance_to_free_space
 from maze_sim.world_params import WorldParams
+from maze_sim.worlds import WORLD_NAMES, WORLDS
 from msg_defs import contract as c
 from msg_defs import conversions as conv
 
@@ -53,6 +54,9 @@ PARAMS = (
     Setting("max_step", 0.0, "stride cap, m per interval (0: the experiment's, 0.5 or 0.2)",
             low=0.0, high=10.0),
     Setting("interval", 0.0, "seconds per step (0: the experiment's)", low=0.0, high=10.0),
+    Setting("world", WorldParams.world, "the named world whose free space waypoints are "
+            "checked against (must match the simulator's; maze_sim/worlds.py)",
+            choices=WORLD_NAMES, read_only=True),
     Setting("maze_tolerance", 0.3, "reject waypoints farther than this from the maze's free "
             "space, m", low=0.0, high=10.0),
     Setting("waypoint_timeout", 1.0, "realtime: stop the disc after this many seconds without "
@@ -160,7 +164,8 @@ class ControllerNode(Node):
             return f"in frame {frame_id!r}, not the maze's {c.FRAME_ID!r}"
         if not np.all(np.isfinite(xy)):
             return "not finite"
-        distance = distance_to_free_space(float(xy[0]), float(xy[1]))
+        distance = distance_to_free_space(float(xy[0]), float(xy[1]),
+                                          WORLDS[self.p["world"]].maze)
         if distance > self.p["maze_tolerance"]:
             return (f"outside the maze ({distance:.3g} m from its free space, "
                     f"tolerance {self.p['maze_tolerance']} m)")

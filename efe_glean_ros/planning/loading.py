@@ -1,5 +1,7 @@
 """Loading an agent: the shipped checkpoint of an experiment (or any model file), an
-AgentConfig from overrides, and the sha256 of the file for records.
+AgentConfig from overrides, and the sha256 of the file for records. A model trained on
+sequences of another length than the experiment's 25 / 60 steps (one trained in a world
+with longer routes) plans over its own training length unless `trial_steps` is given.
 
 Apart from the agent so that the agent itself never reads a file: EfeGleanAgent takes a
 model in memory (the tests build tiny ones), load_agent builds it on a checkpoint.
@@ -11,7 +13,7 @@ import hashlib
 from pathlib import Path
 
 from efe_glean_ros.planning.agent import EfeGleanAgent
-from efe_glean_ros.planning.agent_config import AgentConfig
+from efe_glean_ros.planning.agent_config import TRIAL_STEPS, AgentConfig
 from efe_glean_ros.pvrnn.checkpoint import load_model
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"  # shipped expN.pt
@@ -27,7 +29,10 @@ def load_agent(exp: int, agent_type: str = "efe-glean", model_path: str | Path |
     """An agent on a checkpoint (default: the shipped model of `exp`); `overrides` are
     AgentConfig fields. ValueError (one line) for a missing or mismatched model file."""
     path = Path(model_path) if model_path is not None else default_model_path(exp)
-    model, _meta = load_model(path)
+    model, meta = load_model(path)
+    length = (meta.get("data_shape") or [None, None])[1]
+    if overrides.get("trial_steps") is None and length and length != TRIAL_STEPS.get(exp):
+        overrides["trial_steps"] = int(length)  # a plan spans what the model was trained on
     config = AgentConfig(**{"exp": exp, "agent": agent_type, **overrides})
     try:
         agent = EfeGleanAgent(model, config)

@@ -85,7 +85,7 @@ def mirror_rows(exp: int, rows: np.ndarray) -> np.ndarray:
     """(T, D) observation rows of Exp. 2/3 reflected about the stem's axis x = 1.5 m."""
     names = channel_names(exp)
     out = rows.copy()
-    out[:, names.index("x")] = g.MAZE_SIZE - rows[:, names.index("x")]
+    out[:, names.index("x")] = g.MAZE_WIDTH - rows[:, names.index("x")]
     swaps = {2: (("colour_blue", "colour_green"), ("goal_blue", "goal_green")),
              3: (("g", "b"), ("goal_g", "goal_b"), ("range_ne", "range_nw"),
                  ("range_se", "range_sw"))}[exp]  # RGB: blue (0,0,1) ↔ green (0,1,0);
@@ -169,7 +169,7 @@ def run_teacher_trial(exp: int, pattern: str, goal_side: str, seed: int,
     law = ControlLaw(kp=KP_REFERENCE, max_step=params.max_step,
                      interval=params.interval_s)
     obs = world.reset(seed=seed, goal_side=goal_side, obstacle=obstacle if exp == 3 else None)
-    teacher = Teacher(pattern, exp, cs_hold=cs_hold)
+    teacher = Teacher(pattern, exp, cs_hold=cs_hold, maze=world.maze)
     sensed = []
     while not world.done:
         waypoint = teacher.waypoint(obs.position, obs.ranges)  # (2,) m
@@ -219,7 +219,7 @@ def collect(exp: int, seed: int, cs_hold: int = 0, mirror: bool = False,
             for pattern in PATTERNS:
                 runs[pattern, "right"] = [
                     (mirror_rows(exp, seq), None if x0 is None else
-                     g.MAZE_SIZE - x0 - g.OBSTACLE_SIZE, ts)
+                     g.MAZE_WIDTH - x0 - g.OBSTACLE_SIZE, ts)
                     for seq, x0, ts in runs[MIRRORED_PATTERN[pattern], "left"]]
         patterns, sides, rows, obstacles, seeds = zip(
             *((pattern, side, *run) for (pattern, side), cell_runs in runs.items()

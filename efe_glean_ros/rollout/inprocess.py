@@ -74,7 +74,7 @@ def run_trial(exp: int, agent_type: str, seed: int, trial_index: int = 0,
         else:
             policy = load_agent(exp, agent_type, model_path, **overrides)
     if agent_type == "teacher":
-        policy.reset(world.goal_side)
+        policy.reset(world.goal_side, params.world)
     else:
         policy.reset(agent_seed(seed, trial_index))
         if recorder is not None and hasattr(policy, "record"):

@@ -18,7 +18,7 @@ class Recorder:
     def __init__(self) -> None:
         self.calls: list[tuple[str, object]] = []
 
-    def reset(self, seed_or_side) -> None:
+    def reset(self, seed_or_side, world: str | None = None) -> None:
         self.calls.append(("reset", seed_or_side))
 
     def observe(self, percept) -> None:

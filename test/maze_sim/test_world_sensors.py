@@ -57,7 +57,7 @@ def test_obstacle_is_never_in_sensor_range_of_the_start():
         rect = world.obstacle_rect
         assert rect is not None
         assert rect.width == pytest.approx(g.OBSTACLE_SIZE) == rect.height
-        assert rect.y1 == g.MAZE_SIZE and any(lo <= rect.x0 <= hi
+        assert rect.y1 == g.BAR_Y1 and any(lo <= rect.x0 <= hi
                                               for lo, hi in g.OBSTACLE_X0_RANGES)
         np.testing.assert_array_equal(obs.ranges, [0.7] * 4)
 

@@ -79,7 +79,7 @@ def test_a_short_trial_with_the_shipped_exp2_model_stays_in_the_maze():
     assert result["steps"] == len(result["waypoints"]) >= 5
     for x, y in result["waypoints"]:
         # the corridor floor: the stem x ∈ [1, 2] below y = 2, the whole bar above (10 cm slack)
-        assert -0.1 <= x <= g.MAZE_SIZE + 0.1 and -0.1 <= y <= g.MAZE_SIZE + 0.1
+        assert -0.1 <= x <= g.MAZE_WIDTH + 0.1 and -0.1 <= y <= g.BAR_Y1 + 0.1
         assert y >= g.BAR_Y0 - 0.1 or g.STEM_X0 - 0.1 <= x <= g.STEM_X1 + 0.1, (x, y)
     assert all(np.isfinite(result["efe"])) and isinstance(result["success"], bool)
 
