@@ -1,0 +1,28 @@
+"""A named world with another stem through the real stack: the simulator builds its T, the
+controller (given the same `world`) accepts the waypoints in it, and the teacher agent walks
+the T its trial's start event names, to the red end via the CS."""
+
+from __future__ import annotations
+
+from diagnostic_msgs.msg import DiagnosticStatus
+
+from msg_defs import contract as c
+from msg_defs.conversions import status_values
+
+
+def test_a_teacher_trial_in_the_cue_moved_world(stack) -> None:
+    events: list[dict[str, str]] = []
+    trial = stack.probe.node.create_subscription(
+        DiagnosticStatus, c.TRIAL.name, lambda m: events.append(status_values(m)),
+        c.TRIAL.qos.profile())
+    world = {"exp": 2, "world": "cue-moved"}
+    stack.start("maze_sim", seed=5, goal_side="right", wait_for_subscribers=1, **world)
+    stack.start("controller", **world)
+    stack.await_publisher(trial, "the simulator's trial events")
+    stack.start("agent", exp=2, policy="teacher", pattern="cs-goal")
+    stack.spin_until(lambda: any(e["event"] == "end" for e in events), 120.0, "the trial's end")
+    start = next(e for e in events if e["event"] == "start")
+    end = next(e for e in events if e["event"] == "end")
+    assert start["world"] == "cue-moved" and start["trial_steps"] == "35"
+    assert end["success"] == "true" and end["cs_seen"] == "true", (end, stack.logs())
+    assert "outside the maze" not in stack.logs()  # no waypoint was refused
