@@ -36,9 +36,10 @@ def sensed(trial: Mapping) -> list[str]:
 
 
 def cs_steps(trial: Mapping) -> list[int]:
-    """Every step that sensed the trial's CS colour."""
-    cs = CS_COLOURS[trial["goal_side"]]
-    return [step for step, colour in enumerate(sensed(trial)) if colour == cs]
+    """Every step that sensed the CS, blue or green (in a world whose cue may name the other
+    side, either colour is the CS's)."""
+    cs = set(CS_COLOURS.values())
+    return [step for step, colour in enumerate(sensed(trial)) if colour in cs]
 
 
 def cs_step(trial: Mapping) -> int | None:
