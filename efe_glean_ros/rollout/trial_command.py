@@ -52,7 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
     world.add_argument("--goal-side", choices=("random", "left", "right"), default="random")
     world.add_argument("--obstacle", choices=("default", "present", "absent", "random"),
                        default="default")
-    world.add_argument("--trial-steps", type=int, default=0, help="0: the experiment's")
+    world.add_argument("--trial-steps", type=int, default=0,
+                       help="0: the world's (25 / 60 in the paper's maze)")
     add_world_options(world)
     ros = p.add_argument_group("bags (--ros, --record)")
     ros.add_argument("--bag-dir", default="runs", help="where the bag goes (default runs/)")
@@ -130,7 +131,8 @@ def run_ros(args: argparse.Namespace, argv: Sequence[str]) -> dict:
     name = args.bag_name or default_bag_name(args, args.seed)
     settings = StackSettings(
         bag_dir=Path(args.bag_dir).resolve(), bag_name=name, sim=sim_params(args),
-        controller={"exp": args.exp, "step_mode": args.step_mode}, agent=agent_params(args),
+        controller={"exp": args.exp, "step_mode": args.step_mode, "world": args.world},
+        agent=agent_params(args),
         run_args="efe-glean trial " + " ".join(shlex.quote(a) for a in argv),
         timeout_s=args.timeout)
     print(f"[trial] Exp. {args.exp} {args.agent} seed {args.seed} through the ROS stack; "

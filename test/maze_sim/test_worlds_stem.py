@@ -71,3 +71,9 @@ def test_a_stem_world_s_training_set_is_as_long_as_its_trials() -> None:
     assert dataset.shape == (80, WORLDS["cue-moved"].trial_steps[2], 10)
     y_max = float(dataset.data[:, :, 1].max())
     assert 3.3 < y_max < WORLDS["cue-moved"].maze.height  # the ends lie a metre higher
+
+
+@pytest.mark.parametrize(("stem", "start"), [(3.0, 0.3), (2.0, 2.0), (2.0, 2.5)])
+def test_a_maze_whose_start_is_not_in_its_stem_is_refused(stem: float, start: float) -> None:
+    with pytest.raises(ValueError, match="the start must lie in the stem above the CS end"):
+        g.Maze(stem_length=stem, start_y=start)
