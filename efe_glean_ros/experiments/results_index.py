@@ -16,6 +16,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from efe_glean_ros.common.stats import wilson
+from efe_glean_ros.experiments.summary import TUNING_SEEDS, seed_role
 
 # The paper's figures (Tables 2, 3, 4 and A1): rates as fractions.
 PAPER_TABLE2 = {"preferred_selected": 1.00, "preferred_sample_share": 0.1009}
@@ -23,7 +24,6 @@ PAPER_TABLE3 = {"efe-glean": (0.96, 0.94), "habituation": (0.55, 0.70), "t-glean
 PAPER_TABLE4 = {60: (0.96, 0.97), 30: (0.96, 0.74), 1: (1.00, 0.36)}  # τ_p: (CS, success)
 PAPER_A1 = {"0.1": (0.03, 0.21), "1.0": (0.18, 0.83), "10.0": (0.43, 1.0), "100.0": (0.74, 1.0)}
 TABLES = ("table2", "table3", "table4", "generalisation")
-TUNING_SEEDS = range(0, 10)  # run seeds settings may be chosen on; the rest are held out
 FAITHFUL = ("paper", "reference")
 HEADER = ["# Results", "",
           "Every row is one `efe-glean experiment` run (n trials of one run seed, N = 100 "
@@ -152,7 +152,7 @@ def generalisation_lines(rows: list[tuple[str, dict]]) -> list[str]:
            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, s in rows:
         c, r, run = s["config"], s["results"], s["run"]
-        seed = f"{c['seed']} ({'tuning' if c['seed'] in TUNING_SEEDS else 'held out'})"
+        seed = f"{c['seed']} ({seed_role(c['seed'])})"
         steps = f"{r['steps_mean']:.1f} ± {r['steps_sd']:.1f}" if "steps_mean" in r else "–"
         out.append(f"| {name} | {c['exp']} | {c.get('world', 'paper')} | {c['agent']} | "
                    f"{c.get('variant', '?')} | {c.get('profile', '?')} | {model_cell(c)} | "

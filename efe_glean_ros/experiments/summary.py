@@ -18,6 +18,13 @@ from pathlib import Path
 from efe_glean_ros.common.stats import mean_sd, wilson
 from efe_glean_ros.experiments.timeline import timeline, timeline_markdown
 
+TUNING_SEEDS = range(0, 10)  # run seeds settings may be chosen on; every other one is held out
+
+
+def seed_role(seed: int) -> str:
+    """'tuning' for a run seed that settings may be chosen on, else 'held out'."""
+    return "tuning" if seed in TUNING_SEEDS else "held out"
+
 
 def summarise(trials: Sequence[Mapping], config: Mapping, planned: int, run: Mapping) -> dict:
     """summary.json's content from the finished trials (any order), the run's config and
@@ -30,7 +37,8 @@ def summarise(trials: Sequence[Mapping], config: Mapping, planned: int, run: Map
         results = {"trials": n, "trials_planned": planned, "complete": n >= planned,
                    **({**table2_and_a1(done), "plan_classes": plan_classes(done)}
                       if done else {})}
-        return {"seed": config["seed"], "config": dict(config),
+        return {"seed": config["seed"], "seed_role": seed_role(config["seed"]),
+                "config": dict(config),
                 "git_revision": config.get("git_revision"), "results": results,
                 "run": {**run, "trial_wall_s_total": sum(t["wall_s"] for t in done)},
                 "trials": n}
@@ -57,8 +65,9 @@ def summarise(trials: Sequence[Mapping], config: Mapping, planned: int, run: Map
         "step_ms_median": statistics.median(step_ms) if step_ms else math.nan,
         "step_ms_p90": step_ms[int(0.9 * (len(step_ms) - 1))] if step_ms else math.nan,
     }
-    return {"seed": config["seed"], "config": dict(config), "git_revision":
-            config.get("git_revision"), "results": results, "run": timing,
+    return {"seed": config["seed"], "seed_role": seed_role(config["seed"]),
+            "config": dict(config), "git_revision": config.get("git_revision"),
+            "results": results, "run": timing,
             # the issue's flat keys, for scripts that read one level
             **{k: results[k] for k in ("trials", "cs_rate", "cs_rate_ci95", "success_rate",
                                        "success_rate_ci95")}}

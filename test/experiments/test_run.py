@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from efe_glean_ros.common.stats import wilson
+from efe_glean_ros.experiments.summary import seed_role
 
 TINY = ["--exp", "2", "--samples", "4", "--iterations", "3", "--seed", "5"]
 
@@ -45,6 +46,8 @@ def test_one_and_two_workers_give_the_same_summary(tmp_path: Path) -> None:
     assert trials(tmp_path / "one") == trials(tmp_path / "two")
     s = summary(tmp_path / "one")
     assert s["trials"] == 3 and s["results"]["complete"] and len(s["success_rate_ci95"]) == 2
+    assert s["seed"] == 5 and s["seed_role"] == "tuning"  # run seeds 0–9 are the tuning range
+    assert seed_role(9) == "tuning" and seed_role(10) == seed_role(1000) == "held out"
     assert "3/3 trials" in one.stderr and "ETA" in one.stderr
     md = (tmp_path / "one" / "summary.md").read_text()
     assert "95 % Wilson interval" in md and "success rate" in md
