@@ -156,7 +156,7 @@ def draw_a4_a5(tracer: TracingAgent, step: int, world_markers: Sequence, out: Pa
     """The selected plan and its A^μ after each iteration count in `marks`, at `step`."""
     import matplotlib.pyplot as plt
 
-    from efe_glean_ros.figures.run_record import draw_maze
+    from efe_glean_ros.figures.run_record import draw_maze, maze_extent
 
     runs = [(k, tracer.rerun(step, k)) for k in marks]
     fig = plt.figure(figsize=(14, 1.6 * len(runs) + 1.5))
@@ -181,7 +181,8 @@ def draw_a4_a5(tracer: TracingAgent, step: int, world_markers: Sequence, out: Pa
     fig.colorbar(image, ax=fig.axes[1:], label="A^μ (units of all layers, bottom-up)")
     position = tracer.trace[step].percept.position
     maze.plot(*position, "o", ms=7, mfc="white", mec="k", zorder=6)
-    maze.set(xlim=(0, 3), ylim=(1.4, 3), aspect="equal",
+    width, height = maze_extent(world_markers)
+    maze.set(xlim=(0, width), ylim=(height - 1.6, height), aspect="equal",
              title=f"step {step}: the selected plan after k iterations")
     maze.legend(fontsize=7, loc="lower left")
     fig.suptitle(f"Fig. A4–A5: A over the plan-generation iterations when the obstacle "

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from efe_glean_ros.figures.run_record import RunRecord, draw_maze, snapshot_steps
+from efe_glean_ros.figures.run_record import RunRecord, draw_maze, maze_extent, snapshot_steps
 from maze_sim.geometry import RANGE_ANGLES, RANGE_MAX
 
 Box = tuple[float, float, float, float]  # x0, y0, x1, y1 in m
@@ -92,7 +92,8 @@ def _plans_panel(ax, run: RunRecord, step: int, colour, show_path: bool = True) 
         past = run.path[np.asarray(run.path_steps) <= step]
         ax.plot(past[:, 0], past[:, 1], "k.-", lw=1.2, ms=3, zorder=5)
         ax.plot(*past[-1], "o", ms=7, mfc="white", mec="k", zorder=6)
-    ax.set(xlim=(0, 3), ylim=(0, 3), aspect="equal", xticks=[], yticks=[])
+    width, height = maze_extent(run.world)
+    ax.set(xlim=(0, width), ylim=(0, height), aspect="equal", xticks=[], yticks=[])
     ax.set_title(f"step {step}", fontsize=9)
 
 

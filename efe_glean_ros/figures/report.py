@@ -17,7 +17,13 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from efe_glean_ros.common.settings import add_options, by_name
-from efe_glean_ros.figures.run_record import RunRecord, draw_maze, read_run, snapshot_steps
+from efe_glean_ros.figures.run_record import (
+    RunRecord,
+    draw_maze,
+    maze_extent,
+    read_run,
+    snapshot_steps,
+)
 from efe_glean_ros.planning.planner_settings import PLANNER_SETTINGS, agent_config_fields
 from efe_glean_ros.recording.bag_reader import BagError
 from msg_defs import contract as c
@@ -46,7 +52,9 @@ def draw_report(run: RunRecord, out: Path, title: str) -> None:
     if len(run.path):
         maze.plot(run.path[:, 0], run.path[:, 1], "k.-", lw=1.5, ms=4, zorder=5,
                   label="path taken")
-    maze.set(xlim=(0, 3), ylim=(0, 3), aspect="equal", xlabel="x (m)", ylabel="y (m)")
+    width, height = maze_extent(run.world)
+    maze.set(xlim=(0, width), ylim=(0, height), aspect="equal", xlabel="x (m)",
+             ylabel="y (m)")
     maze.legend(loc="lower left", fontsize=8)
     maze.set_title(title, fontsize=10)
 

@@ -98,6 +98,17 @@ def snapshot_steps(steps: Sequence[int], count: int = 3) -> list[int]:
     return sorted({steps[i] for i in picks})
 
 
+def maze_extent(markers: Sequence) -> tuple[float, float]:
+    """(width, height) in m of the maze that `/maze/world` drew: the far corner of its
+    coloured floors (the top bar's ends lie against the top wall); the paper's 3 × 3 m when
+    the bag holds no world."""
+    corners = [(mk.pose.position.x + mk.scale.x / 2, mk.pose.position.y + mk.scale.y / 2)
+               for mk in markers if mk.type == mk.CUBE and mk.ns == "floors"]
+    if not corners:
+        return (3.0, 3.0)
+    return (max(x for x, _ in corners), max(y for _, y in corners))
+
+
 def draw_maze(ax, markers: Sequence) -> None:
     """Walls, coloured floors and the obstacle of `/maze/world` on a matplotlib axis."""
     from matplotlib.patches import Rectangle
