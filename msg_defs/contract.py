@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 FRAME_ID = "maze"  # every stamped message is in the maze frame: metres, origin at the
-# lower-left corner of the 3 x 3 m bounding square, x to the right, y up.
+# lower-left corner of the maze's bounds (3 x 3 m in the paper's maze), x to the right, y up.
 
 
 @dataclass(frozen=True)

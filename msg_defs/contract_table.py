@@ -17,7 +17,8 @@ def qos_words(qos: Qos) -> str:
 
 def contract_markdown() -> str:
     """Every topic and service of the contract, one table row each."""
-    lines = [f"Frame `{FRAME_ID}`: metres, origin at the lower-left corner of the 3 × 3 m square.",
+    lines = [f"Frame `{FRAME_ID}`: metres, origin at the lower-left corner of the maze's "
+             "bounds (3 × 3 m in the paper's maze, 3 × 4 m in the worlds with a longer stem).",
              "",
              "| topic | type | QoS | units | meaning |", "|---|---|---|---|---|"]
     lines += [f"| `{t.name}` | {t.type_name} | {qos_words(t.qos)} | {t.units} | {t.meaning} |"

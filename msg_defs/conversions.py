@@ -130,7 +130,8 @@ def status_values(msg: DiagnosticStatus) -> dict[str, str]:
     return {kv.key: kv.value for kv in msg.values}
 
 
-TRIAL_SETUP_KEYS = ("seed", "exp", "goal_side", "obstacle", "interval", "trial_steps")
+TRIAL_SETUP_KEYS = ("seed", "exp", "goal_side", "obstacle", "interval", "trial_steps", "world",
+                    "cue_side")
 
 
 def trial_setup(start: Mapping[str, str]) -> dict[str, dict[str, str | None]]:

@@ -13,7 +13,8 @@
   as turtlesim does.
 
 A waypoint that is not finite or lies outside the maze (farther than `maze_tolerance` from
-the free space) is rejected with the reason in the log, and the disc holds still.
+the free space of the T that the trial's start event names: its `world`) is rejected with
+the reason in the log, and the disc holds still.
 
 A new trial on `/maze/trial` (or a restarted simulator: a new run id) voids the position and
 waypoint published before it: no plan made for the old world drives the disc in the new one,
@@ -39,7 +40,7 @@ from efe_glean_ros.nodes.cmd_vel import CMD_VEL_STAMPED
 from efe_glean_ros.nodes.diagnostics import OK, Diagnostics
 from efe_glean_ros.nodes.node_params import declare_params
 from efe_glean_ros.nodes.ros_init import build_or_exit, init_or_exit
-from maze_sim.geometry import distance_to_free_space
+from maze_sim.geometry import PAPER_MAZE, Maze, distance_to_free_space
 from maze_sim.world_params import WorldParams
 from maze_sim.worlds import WORLD_NAMES, WORLDS
 from msg_defs import contract as c
@@ -54,9 +55,6 @@ PARAMS = (
     Setting("max_step", 0.0, "stride cap, m per interval (0: the experiment's, 0.5 or 0.2)",
             low=0.0, high=10.0),
     Setting("interval", 0.0, "seconds per step (0: the experiment's)", low=0.0, high=10.0),
-    Setting("world", WorldParams.world, "the named world whose free space waypoints are "
-            "checked against (must match the simulator's; maze_sim/worlds.py)",
-            choices=WORLD_NAMES, read_only=True),
     Setting("maze_tolerance", 0.3, "reject waypoints farther than this from the maze's free "
             "space, m", low=0.0, high=10.0),
     Setting("waypoint_timeout", 1.0, "realtime: stop the disc after this many seconds without "
@@ -87,6 +85,7 @@ class ControllerNode(Node):
         self.create_subscription(DiagnosticStatus, c.TRIAL.ros_name, self._on_trial,
                                  c.TRIAL.qos.profile())
         self.trial_key: tuple[str, str] | None = None  # (run id, trial index) now running
+        self.maze = PAPER_MAZE  # the running trial's T (`_maze_of`), for the waypoint check
         self.started_ns = 0  # source time of its start event: older inputs are stale
         # (stamp ns, xy, source time ns): the source time tells an old trial's from a new one's
         self.position: tuple[int, np.ndarray, int] | None = None
@@ -126,11 +125,22 @@ class ControllerNode(Node):
             self.get_logger().info(f"trial {key[1]} of run {key[0]} started; voiding the "
                                    f"old {' and '.join(stale) or 'nothing'}")
         self.trial_key, self.started_ns = key, started
+        self.maze = self._maze_of(values.get("world", "paper"))
         self.answered = None  # the new trial's stamps begin again at 0
         for name in stale:
             setattr(self, name, None)
         if "waypoint" in stale and self.p["step_mode"] == "realtime" and not self.stopped:
             self._send(np.zeros(2))
+
+    def _maze_of(self, world: str) -> Maze:
+        """The T of the world the simulator's trial runs in, whose free space waypoints are
+        checked against (the simulator names it; a world this controller does not know is
+        checked as the paper's maze, and said so)."""
+        if world in WORLDS:
+            return WORLDS[world].maze
+        self.get_logger().error(f"the simulator runs world {world!r}, unknown here (one of "
+                                f"{WORLD_NAMES}); checking waypoints against the paper's maze")
+        return PAPER_MAZE
 
     def _on_waypoint(self, msg: PointStamped, info: dict) -> None:
         if int(info["source_timestamp"]) < self.started_ns:
@@ -164,8 +174,7 @@ class ControllerNode(Node):
             return f"in frame {frame_id!r}, not the maze's {c.FRAME_ID!r}"
         if not np.all(np.isfinite(xy)):
             return "not finite"
-        distance = distance_to_free_space(float(xy[0]), float(xy[1]),
-                                          WORLDS[self.p["world"]].maze)
+        distance = distance_to_free_space(float(xy[0]), float(xy[1]), self.maze)
         if distance > self.p["maze_tolerance"]:
             return (f"outside the maze ({distance:.3g} m from its free space, "
                     f"tolerance {self.p['maze_tolerance']} m)")

@@ -4,7 +4,8 @@ Why in-process: collection must see exactly what the simulator node sees, and th
 thin shell around `maze_sim.world.TMazeWorld`; stepping the same world object here, with the
 same P controller (`controller_law.ControlLaw`), gives the same observations without DDS.
 
-What is collected:
+What is collected (the steps of the paper's maze; a world with longer trials,
+`maze_sim.worlds`, collects sequences of its own trial length):
 
     exp  sequences                                   steps  dims
     1    10 valid policies × 2 goal sides = 20          3     10

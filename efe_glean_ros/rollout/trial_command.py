@@ -131,8 +131,7 @@ def run_ros(args: argparse.Namespace, argv: Sequence[str]) -> dict:
     name = args.bag_name or default_bag_name(args, args.seed)
     settings = StackSettings(
         bag_dir=Path(args.bag_dir).resolve(), bag_name=name, sim=sim_params(args),
-        controller={"exp": args.exp, "step_mode": args.step_mode, "world": args.world},
-        agent=agent_params(args),
+        controller={"exp": args.exp, "step_mode": args.step_mode}, agent=agent_params(args),
         run_args="efe-glean trial " + " ".join(shlex.quote(a) for a in argv),
         timeout_s=args.timeout)
     print(f"[trial] Exp. {args.exp} {args.agent} seed {args.seed} through the ROS stack; "

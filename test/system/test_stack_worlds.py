@@ -1,7 +1,7 @@
-"""A named world with another stem through the real stack: the simulator builds its T, the
-controller (given the same `world`) accepts the waypoints in it, and the teacher agent walks
-the T its trial's start event names, to the red end via the CS; `efe-glean trial --ros`
-gives the trial that the in-process path gives."""
+"""A named world with another stem through the real stack: the simulator builds its T; the
+controller checks the waypoints against, and the teacher agent walks, the T that the
+trial's start event names, to the red end via the CS; `efe-glean trial --ros` gives the
+trial that the in-process path gives."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from repo_paths import REPO
 
+from efe_glean_ros.recording.bag_reader import read_bag
 from msg_defs import contract as c
 from msg_defs.conversions import status_values
 
@@ -26,7 +27,7 @@ def test_a_teacher_trial_in_the_cue_moved_world(stack) -> None:
         c.TRIAL.qos.profile())
     world = {"exp": 2, "world": "cue-moved"}
     stack.start("maze_sim", seed=5, goal_side="right", wait_for_subscribers=1, **world)
-    stack.start("controller", **world)
+    stack.start("controller", exp=2)
     stack.await_publisher(trial, "the simulator's trial events")
     stack.start("agent", exp=2, policy="teacher", pattern="cs-goal")
     stack.spin_until(lambda: any(e["event"] == "end" for e in events), 120.0, "the trial's end")
@@ -48,3 +49,5 @@ def test_trial_through_the_stack_equals_the_inprocess_trial_in_a_stem_world(
     for key in ("success", "cs_seen", "steps", "goal_side"):
         assert ros[key] == inprocess[key], (key, runs[1].stderr)
     np.testing.assert_allclose(ros["waypoints"], inprocess["waypoints"], atol=1e-9)
+    setup = json.loads(read_bag(Path(ros["bag"])).custom_data["trial_0"])
+    assert setup["world"] == "longer-stem" and setup["trial_steps"] == "30"  # in the bag
