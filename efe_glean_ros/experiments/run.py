@@ -159,12 +159,14 @@ def run_config(args: argparse.Namespace) -> dict:
             **(world_settings(args) if args.exp != 1 else {}),
             "model": shown_path(path) if args.model else f"shipped models/exp{args.exp}.pt",
             "model_origin": model_origin(path),
+            **({} if args.exp == 1 else plan_steps(path, args.exp)),
             "model_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
             "git_revision": git_revision()}
 
 
-IDENTITY_EXEMPT = ("git_revision", "model", "model_origin")  # a run may resume on a newer
-# checkout or a moved file; the model's identity is its sha256
+IDENTITY_EXEMPT = ("git_revision", "model", "model_origin", "trial_steps")  # a run may resume
+# on a newer checkout or a moved file; the model's identity is its sha256, which also fixes
+# the steps it plans over
 
 
 def shown_path(path: Path) -> str:
@@ -187,6 +189,16 @@ def model_origin(path: Path) -> str:
     world = made.get("world", "paper")
     return (f"ours: Exp. {made.get('exp')} trained on seed {made.get('seed')}"
             + ("" if world == "paper" else f" in world {world}"))
+
+
+def plan_steps(path: Path, exp: int) -> dict[str, int]:
+    """{'trial_steps': T} for a network trained on sequences of another length than the
+    experiment's, over which its agent plans (`planning.loading`); {} otherwise."""
+    from efe_glean_ros.planning.agent_config import TRIAL_STEPS
+    from efe_glean_ros.pvrnn.checkpoint import load_checkpoint
+
+    length = (load_checkpoint(path).get("data_shape") or [None, None])[1]
+    return {"trial_steps": int(length)} if length and length != TRIAL_STEPS[exp] else {}
 
 
 def open_run(out: Path, config: dict) -> dict:

@@ -388,3 +388,4 @@ def test_the_timeline_gives_when_a_trial_reads_the_cs_and_takes_its_side() -> No
     assert ("the CS first sensed at 2 (median; 2–2, 1 trial); the last crossing of the "
             "stem's centre line at 3.5 (median; 1–6, 2 trials)") in text
     assert "the CS leaves the past window: 6 (median; 6–6, 1 trial)" in text
+

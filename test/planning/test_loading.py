@@ -7,25 +7,16 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from tiny_checkpoints import untrained_checkpoint
 
 from efe_glean_ros.planning.loading import load_agent
-from efe_glean_ros.pvrnn.checkpoint import save_checkpoint
-from efe_glean_ros.pvrnn.config import preset
-from efe_glean_ros.pvrnn.model import PVRNN
-
-
-def saved_model(tmp_path: Path, length: int) -> Path:
-    model = PVRNN(preset(2))
-    return save_checkpoint(tmp_path / f"exp2-{length}.pt", model, *model.zero_adaptive(4, length),
-                           data_sha="x", data_shape=(4, length, model.config.obs_dim), seed=0,
-                           epoch=1, log=[], revision="test")
 
 
 @pytest.mark.parametrize(("length", "given", "steps"), [(25, None, 25), (35, None, 35),
                                                         (35, 20, 20)])
 def test_an_agent_plans_over_its_network_s_training_length(
         tmp_path: Path, length: int, given: int | None, steps: int) -> None:
-    agent = load_agent(2, "efe-glean", saved_model(tmp_path, length), samples=2,
+    agent = load_agent(2, "efe-glean", untrained_checkpoint(tmp_path, 2, length), samples=2,
                        trial_steps=given)
     assert agent.config.steps == steps
     assert agent.config.trial_steps == (None if (length, given) == (25, None) else steps)
