@@ -65,3 +65,11 @@ WORLDS: dict[str, WorldVariant] = {w.name: w for w in (
                  trial_steps={2: 35, 3: 80}),
 )}
 WORLD_NAMES = tuple(WORLDS)
+
+
+def maze_of(world: str) -> g.Maze:
+    """The T of the named world; ValueError naming the choices for a name that is none (a
+    start event from a simulator that knows more worlds than its listener)."""
+    if world not in WORLDS:
+        raise ValueError(f"unknown world {world!r}; one of {WORLD_NAMES}")
+    return WORLDS[world].maze

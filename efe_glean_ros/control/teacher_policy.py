@@ -14,7 +14,7 @@ import numpy as np
 
 from efe_glean_ros.control.decision import Decision, Percept
 from maze_sim.teacher import PATTERNS, Teacher
-from maze_sim.worlds import WORLD_NAMES, WORLDS
+from maze_sim.worlds import maze_of
 
 TEACHER_PATTERNS = (*PATTERNS, "goal", "cs-goal")
 
@@ -42,11 +42,8 @@ class TeacherPolicy:
 
     def reset(self, goal_side: str, world: str = "paper") -> None:
         """A new trial with this goal in this named world (whose T the teacher walks)."""
-        if world not in WORLDS:
-            raise ValueError(f"the trial runs in world {world!r}, which this teacher does not "
-                             f"know; one of {WORLD_NAMES}")
         self.teacher = Teacher(resolve_pattern(self.pattern, goal_side), self.exp,
-                               maze=WORLDS[world].maze)
+                               maze=maze_of(world))
         self.rejoin = False
 
     def resume_at(self, step: int) -> None:

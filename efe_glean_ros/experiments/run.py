@@ -194,11 +194,11 @@ def model_origin(path: Path) -> str:
 def plan_steps(path: Path, exp: int) -> dict[str, int]:
     """{'trial_steps': T} for a network trained on sequences of another length than the
     experiment's, over which its agent plans (`planning.loading`); {} otherwise."""
-    from efe_glean_ros.planning.agent_config import TRIAL_STEPS
+    from efe_glean_ros.planning.loading import own_steps
     from efe_glean_ros.pvrnn.checkpoint import load_checkpoint
 
-    length = (load_checkpoint(path).get("data_shape") or [None, None])[1]
-    return {"trial_steps": int(length)} if length and length != TRIAL_STEPS[exp] else {}
+    steps = own_steps(load_checkpoint(path), exp)
+    return {} if steps is None else {"trial_steps": steps}
 
 
 def open_run(out: Path, config: dict) -> dict:

@@ -12,6 +12,7 @@ import numpy as np
 
 from efe_glean_ros.recording.bag_reader import BagError, deserialize, read_bag
 from efe_glean_ros.recording.summary import trial_events
+from maze_sim.geometry import BAR_Y1, MAZE_WIDTH
 from msg_defs import contract as c
 from msg_defs.conversions import point_xy, stamp_ns, status_values
 
@@ -105,7 +106,7 @@ def maze_extent(markers: Sequence) -> tuple[float, float]:
     corners = [(mk.pose.position.x + mk.scale.x / 2, mk.pose.position.y + mk.scale.y / 2)
                for mk in markers if mk.type == mk.CUBE and mk.ns == "floors"]
     if not corners:
-        return (3.0, 3.0)
+        return (MAZE_WIDTH, BAR_Y1)
     return (max(x for x, _ in corners), max(y for _, y in corners))
 
 

@@ -42,7 +42,7 @@ from efe_glean_ros.nodes.node_params import declare_params
 from efe_glean_ros.nodes.ros_init import build_or_exit, init_or_exit
 from maze_sim.geometry import PAPER_MAZE, Maze, distance_to_free_space
 from maze_sim.world_params import WorldParams
-from maze_sim.worlds import WORLD_NAMES, WORLDS
+from maze_sim.worlds import maze_of
 from msg_defs import contract as c
 from msg_defs import conversions as conv
 
@@ -136,11 +136,11 @@ class ControllerNode(Node):
         """The T of the world the simulator's trial runs in, whose free space waypoints are
         checked against (the simulator names it; a world this controller does not know is
         checked as the paper's maze, and said so)."""
-        if world in WORLDS:
-            return WORLDS[world].maze
-        self.get_logger().error(f"the simulator runs world {world!r}, unknown here (one of "
-                                f"{WORLD_NAMES}); checking waypoints against the paper's maze")
-        return PAPER_MAZE
+        try:
+            return maze_of(world)
+        except ValueError as exc:
+            self.get_logger().error(f"{exc}: checking waypoints against the paper's maze")
+            return PAPER_MAZE
 
     def _on_waypoint(self, msg: PointStamped, info: dict) -> None:
         if int(info["source_timestamp"]) < self.started_ns:

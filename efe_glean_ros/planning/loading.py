@@ -24,15 +24,21 @@ def default_model_path(exp: int) -> Path:
     return MODELS_DIR / f"exp{exp}.pt"
 
 
+def own_steps(meta: dict, exp: int) -> int | None:
+    """The training sequences' length of a checkpoint (`meta`: its records), where it is not
+    the experiment's 25 / 60 steps; None where it is."""
+    length = (meta.get("data_shape") or [None, None])[1]
+    return int(length) if length and length != TRIAL_STEPS.get(exp) else None
+
+
 def load_agent(exp: int, agent_type: str = "efe-glean", model_path: str | Path | None = None,
                **overrides) -> EfeGleanAgent:
     """An agent on a checkpoint (default: the shipped model of `exp`); `overrides` are
     AgentConfig fields. ValueError (one line) for a missing or mismatched model file."""
     path = Path(model_path) if model_path is not None else default_model_path(exp)
     model, meta = load_model(path)
-    length = (meta.get("data_shape") or [None, None])[1]
-    if overrides.get("trial_steps") is None and length and length != TRIAL_STEPS.get(exp):
-        overrides["trial_steps"] = int(length)  # a plan spans what the model was trained on
+    if overrides.get("trial_steps") is None and own_steps(meta, exp) is not None:
+        overrides["trial_steps"] = own_steps(meta, exp)  # a plan spans what it was trained on
     config = AgentConfig(**{"exp": exp, "agent": agent_type, **overrides})
     try:
         agent = EfeGleanAgent(model, config)
