@@ -19,10 +19,11 @@ from maze_sim.worlds import WORLDS
 STEM_WORLDS = ("longer-stem", "cue-moved")
 
 
-def test_the_paper_maze_is_the_module_s_constants() -> None:
+def test_the_paper_maze_is_the_authors_3_by_3_t() -> None:
     maze = g.PAPER_MAZE
     assert (maze.height, maze.bar_y0, maze.bar_y, maze.start) == (3.0, 2.0, 2.5, (1.5, 1.5))
-    assert maze.blocks == (g.LEFT_BLOCK, g.RIGHT_BLOCK) and maze.ends["left"] == g.LEFT_END
+    assert maze.blocks == (g.Rect(0.0, 0.0, 1.0, 2.0), g.Rect(2.0, 0.0, 3.0, 2.0))
+    assert maze.ends == {"left": g.Rect(0.0, 2.0, 0.5, 3.0), "right": g.Rect(2.5, 2.0, 3.0, 3.0)}
     assert WORLDS["paper"].maze == maze and WORLDS["paper"].trial_steps == {}
 
 
