@@ -4,7 +4,9 @@ node's bookkeeping, free of ROS so that it is unit-tested and the node only tran
 Per trial (`start`): the trial's announcement, a fresh policy seed, the red streak that ends
 a trial, the steps the policy has seen. Per new observation (`next_step`): the newest
 complete step is answered once (a re-sent step keeps its cached answer); the observation
-that ends the trial gets none; in realtime a step that came out while the last plan ran,
+that ends the trial gets none, and nor does any after it until the next trial starts (the
+simulator's first step of the next trial may arrive before its start event, and must not be
+answered by the ended trial's policy); in realtime a step that came out while the last plan ran,
 more than a control period ago, is skipped (a newer one is on its way); the steps skipped
 meanwhile reach the policy as observations before it plans (`_catch_up`), or, where they are
 gone (a restarted node), the policy resumes at the new step with a fresh belief.
@@ -56,6 +58,7 @@ class TrialFollower:
         self.answered_stamp = -1  # newest stamp answered (or skipped as terminal)
         self.cached: tuple[int, Decision] | None = None
         self.red_streak = 0
+        self.ended = False  # the running trial's ending step has been seen
         self.steps_seen = 0  # steps of this trial the policy has been given
         self.plan_ended_ns = 0  # wall time (as DDS source stamps) the last plan ended
 
@@ -77,6 +80,7 @@ class TrialFollower:
         else:
             self.policy.reset(agent_seed(self.run_seed, info.trial))
         self.red_streak = 0
+        self.ended = False
         self.cached = None
         self.steps_seen = 0
         return note
@@ -88,7 +92,7 @@ class TrialFollower:
     def pending(self) -> int | None:
         """The stamp of the newest complete step not yet answered, or None."""
         latest = self.assembler.latest()
-        if latest is None or self.trial is None:
+        if latest is None or self.trial is None or self.ended:
             return None
         stamp = latest[0]
         if stamp <= self.answered_stamp or stamp < self.trial.start_time_ns:
@@ -106,6 +110,7 @@ class TrialFollower:
         step = self.trial.step_of(stamp)
         self.red_streak = self.red_streak + 1 if is_red(rgb) else 0
         if ends_trial(step, self.red_streak, self.trial):
+            self.ended = True
             return Answer(stamp, step, xy, None)
         note = self._catch_up(step)
         decision = self.policy.step(Percept(step=step, position=xy, rgb=rgb, ranges=ranges))

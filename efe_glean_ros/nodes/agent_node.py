@@ -12,9 +12,10 @@ step it asks its policy for a decision and publishes `/agent/waypoint` (stamped 
 observation it answers), `/agent/plan`, `/agent/candidates` and `/agent/status`. Which step
 is answered, and what the policy sees first, is `control.trial_follower` (ROS-free): never the
 observation that ends a trial, a re-sent step from the cache, in realtime not a long plan's
-backlog. The node only translates messages, waits for the waypoint's listeners by its matched
-event, and plans on an executor thread of its own, so that its parameter services answer
-while a plan is computed.
+backlog. The node only translates messages and waits for the waypoint's listeners by its
+matched event. Its callbacks queue their work for one planning thread (`SerialWorker`), which
+alone touches the trial follower and the policy, in arrival order; the executor meanwhile
+answers parameter services.
 """
 
 from __future__ import annotations
@@ -23,7 +24,6 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Path
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from sensor_msgs.msg import LaserScan
@@ -37,7 +37,8 @@ from efe_glean_ros.control.trial_follower import TrialFollower
 from efe_glean_ros.nodes.agent_views import decision_views
 from efe_glean_ros.nodes.diagnostics import OK, WARN, Diagnostics
 from efe_glean_ros.nodes.node_params import declare_params
-from efe_glean_ros.nodes.spin import run_node
+from efe_glean_ros.nodes.serial_worker import SerialWorker
+from efe_glean_ros.nodes.spin import ACK_TIMEOUT_S, run_node
 from efe_glean_ros.planning.planner_settings import PLANNER_SETTINGS
 from msg_defs import contract as c
 from msg_defs import conversions as conv
@@ -77,13 +78,15 @@ class AgentNode(Node):
         self.overruns = 0
         self.tick_loops = policy.config.tick_loops() if self.p["policy"] != "teacher" else "-"
         self.diagnostics = Diagnostics(self, self._report)
-        # Observations, trial events and the waypoint's matches share one group, served by
-        # one thread of the executor, so a plan never interleaves with the inputs it uses;
-        # the parameter services stay in the node's default group and answer while it plans.
-        inputs = MutuallyExclusiveCallbackGroup()
+        # Observations, trial events and the waypoint's matches are handled on the planning
+        # thread, in arrival order; a fault there ends the node from the executor's thread.
+        self.worker_error: BaseException | None = None
+        self.worker_failed = self.create_guard_condition(self._raise_worker_error)
+        self.worker = SerialWorker("planning", self._on_worker_error)
         self.pub_waypoint = self.create_publisher(
-            PointStamped, c.WAYPOINT.ros_name, c.WAYPOINT.qos.profile(), callback_group=inputs,
-            event_callbacks=PublisherEventCallbacks(matched=lambda _s: self._try_answer()))
+            PointStamped, c.WAYPOINT.ros_name, c.WAYPOINT.qos.profile(),
+            event_callbacks=PublisherEventCallbacks(
+                matched=lambda _s: self.worker.submit(self._try_answer)))
         self.pub_plan = self.create_publisher(Path, c.PLAN.ros_name, c.PLAN.qos.profile())
         self.pub_candidates = self.create_publisher(MarkerArray, c.CANDIDATES.ros_name,
                                                     c.CANDIDATES.qos.profile())
@@ -93,19 +96,38 @@ class AgentNode(Node):
                                           (LaserScan, c.RANGE, self._on_range),
                                           (ColorRGBA, c.COLOUR, self._on_colour),
                                           (DiagnosticStatus, c.TRIAL, self._on_trial)):
-            self.create_subscription(msg_type, topic.ros_name, callback, topic.qos.profile(),
-                                     callback_group=inputs)
+            self.create_subscription(
+                msg_type, topic.ros_name,
+                lambda msg, info, cb=callback: self.worker.submit(lambda: cb(msg, info)),
+                topic.qos.profile())
 
     @property
     def trial(self) -> TrialInfo | None:
         return self.follower.trial
 
+    def close(self) -> None:
+        """Stop the planning thread: no further step is answered; a plan under way may
+        finish (bounded wait)."""
+        self.worker.stop(timeout_s=ACK_TIMEOUT_S)
+
+    def _on_worker_error(self, exc: BaseException) -> None:
+        self.worker_error = exc
+        self.worker_failed.trigger()
+
+    def _raise_worker_error(self) -> None:
+        if self.worker_error is not None:
+            raise self.worker_error
+
     def _on_params(self, changes: dict) -> None:
         self.p.update(changes)
         if "pattern" in changes and self.p["policy"] == "teacher":
-            self.follower.policy = TeacherPolicy(self.p["exp"], self.p["pattern"])
-            if self.trial is not None:
-                self.follower.policy.reset(self.trial.goal_side, self.trial.world)
+            self.worker.submit(self._new_teacher)
+
+    def _new_teacher(self) -> None:
+        """The teacher of the new `pattern`, on the running trial (planning thread)."""
+        self.follower.policy = TeacherPolicy(self.p["exp"], self.p["pattern"])
+        if self.trial is not None:
+            self.follower.policy.reset(self.trial.goal_side, self.trial.world)
 
     def _report(self) -> tuple[int, str, dict]:
         """The agent's /diagnostics: its last step's time against the control period."""
@@ -231,7 +253,7 @@ def make_policy(p: dict):
 
 
 def main(args: list[str] | None = None) -> None:
-    run_node("agent", AgentNode, args, threads=2)
+    run_node("agent", AgentNode, args)
 
 
 if __name__ == "__main__":

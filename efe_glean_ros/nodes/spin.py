@@ -25,11 +25,7 @@ from collections.abc import Callable
 
 import rclpy
 from rclpy.duration import Duration
-from rclpy.executors import (
-    ExternalShutdownException,
-    MultiThreadedExecutor,
-    SingleThreadedExecutor,
-)
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -48,17 +44,15 @@ class FatalError(Exception):
 
 
 def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = None,
-             drain_s: float = 0.0, threads: int = 1) -> None:
-    """Run the node made by `factory` until SIGINT / SIGTERM; `threads` > 1 serves its
-    callback groups from that many threads (the agent plans on one while the other answers
-    parameter services); `drain_s` > 0 runs the callbacks already waiting before it ends."""
+             drain_s: float = 0.0) -> None:
+    """Run the node made by `factory` until SIGINT / SIGTERM; `drain_s` > 0 runs the
+    callbacks already waiting before it ends."""
     init_or_exit(name, args, signal_handler_options=SignalHandlerOptions.NO)
     node = build_or_exit(name, factory)
     stop: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, _frame: stop.append(signum))
-    executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else \
-        SingleThreadedExecutor()
+    executor = SingleThreadedExecutor()
     executor.add_node(node)
     failure: FatalError | None = None
     try:
@@ -77,7 +71,6 @@ def run_node(name: str, factory: Callable[[], Node], args: list[str] | None = No
         if close is not None:
             close()
         executor.shutdown(timeout_sec=ACK_TIMEOUT_S)
-        _finish_running_callbacks(executor, ACK_TIMEOUT_S)
         node.destroy_node()
         rclpy.try_shutdown()
     if failure is not None:
@@ -92,20 +85,6 @@ def _drain(executor, drain_s: float) -> None:
         executor.spin_once(timeout_sec=IDLE_S / 2)
         if time.monotonic() - before < IDLE_S / 2 * 0.9:  # returned early: a callback ran
             idle_since = time.monotonic()
-
-
-def _finish_running_callbacks(executor, timeout_s: float) -> None:
-    """Wait, bounded, for the callbacks a multi-threaded executor still runs, and collect
-    their outcome. Why: Jazzy's `Executor.shutdown` returns without waiting (it sets its
-    shut-down flag before testing it), so a plan still being computed would meet its node
-    destroyed under it and print "exception was never retrieved" on Ctrl-C."""
-    running = list(getattr(executor, "_futures", ()))  # MultiThreadedExecutor's handlers
-    deadline = time.monotonic() + timeout_s
-    while any(not task.done() for task in running) and time.monotonic() < deadline:
-        time.sleep(0.01)
-    for task in running:
-        if task.done():
-            task.exception()  # seen: a fault at shutdown is not news to print
 
 
 def _await_acknowledgements(node: Node) -> None:

@@ -91,6 +91,23 @@ def test_the_observation_that_ends_a_trial_gets_no_command() -> None:
     assert follower.policy.calls[0] == ("reset", "left")  # the teacher takes the goal side
 
 
+def test_nothing_after_a_trials_end_is_answered_before_the_next_trial_starts() -> None:
+    """The simulator's first step of the next trial can arrive before its start event: the
+    ended trial's policy must not answer it (it would drive toward the old goal)."""
+    policy = Recorder()
+    follower = TrialFollower(policy, run_seed=0, teacher=True)
+    follower.start(trial(), 0)
+    for step in range(3):
+        publish(follower, step, 10 * (step + 1), rgb=RED)
+        follower.next_step()
+    publish(follower, 3, 40)  # within trial 0's 25 steps, but after its end
+    assert follower.pending() is None and follower.next_step() is None
+    follower.start(TrialInfo(**{**vars(trial(index=1)), "start_time_ns": 3 * INTERVAL_NS}), 45)
+    answer = follower.next_step()
+    assert answer is not None and answer.step == 0 and answer.decision is not None
+    assert policy.calls[-2:] == [("reset", "left"), ("step", 0)]
+
+
 def test_a_restarted_simulator_voids_the_old_runs_observations() -> None:
     follower = TrialFollower(Recorder(), run_seed=0, teacher=False)
     follower.start(trial("a"), 0)
