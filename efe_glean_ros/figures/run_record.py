@@ -51,8 +51,8 @@ def read_run(bag: Path, trial: int = 0, allow_damaged: bool = False) -> RunRecor
     t0 = int(run.start["start_time_ns"])
     interval_ns = float(run.start["interval"]) * 1e9
     t1 = t0 + int(run.outcome["step"]) * interval_ns if run.outcome else math.inf
-    for m in contents.on_topic(c.WORLD.name):
-        run.world = list(deserialize(m).markers)
+    run.world = _world_of_trial([list(deserialize(m).markers)
+                                 for m in contents.on_topic(c.WORLD.name)], t0)
     path = {}
     for m in contents.on_topic(c.POSITION.name):
         msg = deserialize(m)
@@ -84,6 +84,17 @@ def read_run(bag: Path, trial: int = 0, allow_damaged: bool = False) -> RunRecor
         if chosen:
             run.selected[step] = chosen[0]
     return run
+
+
+def _world_of_trial(worlds: list[list], t0: int) -> list:
+    """The `/maze/world` in force at a trial's start (stamped `t0`, sim time): the last one
+    published at or before it. The simulator publishes one per trial (its floors and
+    obstacle are the trial's), so the bag's last one belongs to its last trial."""
+    stamped = [(stamp_ns(markers[0].header.stamp), markers) for markers in worlds if markers]
+    before = [markers for stamp, markers in stamped if stamp <= t0]
+    if before:
+        return before[-1]
+    return stamped[0][1] if stamped else []
 
 
 def _xy(marker) -> np.ndarray:
