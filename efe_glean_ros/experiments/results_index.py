@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -50,13 +51,19 @@ def load_rows(root: Path) -> dict[str, list[tuple[str, dict]]]:
     """{table: [(row name, summary), …]} for every results/<table>/<row>/summary.json."""
     rows: dict[str, list[tuple[str, dict]]] = {}
     for table in TABLES:
-        for path in sorted((root / table).glob("*/summary.json")):
+        for path in sorted((root / table).glob("*/summary.json"),
+                           key=lambda p: natural_key(p.parent.name)):
             try:
                 summary = json.loads(path.read_text())
             except (OSError, json.JSONDecodeError) as exc:
                 raise ValueError(f"{path}: not a readable summary ({exc})") from None
             rows.setdefault(table, []).append((path.parent.name, summary))
     return rows
+
+
+def natural_key(name: str) -> list:
+    """Sort key that orders numbers inside names by value: tau5 before tau15 before tau60."""
+    return [int(part) if i % 2 else part for i, part in enumerate(re.split(r"(\d+)", name))]
 
 
 def pct(rate: float) -> str:

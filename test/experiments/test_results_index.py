@@ -80,3 +80,12 @@ def test_a_generalisation_row_says_its_world_and_whether_its_seed_was_held_out(t
     assert "| unreliable-cue |" in rows["held"] and "| 1000 (held out) |" in rows["held"]
     assert "| paper |" in rows["tuned"] and "| 3 (tuning) |" in rows["tuned"]
     assert "| 21.5 ± 2.0 | 10 min |" in rows["held"]
+
+
+def test_rows_are_ordered_by_the_numbers_in_their_names(tmp_path):
+    for tau in (60, 5, 15, 1):
+        maze_row(tmp_path, "table4", f"ref-tau{tau}", variant="reference", agent="efe-glean",
+                 cs=90, success=50, past_window=tau)
+    names = [line.split(" | ")[0][2:] for line in index_markdown(tmp_path).splitlines()
+             if line.startswith("| ref-tau")]
+    assert names == ["ref-tau1", "ref-tau5", "ref-tau15", "ref-tau60"]
