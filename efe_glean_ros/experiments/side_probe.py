@@ -2,6 +2,7 @@
 
     efe-glean side-probe --exp 3 [--seeds 2] [any planner option of `efe-glean trial`]
                          [--obstacle | --obstacle-side left|right|goal|other] [--explain]
+                         [--world W --contact C --colour-sensing S]
 
 The teacher drives a CS-then-goal run ('cs-goal') while the EFE-GLean agent plans at every
 step and its waypoints are ignored. The probe prints, per step, the share of the agent's
@@ -15,7 +16,8 @@ visit the CS. `--obstacle` places the obstacle
 where the world's seed draws it; `--obstacle-side` puts it in one arm (the middle of that
 arm's range, `geometry.OBSTACLE_X0_RANGES`), or in the goal's arm or the other one, which
 is where Exp. 3's belief about the hidden side is tested hardest: the range sensors see the
-obstacle at the junction, about 10 steps after the CS.
+obstacle at the junction, about 10 steps after the CS. `--world` probes a named world
+(`maze_sim.worlds`; the teacher walks its T, and its own obstacle ranges place the obstacle).
 """
 
 from __future__ import annotations
@@ -33,24 +35,29 @@ from efe_glean_ros.planning.planner_settings import (
     check_planner_values,
     planner_values,
 )
+from efe_glean_ros.rollout.world_options import add_world_options, world_settings
 from maze_sim import geometry as g
+from maze_sim.world_params import WorldParams
+from maze_sim.worlds import WORLDS, WorldVariant
 
 PROBE_STEPS = 34  # through the junction (about step 26 for the teacher) and into the arm
 WORLD_SEED0 = 100  # world seeds of the probe runs: 100, 101, …
 OBSTACLE_SIDES = ("left", "right", "goal", "other")
 
 
-def obstacle_for(placement: bool | str, goal_side: str) -> bool | g.Rect:
+def obstacle_for(placement: bool | str, goal_side: str,
+                 variant: WorldVariant = WORLDS["paper"]) -> bool | g.Rect:
     """The world's `obstacle` argument for a probe run: a bool (none, or where the seed
-    draws it) or the rectangle in the arm `placement` names, relative to the goal's."""
+    draws it) or the rectangle in the arm `placement` names, relative to the goal's, in the
+    middle of that arm's range of `variant` (whose T sets its height)."""
     if isinstance(placement, bool):
         return placement
     if placement not in OBSTACLE_SIDES:
         raise ValueError(f"obstacle side must be one of {OBSTACLE_SIDES}, got {placement!r}")
     other = g.GOAL_SIDES[1 - g.GOAL_SIDES.index(goal_side)]
     arm = {"goal": goal_side, "other": other}.get(placement, placement)
-    lo, hi = g.OBSTACLE_X0_RANGES[g.GOAL_SIDES.index(arm)]
-    return g.obstacle_rect((lo + hi) / 2)
+    lo, hi = variant.obstacle_x0_ranges[g.GOAL_SIDES.index(arm)]
+    return g.obstacle_rect((lo + hi) / 2, variant.maze)
 
 
 def posterior_reading(agent, cs_step: int) -> tuple[np.ndarray, np.ndarray]:
@@ -107,29 +114,31 @@ def _is_cs(rgb: np.ndarray) -> bool:
 
 
 def goal_arm_shares(exp: int, model: str | None, seeds: int, obstacle: bool | str,
-                    explain: bool = False, **fields) -> dict[str, list[list[float]]]:
+                    explain: bool = False, world: dict[str, str] | None = None,
+                    **fields) -> dict[str, list[list[float]]]:
     """{'left': [[share per step] per seed], 'right': …} for teacher-driven runs; `obstacle`
     as `obstacle_for` takes it (Exp. 3 only). `explain` prints, at every step after the
-    CS, what the belief holds (`posterior_reading`). `fields`: the agent's AgentConfig
-    fields (`planner_settings.agent_config_fields`)."""
+    CS, what the belief holds (`posterior_reading`). `world`: `WorldParams` settings
+    (contact, colour_sensing, world). `fields`: the agent's AgentConfig fields
+    (`planner_settings.agent_config_fields`)."""
     from efe_glean_ros.control.law import KP_REFERENCE, ControlLaw
     from efe_glean_ros.control.teacher_policy import TeacherPolicy
     from efe_glean_ros.planning.loading import load_agent
     from efe_glean_ros.rollout.inprocess import percept_of
     from maze_sim.world import TMazeWorld
-    from maze_sim.world_params import WorldParams
 
     agent = load_agent(exp, "efe-glean", model, **fields)
-    params = WorldParams(exp=exp)
+    params = WorldParams(exp=exp, **(world or {}))
     law = ControlLaw(kp=KP_REFERENCE, max_step=params.max_step, interval=params.interval_s)
     out: dict[str, list[list[float]]] = {side: [] for side in g.GOAL_SIDES}
     for seed in range(seeds):
         for side in g.GOAL_SIDES:
             world = TMazeWorld(params)
             obs = world.reset(seed=WORLD_SEED0 + seed, goal_side=side,
-                              obstacle=obstacle_for(obstacle, side) if exp == 3 else None)
+                              obstacle=obstacle_for(obstacle, side, params.variant)
+                              if exp == 3 else None)
             teacher = TeacherPolicy(exp, "cs-goal")
-            teacher.reset(side)
+            teacher.reset(side, params.world)
             agent.reset(seed)
             shares, cs_step = [], None
             for step in range(min(PROBE_STEPS, params.steps)):
@@ -149,6 +158,8 @@ def goal_arm_shares(exp: int, model: str | None, seeds: int, obstacle: bool | st
                           f"{shares[-1]:.2f}; the belief's CS colour (step {cs_step}) "
                           f"[{_fixed(colour)}], goal block [{_fixed(goal)}]", file=sys.stderr,
                           flush=True)
+                if world.done:
+                    break  # the teacher's run ended at the goal (stop_after_red)
                 obs = world.step(law.velocity(obs.position, teacher.step(percept).waypoint))
             out[side].append(shares)
             print(f"[side-probe] goal {side}, seed {seed}: " +
@@ -170,6 +181,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="Exp. 3: print, step by step, the rollouts' and the candidates' split "
                    "between the arms with their terms, and after the CS the colour the "
                    "belief reconstructs there and the goal it predicts")
+    add_world_options(p.add_argument_group("world"))
     add_options(p.add_argument_group("planner (auto / -1: the variant's or the profile's)"),
                 PLANNER_SETTINGS)
     args = p.parse_args(argv)
@@ -182,13 +194,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         check_planner_values(values, "efe-glean")
         shares = goal_arm_shares(args.exp, args.model or None, args.seeds,
                                  args.obstacle_side or args.obstacle, args.explain,
+                                 world_settings(args),
                                  **agent_config_fields(values, args.exp))
     except (OSError, ValueError) as exc:
         print(f"efe-glean side-probe: {exc}", file=sys.stderr)
         return 2
-    rows = np.array([s for side in shares.values() for s in side])  # (runs, steps)
+    steps = min(len(s) for side in shares.values() for s in side)  # a run ends at its goal
+    rows = np.array([s[:steps] for side in shares.values() for s in side])  # (runs, steps)
     mean = rows.mean(0)
-    by_side = {side: np.array(runs).mean(0) for side, runs in shares.items()}
+    by_side = {side: np.array([s[:steps] for s in runs]).mean(0)
+               for side, runs in shares.items()}
     print("step  goal-arm share of the plans (mean over runs): all, goal "
           + ", goal ".join(by_side))
     for step in range(len(mean)):

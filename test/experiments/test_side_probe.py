@@ -79,3 +79,25 @@ def test_posterior_reading_refuses_a_cs_step_that_left_the_past_window() -> None
     assert colour.shape == (3,) and goal.shape == (3,)
     with pytest.raises(ValueError, match="left the past window"):
         posterior_reading(agent, 1)
+
+
+def test_side_probe_runs_in_a_named_world() -> None:
+    """`--world`: the teacher walks that world's T (here the CS 2.25 m behind the start)."""
+    done = subprocess.run([str(VENV_BIN / "efe-glean"), "side-probe", "--exp", "2",
+                           "--world", "cue-moved", "--samples", "2", "--seeds", "1",
+                           "--iterations", "2"], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    steps = [int(line.split()[0]) for line in done.stdout.splitlines()[1:]]
+    # the teacher's CS-then-goal route is 2 m longer than in the paper's maze, where it
+    # ends (three steps on red) by step 23: here it runs past the paper's 25 steps
+    assert steps == list(range(len(steps))) and 25 < len(steps) <= 34, steps
+
+
+def test_an_obstacle_side_lies_in_the_world_s_own_range_and_height() -> None:
+    from efe_glean_ros.experiments.side_probe import obstacle_for
+    from maze_sim.worlds import WORLDS
+
+    variant = WORLDS["obstacle-outside"]
+    rect = obstacle_for("left", "left", variant)
+    lo, hi = variant.obstacle_x0_ranges[0]
+    assert rect.x0 == (lo + hi) / 2 and rect.y0 == variant.maze.obstacle_y0
