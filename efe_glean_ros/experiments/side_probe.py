@@ -200,10 +200,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"efe-glean side-probe: {exc}", file=sys.stderr)
         return 2
     steps = min(len(s) for side in shares.values() for s in side)  # a run ends at its goal
-    rows = np.array([s[:steps] for side in shares.values() for s in side])  # (runs, steps)
-    mean = rows.mean(0)
-    by_side = {side: np.array([s[:steps] for s in runs]).mean(0)
-               for side, runs in shares.items()}
+    runs = {side: np.array([s[:steps] for s in side_runs])  # (runs, steps) per goal side
+            for side, side_runs in shares.items()}
+    mean = np.concatenate(list(runs.values())).mean(0)
+    by_side = {side: rows.mean(0) for side, rows in runs.items()}
     print("step  goal-arm share of the plans (mean over runs): all, goal "
           + ", goal ".join(by_side))
     for step in range(len(mean)):

@@ -37,8 +37,9 @@ def load_agent(exp: int, agent_type: str = "efe-glean", model_path: str | Path |
     AgentConfig fields. ValueError (one line) for a missing or mismatched model file."""
     path = Path(model_path) if model_path is not None else default_model_path(exp)
     model, meta = load_model(path)
-    if overrides.get("trial_steps") is None and own_steps(meta, exp) is not None:
-        overrides["trial_steps"] = own_steps(meta, exp)  # a plan spans what it was trained on
+    steps = own_steps(meta, exp)
+    if overrides.get("trial_steps") is None and steps is not None:
+        overrides["trial_steps"] = steps  # a plan spans what it was trained on
     config = AgentConfig(**{"exp": exp, "agent": agent_type, **overrides})
     try:
         agent = EfeGleanAgent(model, config)
