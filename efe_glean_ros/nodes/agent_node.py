@@ -98,7 +98,8 @@ class AgentNode(Node):
                                           (DiagnosticStatus, c.TRIAL, self._on_trial)):
             self.create_subscription(
                 msg_type, topic.ros_name,
-                lambda msg, info, cb=callback: self.worker.submit(lambda: cb(msg, info)),
+                lambda msg, info, cb=callback, t=topic: self.worker.submit(
+                    lambda: cb(msg, info), t.name, t.qos.depth),
                 topic.qos.profile())
 
     @property

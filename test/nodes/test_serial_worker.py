@@ -54,3 +54,18 @@ def test_nothing_runs_after_stop_and_a_running_job_is_waited_for() -> None:
     release.set()
     assert worker.stop(WAIT_S)
     assert ran == ["long"]
+
+
+def test_jobs_of_one_key_keep_only_the_newest_depth_waiting() -> None:
+    started, release, finished = threading.Event(), threading.Event(), threading.Event()
+    ran: list[str] = []
+    worker = SerialWorker("test", on_error=lambda exc: None)
+    worker.submit(lambda: (started.set(), release.wait(WAIT_S)))
+    assert started.wait(WAIT_S)  # the thread is busy: what follows waits
+    for i in range(5):
+        worker.submit(lambda i=i: ran.append(f"pos{i}"), "position", 2)
+        worker.submit(lambda i=i: ran.append(f"trial{i}"), "trial")  # no bound
+    worker.submit(finished.set)
+    release.set()
+    assert finished.wait(WAIT_S) and worker.stop(WAIT_S)
+    assert ran == ["trial0", "trial1", "trial2", "pos3", "trial3", "pos4", "trial4"]
