@@ -28,7 +28,9 @@ class SerialWorker:
 
     def __init__(self, name: str, on_error: Callable[[BaseException], None]) -> None:
         self._jobs: deque[tuple[Hashable, Callable[[], None]]] = deque()
-        self._waiting: dict[Hashable, int] = {}  # jobs waiting per key
+        # jobs waiting per key, kept rather than counted: a 1 kHz flood submits into a
+        # queue of up to every topic's depth, where a scan per message grows with the queue
+        self._waiting: dict[Hashable, int] = {}
         self._ready = threading.Condition()
         self._stopping = False
         self._on_error = on_error

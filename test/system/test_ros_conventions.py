@@ -111,12 +111,22 @@ def test_a_trial_runs_with_use_sim_time_on_every_node(stack) -> None:
         c.TRIAL.qos.profile())
     sim_time = {"use_sim_time": True}
     realtime = {"step_mode": "realtime", **sim_time}  # stepped by the simulator's timer
-    stack.start("maze_sim", exp=2, seed=5, wait_for_subscribers=1, max_trials=1,
-                realtime_factor=4.0, **realtime)
-    stack.may_exit.add("maze_sim")
+    # The simulator comes last: in realtime it steps whether or not anyone answers, and an
+    # agent that matched the controller's waypoint subscription only after the trial began
+    # (a slow start on a loaded machine) would lose it; at 0.5 s a step (factor 1) the
+    # teacher reaches the goal with one core taken by another process (at 0.125 s it did
+    # not, one time in three).
     stack.start("controller", exp=2, wait_for_subscribers=1, **realtime)
-    stack.await_publisher(trial, "the simulator's trial events")
     stack.start("agent", exp=2, policy="teacher", wait_for_subscribers=1, **sim_time)
+    graph = stack.probe.node
+    stack.spin_until(lambda: graph.count_publishers(c.WAYPOINT.name) >= 1
+                     and graph.count_subscribers(c.WAYPOINT.name) >= 1
+                     and graph.count_subscribers(c.COLOUR.name) >= 1, 60.0,
+                     "the agent and the controller")
+    stack.start("maze_sim", exp=2, seed=5, wait_for_subscribers=1, max_trials=1,
+                realtime_factor=1.0, **realtime)
+    stack.may_exit.add("maze_sim")
+    stack.await_publisher(trial, "the simulator's trial events")
     stack.spin_until(lambda: any(e["event"] == "end" for e in events), 120.0, "the trial's end")
     end = next(e for e in events if e["event"] == "end")
     assert end["success"] == "true", stack.logs()
