@@ -113,9 +113,10 @@ def test_a_trial_runs_with_use_sim_time_on_every_node(stack) -> None:
     realtime = {"step_mode": "realtime", **sim_time}  # stepped by the simulator's timer
     # The simulator comes last: in realtime it steps whether or not anyone answers, and an
     # agent that matched the controller's waypoint subscription only after the trial began
-    # (a slow start on a loaded machine) would lose it; at 0.5 s a step (factor 1) the
-    # teacher reaches the goal with one core taken by another process (at 0.125 s it did
-    # not, one time in three).
+    # (a slow start on a loaded machine) would lose it. At 0.5 s a step (factor 1) the
+    # teacher reached the goal in 6 of 6 runs with one core taken by another process; at
+    # 0.125 s and 0.25 s a step it missed it in 2 of 4 and 2 of 6. The simulator's gate
+    # still waits for the probe's trial subscription, which exists before it starts.
     stack.start("controller", exp=2, wait_for_subscribers=1, **realtime)
     stack.start("agent", exp=2, policy="teacher", wait_for_subscribers=1, **sim_time)
     graph = stack.probe.node
